@@ -1,0 +1,88 @@
+//! One error type for the whole crate.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in this crate.
+///
+/// Variants carry enough context (the tensor, the kernel, the file and line) for the message to
+/// be actionable without a debugger.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// No wgpu adapter could be found.
+    #[error(
+        "no GPU adapter found ({0}). On Debian/Ubuntu install the software Vulkan driver with \
+         `apt-get install mesa-vulkan-drivers` (lavapipe), or select one with WGPU_BACKEND / \
+         WGPU_ADAPTER_NAME"
+    )]
+    NoAdapter(String),
+    /// The adapter refused to create a device with the limits/features we asked for.
+    #[error("could not create a wgpu device: {0}")]
+    RequestDevice(String),
+    /// A WGSL shader failed naga's parser or validator.
+    #[error("shader {file}:{line}:{column}: {message}")]
+    Shader {
+        /// The shader file, relative to the crate root (`shaders/linear.wgsl`).
+        file: String,
+        /// 1-based line of the error, 0 if unknown.
+        line: u32,
+        /// 1-based column of the error, 0 if unknown.
+        column: u32,
+        /// naga's message.
+        message: String,
+    },
+    /// A GPU operation failed (validation, out of memory, device lost).
+    #[error("GPU error in {context}: {message}")]
+    Gpu {
+        /// What we were doing.
+        context: String,
+        /// What wgpu said.
+        message: String,
+    },
+    /// The GPU device was lost; a new context and matcher must be created.
+    #[error("GPU device lost: {0}")]
+    DeviceLost(String),
+    /// Reading a file failed.
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A safetensors file could not be parsed (truncated, bad header, wrong magic).
+    #[error("{path}: not a valid safetensors file: {message}")]
+    SafeTensors {
+        /// The file (or `<memory>`).
+        path: String,
+        /// What the parser said.
+        message: String,
+    },
+    /// A tensor the model needs is absent.
+    #[error("weights: missing tensor `{name}` (expected {expected})")]
+    MissingTensor {
+        /// The tensor's name.
+        name: String,
+        /// The dtype and shape that were expected.
+        expected: String,
+    },
+    /// A tensor is present but has the wrong dtype or shape.
+    #[error("weights: tensor `{name}` is {found}, expected {expected}")]
+    BadTensor {
+        /// The tensor's name.
+        name: String,
+        /// What the file holds.
+        found: String,
+        /// What the model needs.
+        expected: String,
+    },
+    /// The input to an operation is not what it must be.
+    #[error("invalid input: {0}")]
+    InvalidInput(String),
+    /// The input is too large for this device.
+    #[error("too large for this device: {0}")]
+    TooLarge(String),
+}
+
+/// `Result` with this crate's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -1,0 +1,206 @@
+//! The device we run on: our own, or one the caller already owns.
+
+use std::sync::Arc;
+
+use crate::error::{Error, Result};
+
+use super::pipeline::PipelineCache;
+
+/// Features we use when the adapter has them; none is required.
+const OPTIONAL_FEATURES: wgpu::Features = wgpu::Features::SHADER_F16
+    .union(wgpu::Features::SUBGROUP)
+    .union(wgpu::Features::TIMESTAMP_QUERY)
+    .union(wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS)
+    .union(wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES);
+
+/// What we know of the adapter behind a device.
+#[derive(Clone, Debug)]
+pub struct AdapterSummary {
+    /// Adapter name, e.g. `llvmpipe (LLVM 15.0.6, 256 bits)`.
+    pub name: String,
+    /// Backend, e.g. `Vulkan`.
+    pub backend: wgpu::Backend,
+    /// Discrete, integrated, CPU, ...
+    pub device_type: wgpu::DeviceType,
+    /// Driver name and version as reported.
+    pub driver: String,
+}
+
+impl AdapterSummary {
+    fn from_info(info: &wgpu::AdapterInfo) -> Self {
+        Self {
+            name: info.name.clone(),
+            backend: info.backend,
+            device_type: info.device_type,
+            driver: format!("{} {}", info.driver, info.driver_info).trim().to_string(),
+        }
+    }
+
+    /// A software rasteriser such as lavapipe; kernels pick their CPU-friendly variants there.
+    pub fn is_cpu(&self) -> bool {
+        self.device_type == wgpu::DeviceType::Cpu
+    }
+}
+
+/// Options for [`GpuContext::new`].
+#[derive(Clone, Debug, Default)]
+pub struct ContextOptions {
+    /// Backends to consider; `None` honours `WGPU_BACKEND` (default: all).
+    pub backends: Option<wgpu::Backends>,
+    /// Substring of the adapter name; `None` honours `WGPU_ADAPTER_NAME`.
+    pub adapter_name: Option<String>,
+}
+
+/// A wgpu device and queue with what the kernels need to know about them.
+///
+/// Cheap to clone: clones share the device, the queue and the pipeline cache, so a kernel is
+/// compiled once per device however many matchers use it.
+#[derive(Clone)]
+pub struct GpuContext {
+    inner: Arc<Inner>,
+}
+
+struct Inner {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    adapter: AdapterSummary,
+    limits: wgpu::Limits,
+    features: wgpu::Features,
+    pipelines: PipelineCache,
+}
+
+impl std::fmt::Debug for GpuContext {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("GpuContext")
+            .field("adapter", &self.inner.adapter)
+            .field("features", &self.inner.features)
+            .finish_non_exhaustive()
+    }
+}
+
+impl GpuContext {
+    /// Creates an instance, adapter and device of our own, blocking until ready.
+    pub fn new() -> Result<Self> {
+        pollster::block_on(Self::new_async(ContextOptions::default()))
+    }
+
+    /// Creates an instance, adapter and device of our own.
+    ///
+    /// Honours `WGPU_BACKEND` (e.g. `vulkan`) and `WGPU_ADAPTER_NAME` (a case-insensitive
+    /// substring of the adapter name) as wgpu's own tools do, unless `opts` overrides them.
+    pub async fn new_async(opts: ContextOptions) -> Result<Self> {
+        let backends = opts
+            .backends
+            .or_else(wgpu::Backends::from_env)
+            .unwrap_or(wgpu::Backends::all());
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+            backends,
+            ..wgpu::InstanceDescriptor::new_without_display_handle_from_env()
+        });
+        let wanted = opts
+            .adapter_name
+            .or_else(|| std::env::var("WGPU_ADAPTER_NAME").ok())
+            .map(|s| s.to_lowercase());
+        let adapter = match wanted {
+            Some(name) => {
+                let adapters = instance.enumerate_adapters(backends).await;
+                let names: Vec<String> = adapters.iter().map(|a| a.get_info().name).collect();
+                adapters
+                    .into_iter()
+                    .find(|a| a.get_info().name.to_lowercase().contains(&name))
+                    .ok_or_else(|| {
+                        Error::NoAdapter(format!(
+                            "no adapter name contains {name:?}; found {names:?}"
+                        ))
+                    })?
+            }
+            None => instance
+                .request_adapter(&wgpu::RequestAdapterOptions {
+                    power_preference: wgpu::PowerPreference::from_env()
+                        .unwrap_or(wgpu::PowerPreference::HighPerformance),
+                    ..Default::default()
+                })
+                .await
+                .map_err(|e| Error::NoAdapter(format!("backends {backends:?}: {e}")))?,
+        };
+        let features = adapter.features() & OPTIONAL_FEATURES;
+        // The model's buffers need more than wgpu's conservative defaults (a 2048-point
+        // attention tile alone is larger than the default 256 MiB buffer on big inputs), so
+        // ask for everything the adapter offers.
+        let limits = adapter.limits();
+        let (device, queue) = adapter
+            .request_device(&wgpu::DeviceDescriptor {
+                label: Some("lightglue-wgpu"),
+                required_features: features,
+                required_limits: limits,
+                ..Default::default()
+            })
+            .await
+            .map_err(|e| Error::RequestDevice(e.to_string()))?;
+        Ok(Self::from_device(device, queue, Some(&adapter.get_info())))
+    }
+
+    /// Wraps a device and queue that the caller already owns (for example the one its
+    /// renderer uses). `adapter` is optional and only used to pick kernel variants and for
+    /// reporting; without it the device is assumed to be a GPU.
+    pub fn from_device(
+        device: wgpu::Device,
+        queue: wgpu::Queue,
+        adapter: Option<&wgpu::AdapterInfo>,
+    ) -> Self {
+        let adapter = adapter.map(AdapterSummary::from_info).unwrap_or(AdapterSummary {
+            name: "caller-provided device".into(),
+            backend: wgpu::Backend::Noop,
+            device_type: wgpu::DeviceType::Other,
+            driver: String::new(),
+        });
+        let limits = device.limits();
+        let features = device.features();
+        let pipelines = PipelineCache::new(device.clone());
+        Self {
+            inner: Arc::new(Inner {
+                device,
+                queue,
+                adapter,
+                limits,
+                features,
+                pipelines,
+            }),
+        }
+    }
+
+    /// The wgpu device.
+    pub fn device(&self) -> &wgpu::Device {
+        &self.inner.device
+    }
+
+    /// The wgpu queue.
+    pub fn queue(&self) -> &wgpu::Queue {
+        &self.inner.queue
+    }
+
+    /// The adapter behind the device.
+    pub fn adapter(&self) -> &AdapterSummary {
+        &self.inner.adapter
+    }
+
+    /// The device's limits (what was granted, not what the adapter could do).
+    pub fn limits(&self) -> &wgpu::Limits {
+        &self.inner.limits
+    }
+
+    /// The device's enabled features.
+    pub fn features(&self) -> wgpu::Features {
+        self.inner.features
+    }
+
+    /// Whether the device can record GPU timestamps between passes.
+    pub fn has_timestamps(&self) -> bool {
+        self.inner.features.contains(wgpu::Features::TIMESTAMP_QUERY)
+    }
+
+    /// The per-device pipeline cache.
+    pub fn pipelines(&self) -> &PipelineCache {
+        &self.inner.pipelines
+    }
+}

@@ -1,0 +1,20 @@
+//! GPU plumbing: device context, shader loading, pipeline cache, dispatch recording, buffers.
+//!
+//! Nothing here knows about LightGlue; the model code composes these pieces.
+
+mod buffer;
+mod context;
+mod pipeline;
+mod recorder;
+mod shader;
+
+pub use buffer::{size_class, Readback, STORAGE};
+pub use context::{AdapterSummary, ContextOptions, GpuContext};
+pub use pipeline::{BindKind, Kernel, PipelineCache};
+pub use recorder::{BindCache, Recorder};
+pub use shader::{specialize, validate, ShaderSource};
+
+/// Workgroups needed to cover `n` items with `per_group` items each.
+pub fn groups_for(n: u32, per_group: u32) -> u32 {
+    n.div_ceil(per_group)
+}

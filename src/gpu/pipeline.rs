@@ -1,0 +1,213 @@
+//! Compute pipelines, compiled once per device and specialisation.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+use crate::error::{Error, Result};
+
+use super::shader::{specialize, validate, ShaderSource};
+
+/// How a shader binding is bound; reflected from the WGSL with naga.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BindKind {
+    /// `var<uniform>`: always bound with a dynamic offset into the uniform arena.
+    Uniform,
+    /// `var<storage, read>`.
+    ReadOnly,
+    /// `var<storage, read_write>`.
+    ReadWrite,
+}
+
+/// A compiled compute kernel with its reflected interface.
+///
+/// Binding convention (every shader follows it): `@group(0) @binding(0)` is the uniform
+/// parameter block; bindings 1.. are storage buffers, inputs first, outputs last.
+#[derive(Debug)]
+pub struct Kernel {
+    /// `file:entry[CONST=value,...]`, also the wgpu label.
+    pub name: String,
+    /// The pipeline.
+    pub pipeline: wgpu::ComputePipeline,
+    /// Layout of group 0.
+    pub layout: wgpu::BindGroupLayout,
+    /// `@workgroup_size` of the entry point.
+    pub workgroup_size: [u32; 3],
+    /// Kinds of bindings 0..n, in binding order.
+    pub bindings: Vec<BindKind>,
+}
+
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+struct Key {
+    file: &'static str,
+    entry: &'static str,
+    consts: Vec<(String, u32)>,
+}
+
+/// Caches kernels by (file, entry point, specialisation constants).
+pub struct PipelineCache {
+    device: wgpu::Device,
+    kernels: Mutex<HashMap<Key, Arc<Kernel>>>,
+}
+
+impl PipelineCache {
+    pub(crate) fn new(device: wgpu::Device) -> Self {
+        Self {
+            device,
+            kernels: Mutex::new(HashMap::new()),
+        }
+    }
+
+    /// Number of distinct kernels compiled so far.
+    pub fn len(&self) -> usize {
+        self.kernels.lock().map(|k| k.len()).unwrap_or(0)
+    }
+
+    /// Whether nothing has been compiled yet.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The kernel for `entry` in `src` with `consts` specialised, compiling it on first use.
+    pub fn get(
+        &self,
+        src: &ShaderSource,
+        entry: &'static str,
+        consts: &[(&str, u32)],
+    ) -> Result<Arc<Kernel>> {
+        let key = Key {
+            file: src.file,
+            entry,
+            consts: consts.iter().map(|(n, v)| (n.to_string(), *v)).collect(),
+        };
+        if let Some(k) = self.kernels.lock().expect("pipeline cache poisoned").get(&key) {
+            return Ok(k.clone());
+        }
+        let kernel = Arc::new(self.compile(src, entry, consts)?);
+        self.kernels
+            .lock()
+            .expect("pipeline cache poisoned")
+            .insert(key, kernel.clone());
+        Ok(kernel)
+    }
+
+    fn compile(
+        &self,
+        src: &ShaderSource,
+        entry: &'static str,
+        consts: &[(&str, u32)],
+    ) -> Result<Kernel> {
+        let text = specialize(src, consts)?;
+        let (module, _info) = validate(src.file, &text)?;
+        let shader_error = |message: String| Error::Shader {
+            file: src.file.into(),
+            line: 0,
+            column: 0,
+            message,
+        };
+        let ep = module
+            .entry_points
+            .iter()
+            .find(|e| e.name == entry)
+            .ok_or_else(|| shader_error(format!("no entry point `{entry}`")))?;
+        let bindings = reflect_bindings(&module).map_err(shader_error)?;
+        let name = if consts.is_empty() {
+            format!("{}:{entry}", src.file)
+        } else {
+            let c: Vec<String> = consts.iter().map(|(n, v)| format!("{n}={v}")).collect();
+            format!("{}:{entry}[{}]", src.file, c.join(","))
+        };
+        let entries: Vec<wgpu::BindGroupLayoutEntry> = bindings
+            .iter()
+            .enumerate()
+            .map(|(i, kind)| wgpu::BindGroupLayoutEntry {
+                binding: i as u32,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: match kind {
+                    BindKind::Uniform => wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: true,
+                        min_binding_size: None,
+                    },
+                    BindKind::ReadOnly | BindKind::ReadWrite => wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Storage {
+                            read_only: *kind == BindKind::ReadOnly,
+                        },
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                },
+                count: None,
+            })
+            .collect();
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let layout = self
+            .device
+            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some(&name),
+                entries: &entries,
+            });
+        let pipeline_layout = self
+            .device
+            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some(&name),
+                bind_group_layouts: &[Some(&layout)],
+                immediate_size: 0,
+            });
+        let shader = self
+            .device
+            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(&name),
+                source: wgpu::ShaderSource::Wgsl(text.into()),
+            });
+        let pipeline = self
+            .device
+            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(&name),
+                layout: Some(&pipeline_layout),
+                module: &shader,
+                entry_point: Some(entry),
+                compilation_options: Default::default(),
+                cache: None,
+            });
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(shader_error(format!("wgpu rejected {name}: {e}")));
+        }
+        Ok(Kernel {
+            name,
+            pipeline,
+            layout,
+            workgroup_size: ep.workgroup_size,
+            bindings,
+        })
+    }
+}
+
+/// Bindings of group 0 in binding order; they must be dense from 0.
+fn reflect_bindings(module: &naga::Module) -> std::result::Result<Vec<BindKind>, String> {
+    let mut found: Vec<(u32, BindKind)> = Vec::new();
+    for (_, var) in module.global_variables.iter() {
+        let Some(binding) = &var.binding else { continue };
+        if binding.group != 0 {
+            return Err(format!("binding group {} unsupported", binding.group));
+        }
+        let kind = match var.space {
+            naga::AddressSpace::Uniform => BindKind::Uniform,
+            naga::AddressSpace::Storage { access } => {
+                if access.contains(naga::StorageAccess::STORE) {
+                    BindKind::ReadWrite
+                } else {
+                    BindKind::ReadOnly
+                }
+            }
+            other => return Err(format!("binding {} in {other:?}", binding.binding)),
+        };
+        found.push((binding.binding, kind));
+    }
+    found.sort_by_key(|(b, _)| *b);
+    for (i, (b, _)) in found.iter().enumerate() {
+        if *b != i as u32 {
+            return Err(format!("bindings must be dense from 0; found {b} at position {i}"));
+        }
+    }
+    Ok(found.into_iter().map(|(_, k)| k).collect())
+}

@@ -1,0 +1,210 @@
+//! Recording dispatches: uniform parameters, cached bind groups, one encoder per submission.
+
+use std::collections::HashMap;
+
+use bytemuck::Pod;
+
+use super::pipeline::{BindKind, Kernel};
+use super::GpuContext;
+
+/// Parameter blocks of one submission, packed at the device's uniform offset alignment and
+/// uploaded with a single `write_buffer` before submit.
+struct UniformArena {
+    buffer: wgpu::Buffer,
+    capacity: u64,
+    align: u64,
+    data: Vec<u8>,
+}
+
+impl UniformArena {
+    const SLOT_MAX: u64 = 256;
+
+    fn new(device: &wgpu::Device, align: u64, capacity: u64) -> Self {
+        let buffer = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("uniform arena"),
+            size: capacity,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        Self {
+            buffer,
+            capacity,
+            align,
+            data: Vec::new(),
+        }
+    }
+
+    fn push(&mut self, bytes: &[u8]) -> u32 {
+        assert!(bytes.len() as u64 <= Self::SLOT_MAX, "parameter block too large");
+        let offset = self.data.len().next_multiple_of(self.align as usize);
+        self.data.resize(offset, 0);
+        self.data.extend_from_slice(bytes);
+        offset as u32
+    }
+}
+
+/// Bind groups keyed by kernel and buffers: the same workspace buffers are bound every layer
+/// and every call, so bind groups are created once.
+#[derive(Default)]
+pub struct BindCache {
+    groups: HashMap<(wgpu::ComputePipeline, Vec<wgpu::Buffer>), wgpu::BindGroup>,
+    arena: Option<UniformArena>,
+}
+
+impl BindCache {
+    /// Drops every cached bind group (call when buffers are freed).
+    pub fn clear(&mut self) {
+        self.groups.clear();
+    }
+}
+
+/// Records dispatches into one command encoder.
+pub struct Recorder<'a> {
+    gpu: &'a GpuContext,
+    cache: &'a mut BindCache,
+    encoder: wgpu::CommandEncoder,
+    pending: Vec<Pending>,
+    params: Vec<u8>,
+}
+
+struct Pending {
+    kernel: std::sync::Arc<Kernel>,
+    buffers: Vec<wgpu::Buffer>,
+    offset: u32,
+    groups: [u32; 3],
+}
+
+impl<'a> Recorder<'a> {
+    /// Starts recording; `cache` keeps bind groups across recordings.
+    pub fn new(gpu: &'a GpuContext, cache: &'a mut BindCache, label: &str) -> Self {
+        let encoder = gpu
+            .device()
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) });
+        Self {
+            gpu,
+            cache,
+            encoder,
+            pending: Vec::new(),
+            params: Vec::new(),
+        }
+    }
+
+    /// Queues `kernel` over `groups` workgroups with `params` at binding 0 and `buffers` at
+    /// bindings 1.. in order.
+    pub fn dispatch<P: Pod>(
+        &mut self,
+        kernel: &std::sync::Arc<Kernel>,
+        params: &P,
+        buffers: &[&wgpu::Buffer],
+        groups: [u32; 3],
+    ) {
+        assert_eq!(
+            kernel.bindings.len(),
+            buffers.len() + 1,
+            "{}: {} bindings, {} buffers given",
+            kernel.name,
+            kernel.bindings.len(),
+            buffers.len()
+        );
+        assert_eq!(kernel.bindings[0], BindKind::Uniform, "{}: binding 0", kernel.name);
+        if groups.contains(&0) {
+            return;
+        }
+        let limit = self.gpu.limits().max_compute_workgroups_per_dimension;
+        assert!(
+            groups.iter().all(|&g| g <= limit),
+            "{}: {groups:?} workgroups exceed {limit}",
+            kernel.name
+        );
+        let align = self.gpu.limits().min_uniform_buffer_offset_alignment as usize;
+        let offset = self.params.len().next_multiple_of(align);
+        self.params.resize(offset, 0);
+        self.params.extend_from_slice(bytemuck::bytes_of(params));
+        self.pending.push(Pending {
+            kernel: kernel.clone(),
+            buffers: buffers.iter().map(|b| (*b).clone()).collect(),
+            offset: offset as u32,
+            groups,
+        });
+    }
+
+    /// Records dispatches queued so far into the encoder (keeps their order with copies).
+    fn flush_dispatches(&mut self) {
+        if self.pending.is_empty() {
+            return;
+        }
+        let device = self.gpu.device();
+        let align = self.gpu.limits().min_uniform_buffer_offset_alignment as u64;
+        let need = (self.params.len() as u64 + UniformArena::SLOT_MAX).next_multiple_of(align);
+        // Flushes within one recording (split by copies) append; the next recording starts
+        // over at 0, which is safe because write_buffer is ordered after earlier submits.
+        let grow = match &self.cache.arena {
+            Some(a) => a.capacity < a.data.len() as u64 + need,
+            None => true,
+        };
+        if grow {
+            let cap = (need * 2).max(64 * 1024).next_power_of_two();
+            self.cache.arena = Some(UniformArena::new(device, align, cap));
+            self.cache.groups.clear();
+        }
+        let arena = self.cache.arena.as_mut().expect("arena");
+        let base = arena.push(&[]);
+        arena.data.extend_from_slice(&self.params);
+        self.gpu
+            .queue()
+            .write_buffer(&arena.buffer, base as u64, &arena.data[base as usize..]);
+        let arena_buffer = arena.buffer.clone();
+        for p in self.pending.drain(..) {
+            let key = (p.kernel.pipeline.clone(), p.buffers.clone());
+            let group = self.cache.groups.entry(key).or_insert_with(|| {
+                let mut entries = vec![wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                        buffer: &arena_buffer,
+                        offset: 0,
+                        size: wgpu::BufferSize::new(UniformArena::SLOT_MAX),
+                    }),
+                }];
+                for (i, b) in p.buffers.iter().enumerate() {
+                    entries.push(wgpu::BindGroupEntry {
+                        binding: i as u32 + 1,
+                        resource: b.as_entire_binding(),
+                    });
+                }
+                device.create_bind_group(&wgpu::BindGroupDescriptor {
+                    label: Some(&p.kernel.name),
+                    layout: &p.kernel.layout,
+                    entries: &entries,
+                })
+            });
+            let mut pass = self
+                .encoder
+                .begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some(&p.kernel.name),
+                    timestamp_writes: None,
+                });
+            pass.set_pipeline(&p.kernel.pipeline);
+            pass.set_bind_group(0, &*group, &[base + p.offset]);
+            pass.dispatch_workgroups(p.groups[0], p.groups[1], p.groups[2]);
+        }
+        self.params.clear();
+    }
+
+    /// Copies `size` bytes between buffers, after the dispatches queued so far.
+    pub fn copy(&mut self, src: &wgpu::Buffer, src_off: u64, dst: &wgpu::Buffer, dst_off: u64, size: u64) {
+        self.flush_dispatches();
+        if size > 0 {
+            self.encoder.copy_buffer_to_buffer(src, src_off, dst, dst_off, size);
+        }
+    }
+
+    /// Finishes recording and submits; returns the submission index.
+    pub fn submit(mut self) -> wgpu::SubmissionIndex {
+        self.flush_dispatches();
+        if let Some(a) = self.cache.arena.as_mut() {
+            // Parameters of this submission stay put until the next recording starts over.
+            a.data.clear();
+        }
+        self.gpu.queue().submit([self.encoder.finish()])
+    }
+}

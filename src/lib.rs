@@ -1,0 +1,23 @@
+//! LightGlue ("LightGlue: Local Feature Matching at Light Speed", Lindenberger, Sarlin and
+//! Pollefeys, ICCV 2023) as WGSL compute shaders on wgpu.
+//!
+//! - [`gpu`]: device context, pipeline cache and dispatch plumbing, independent of the model.
+//! - [`kernels`]: the host side of each shader in `shaders/`.
+//! - [`cpu`]: CPU references of the kernels, the oracles of the kernel tests.
+//! - [`Weights`]: the matcher's weights, checked tensor by tensor.
+
+#![warn(missing_docs)]
+
+pub mod cpu;
+mod error;
+pub mod gpu;
+pub mod kernels;
+mod tensors;
+mod weights;
+
+pub use error::{Error, Result};
+pub use gpu::{ContextOptions, GpuContext};
+pub use tensors::{DType, Tensor, TensorFile};
+pub use weights::{
+    AssignmentWeights, CrossWeights, FfnWeights, SelfWeights, Variant, Weights, DIM, HEADS, HEAD_DIM,
+};

@@ -1,0 +1,59 @@
+//! Shared helpers of the integration tests.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+use std::sync::OnceLock;
+
+use lightglue_wgpu::{GpuContext, TensorFile};
+
+/// The test GPU. Fails (never skips) when there is no adapter: the tests are meant to run on
+/// lavapipe on machines without a GPU.
+pub fn gpu() -> GpuContext {
+    static GPU: OnceLock<GpuContext> = OnceLock::new();
+    GPU.get_or_init(|| match GpuContext::new() {
+        Ok(g) => {
+            eprintln!("adapter: {} ({:?}, {:?})", g.adapter().name, g.adapter().backend, g.adapter().device_type);
+            g
+        }
+        Err(e) => panic!(
+            "GPU tests need a wgpu adapter: {e}\n\
+             Install Mesa's software Vulkan driver (lavapipe): apt-get install mesa-vulkan-drivers"
+        ),
+    })
+    .clone()
+}
+
+/// Path under the crate root.
+pub fn path(rel: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
+}
+
+/// A committed fixture, `tests/fixtures/<name>.safetensors`.
+pub fn fixture(name: &str) -> TensorFile {
+    let p = path(&format!("tests/fixtures/{name}.safetensors"));
+    TensorFile::open(&p).unwrap_or_else(|e| panic!("fixture {name}: {e} (regenerate with tools/reference.py)"))
+}
+
+/// Deterministic pseudo-random values in [-1, 1).
+pub fn random(n: usize, seed: u64) -> Vec<f32> {
+    let mut s = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    (0..n)
+        .map(|_| {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        })
+        .collect()
+}
+
+/// Largest |a - b| and its index.
+pub fn max_abs_diff(a: &[f32], b: &[f32]) -> (f32, usize) {
+    assert_eq!(a.len(), b.len(), "lengths differ");
+    let mut worst = (0f32, 0usize);
+    for (i, (x, y)) in a.iter().zip(b).enumerate() {
+        let d = (x - y).abs();
+        if d > worst.0 || d.is_nan() {
+            worst = (d, i);
+        }
+    }
+    worst
+}
