@@ -5,6 +5,7 @@
 //! - [`kernels`]: the host side of each shader in `shaders/`.
 //! - [`cpu`]: CPU references of the kernels, the oracles of the kernel tests.
 //! - [`Weights`]: the matcher's weights, checked tensor by tensor.
+//! - [`Matcher`]: weights in, matches out ([`model`] holds the paper's units and rules).
 
 #![warn(missing_docs)]
 
@@ -12,11 +13,13 @@ pub mod cpu;
 mod error;
 pub mod gpu;
 pub mod kernels;
+pub mod model;
 mod tensors;
 mod weights;
 
 pub use error::{Error, Result};
 pub use gpu::{ContextOptions, GpuContext};
+pub use model::{Features, GpuFeatures, Matcher, MatcherConfig, Matches, Trace};
 pub use tensors::{DType, Tensor, TensorFile};
 pub use weights::{
     AssignmentWeights, CrossWeights, FfnWeights, SelfWeights, Variant, Weights, DIM, HEADS, HEAD_DIM,

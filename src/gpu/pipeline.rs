@@ -21,7 +21,9 @@ pub enum BindKind {
 /// A compiled compute kernel with its reflected interface.
 ///
 /// Binding convention (every shader follows it): `@group(0) @binding(0)` is the uniform
-/// parameter block; bindings 1.. are storage buffers, inputs first, outputs last.
+/// parameter block; bindings 1.. are storage buffers, inputs first, outputs last. A file with
+/// several entry points declares the union of their bindings; each entry point's layout holds
+/// the bindings it uses, and dispatches pass buffers for those, in binding order.
 #[derive(Debug)]
 pub struct Kernel {
     /// `file:entry[CONST=value,...]`, also the wgpu label.
@@ -32,8 +34,8 @@ pub struct Kernel {
     pub layout: wgpu::BindGroupLayout,
     /// `@workgroup_size` of the entry point.
     pub workgroup_size: [u32; 3],
-    /// Kinds of bindings 0..n, in binding order.
-    pub bindings: Vec<BindKind>,
+    /// Binding numbers and kinds used by the entry point, in binding order.
+    pub bindings: Vec<(u32, BindKind)>,
 }
 
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
@@ -97,19 +99,21 @@ impl PipelineCache {
         consts: &[(&str, u32)],
     ) -> Result<Kernel> {
         let text = specialize(src, consts)?;
-        let (module, _info) = validate(src.file, &text)?;
+        let (module, info) = validate(src.file, &text)?;
         let shader_error = |message: String| Error::Shader {
             file: src.file.into(),
             line: 0,
             column: 0,
             message,
         };
-        let ep = module
+        let ep_index = module
             .entry_points
             .iter()
-            .find(|e| e.name == entry)
+            .position(|e| e.name == entry)
             .ok_or_else(|| shader_error(format!("no entry point `{entry}`")))?;
-        let bindings = reflect_bindings(&module).map_err(shader_error)?;
+        let ep = &module.entry_points[ep_index];
+        let bindings =
+            reflect_bindings(&module, info.get_entry_point(ep_index)).map_err(shader_error)?;
         let name = if consts.is_empty() {
             format!("{}:{entry}", src.file)
         } else {
@@ -118,9 +122,8 @@ impl PipelineCache {
         };
         let entries: Vec<wgpu::BindGroupLayoutEntry> = bindings
             .iter()
-            .enumerate()
-            .map(|(i, kind)| wgpu::BindGroupLayoutEntry {
-                binding: i as u32,
+            .map(|(binding, kind)| wgpu::BindGroupLayoutEntry {
+                binding: *binding,
                 visibility: wgpu::ShaderStages::COMPUTE,
                 ty: match kind {
                     BindKind::Uniform => wgpu::BindingType::Buffer {
@@ -182,11 +185,17 @@ impl PipelineCache {
     }
 }
 
-/// Bindings of group 0 in binding order; they must be dense from 0.
-fn reflect_bindings(module: &naga::Module) -> std::result::Result<Vec<BindKind>, String> {
+/// Bindings of group 0 that the entry point uses, in binding order.
+fn reflect_bindings(
+    module: &naga::Module,
+    usage: &naga::valid::FunctionInfo,
+) -> std::result::Result<Vec<(u32, BindKind)>, String> {
     let mut found: Vec<(u32, BindKind)> = Vec::new();
-    for (_, var) in module.global_variables.iter() {
+    for (handle, var) in module.global_variables.iter() {
         let Some(binding) = &var.binding else { continue };
+        if usage[handle].is_empty() {
+            continue;
+        }
         if binding.group != 0 {
             return Err(format!("binding group {} unsupported", binding.group));
         }
@@ -204,10 +213,8 @@ fn reflect_bindings(module: &naga::Module) -> std::result::Result<Vec<BindKind>,
         found.push((binding.binding, kind));
     }
     found.sort_by_key(|(b, _)| *b);
-    for (i, (b, _)) in found.iter().enumerate() {
-        if *b != i as u32 {
-            return Err(format!("bindings must be dense from 0; found {b} at position {i}"));
-        }
+    if found.first().map(|(b, k)| (*b, *k)) != Some((0, BindKind::Uniform)) {
+        return Err("binding 0 must be the uniform parameter block, used by every entry point".into());
     }
-    Ok(found.into_iter().map(|(_, k)| k).collect())
+    Ok(found)
 }

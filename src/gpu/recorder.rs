@@ -106,7 +106,7 @@ impl<'a> Recorder<'a> {
             kernel.bindings.len(),
             buffers.len()
         );
-        assert_eq!(kernel.bindings[0], BindKind::Uniform, "{}: binding 0", kernel.name);
+        assert_eq!(kernel.bindings[0], (0, BindKind::Uniform), "{}: binding 0", kernel.name);
         if groups.contains(&0) {
             return;
         }
@@ -165,9 +165,9 @@ impl<'a> Recorder<'a> {
                         size: wgpu::BufferSize::new(UniformArena::SLOT_MAX),
                     }),
                 }];
-                for (i, b) in p.buffers.iter().enumerate() {
+                for ((binding, _), b) in p.kernel.bindings[1..].iter().zip(&p.buffers) {
                     entries.push(wgpu::BindGroupEntry {
-                        binding: i as u32 + 1,
+                        binding: *binding,
                         resource: b.as_entire_binding(),
                     });
                 }
@@ -196,6 +196,12 @@ impl<'a> Recorder<'a> {
         if size > 0 {
             self.encoder.copy_buffer_to_buffer(src, src_off, dst, dst_off, size);
         }
+    }
+
+    /// Zeroes a buffer, after the dispatches queued so far.
+    pub fn clear(&mut self, buffer: &wgpu::Buffer) {
+        self.flush_dispatches();
+        self.encoder.clear_buffer(buffer, 0, None);
     }
 
     /// Finishes recording and submits; returns the submission index.

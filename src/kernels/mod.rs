@@ -4,7 +4,15 @@
 //! picks the kernel's variant for the adapter, and records dispatches. The CPU reference of
 //! each kernel lives under the same name in [`crate::cpu`].
 
+pub mod assignment;
+pub mod compact;
+pub mod confidence;
+pub mod cross_attention;
+pub mod filter;
 pub mod linear;
+pub mod mlp;
+pub mod rotary;
+pub mod self_attention;
 
 /// A row-major matrix window inside a buffer: `rows × cols` floats starting at column
 /// `offset` of rows `stride` floats apart.

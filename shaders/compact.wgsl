@@ -1,0 +1,85 @@
+// Point pruning (paper 3.3 and eq. 13; lightglue.py _forward, index_select on desc,
+// encoding and ind): survivors are packed to the front, in order, by an exclusive prefix sum
+// over the keep mask followed by a gather of their states, positional encodings and original
+// indices. Every survivor's prune counter (official prune0/prune1) goes up by one.
+
+struct Params {
+    n: u32,
+    start: u32,   // init: initial prune counter
+    _pad0: u32,
+    _pad1: u32,
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> keep: array<u32>;            // [n]
+@group(0) @binding(2) var<storage, read_write> pos: array<u32>;       // [n]
+@group(0) @binding(3) var<storage, read> x_in: array<vec4<f32>>;      // [n, 256]
+@group(0) @binding(4) var<storage, read> enc_in: array<vec4<f32>>;    // [n, 64]
+@group(0) @binding(5) var<storage, read> ind_in: array<u32>;          // [n]
+@group(0) @binding(6) var<storage, read> pos_in: array<u32>;          // [n]
+@group(0) @binding(7) var<storage, read_write> x_out: array<vec4<f32>>;
+@group(0) @binding(8) var<storage, read_write> enc_out: array<vec4<f32>>;
+@group(0) @binding(9) var<storage, read_write> ind_out: array<u32>;
+@group(0) @binding(10) var<storage, read_write> prune: array<u32>;    // [original n]
+
+const WG: u32 = 256u;
+var<workgroup> partial: array<u32, WG>;
+
+// One workgroup: each invocation sums a contiguous run, the runs are scanned in workgroup
+// memory, then each run writes its exclusive offsets.
+@compute @workgroup_size(256)
+fn scan(@builtin(local_invocation_index) lid: u32) {
+    let run = (p.n + WG - 1u) / WG;
+    let start = lid * run;
+    let end = min(start + run, p.n);
+    var total = 0u;
+    for (var i = start; i < end; i++) {
+        total += keep[i];
+    }
+    partial[lid] = total;
+    workgroupBarrier();
+    for (var off = 1u; off < WG; off *= 2u) {
+        var v = 0u;
+        if (lid >= off) {
+            v = partial[lid - off];
+        }
+        workgroupBarrier();
+        partial[lid] += v;
+        workgroupBarrier();
+    }
+    var acc = partial[lid] - total;
+    for (var i = start; i < end; i++) {
+        pos[i] = acc;
+        acc += keep[i];
+    }
+}
+
+@compute @workgroup_size(64)
+fn gather(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if (i >= p.n || keep[i] == 0u) {
+        return;
+    }
+    let d = pos_in[i];
+    for (var c = 0u; c < 64u; c++) {
+        x_out[d * 64u + c] = x_in[i * 64u + c];
+    }
+    for (var c = 0u; c < 16u; c++) {
+        enc_out[d * 16u + c] = enc_in[i * 16u + c];
+    }
+    let o = ind_in[i];
+    ind_out[d] = o;
+    prune[o] += 1u;
+}
+
+
+// Start of a forward pass: the index map is the identity and every prune counter starts at
+// `start` (1, as the official counters start at one).
+@compute @workgroup_size(64)
+fn init(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if (i < p.n) {
+        ind_out[i] = i;
+        prune[i] = p.start;
+    }
+}

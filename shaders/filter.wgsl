@@ -1,0 +1,66 @@
+// Match extraction (paper 3.2 "Correspondences"; lightglue.py filter_matches): mutual argmax
+// of P, kept when exp(P) > threshold; results scattered back to the original point indices
+// through the index maps of pruning.
+//
+//   matches0[i] = j when arg0[i] = j, arg1[j] = i and exp(max0[i]) > th, else -1;
+//   scores0[i]  = exp(max0[i]) when mutual (even below th, as official), else 0;
+//   image 1 likewise through arg1, with the score of its partner row.
+
+struct Params {
+    n_self: u32,    // surviving points of this image
+    n_orig: u32,    // original points of this image (init)
+    threshold: f32,
+    _pad: u32,
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> arg_self: array<u32>;
+@group(0) @binding(2) var<storage, read> arg_other: array<u32>;
+@group(0) @binding(3) var<storage, read> max0: array<f32>;
+@group(0) @binding(4) var<storage, read> ind_self: array<u32>;
+@group(0) @binding(5) var<storage, read> ind_other: array<u32>;
+@group(0) @binding(6) var<storage, read_write> matches: array<i32>;
+@group(0) @binding(7) var<storage, read_write> mscores: array<f32>;
+
+@compute @workgroup_size(64)
+fn init(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if (i < p.n_orig) {
+        matches[i] = -1;
+        mscores[i] = 0.0;
+    }
+}
+
+@compute @workgroup_size(64)
+fn filter0(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if (i >= p.n_self) {
+        return;
+    }
+    let j = arg_self[i];
+    let mutual = arg_other[j] == i;
+    var s = 0.0;
+    if (mutual) {
+        s = exp(max0[i]);
+    }
+    let o = ind_self[i];
+    mscores[o] = s;
+    matches[o] = select(-1, i32(ind_other[j]), mutual && s > p.threshold);
+}
+
+@compute @workgroup_size(64)
+fn filter1(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let j = gid.x;
+    if (j >= p.n_self) {
+        return;
+    }
+    let i = arg_self[j];
+    let mutual = arg_other[i] == j;
+    var s = 0.0;
+    if (mutual) {
+        s = exp(max0[i]);
+    }
+    let o = ind_self[j];
+    mscores[o] = s;
+    matches[o] = select(-1, i32(ind_other[i]), mutual && s > p.threshold);
+}

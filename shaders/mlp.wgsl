@@ -1,0 +1,51 @@
+// The middle of the update MLP (paper eq. 1 and C.1; lightglue.py SelfBlock.ffn):
+// Linear(512, 512) -> LayerNorm(512, eps 1e-5, affine) -> GELU (exact, erf) -> Linear(512, 256).
+// The two linear layers run on linear.wgsl; this kernel is LayerNorm + GELU, in place.
+//
+// h: [n, 512]. One invocation per row.
+
+struct Params {
+    n: u32,
+    eps: f32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> gamma: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> beta: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> h: array<vec4<f32>>;
+
+const W4: u32 = 128u;  // 512 / 4
+
+// erf with |error| < 1.5e-7 (Abramowitz & Stegun 7.1.26); WGSL has no erf.
+fn erf4(x: vec4<f32>) -> vec4<f32> {
+    let a = abs(x);
+    let t = 1.0 / (1.0 + 0.3275911 * a);
+    let poly = t * (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429))));
+    return sign(x) * (1.0 - poly * exp(-a * a));
+}
+
+@compute @workgroup_size(64)
+fn layernorm_gelu(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if (i >= p.n) {
+        return;
+    }
+    let base = i * W4;
+    var s = vec4<f32>(0.0);
+    for (var c = 0u; c < W4; c++) {
+        s += h[base + c];
+    }
+    let mean = (s.x + s.y + s.z + s.w) / 512.0;
+    var q = vec4<f32>(0.0);
+    for (var c = 0u; c < W4; c++) {
+        let d = h[base + c] - mean;
+        q += d * d;
+    }
+    let inv = inverseSqrt((q.x + q.y + q.z + q.w) / 512.0 + p.eps);
+    for (var c = 0u; c < W4; c++) {
+        let y = (h[base + c] - mean) * inv * gamma[c] + beta[c];
+        h[base + c] = 0.5 * y * (1.0 + erf4(y * 0.70710678118654752));
+    }
+}

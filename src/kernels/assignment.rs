@@ -1,0 +1,91 @@
+//! `shaders/assignment.wgsl`: row/column log-sum-exps and argmaxes of the double
+//! log-softmax assignment, chunk by chunk.
+
+use std::sync::Arc;
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::Result;
+use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::shader;
+
+/// Mirrors `Params` in `shaders/assignment.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct Chunk {
+    /// Rows of image 0 in this chunk.
+    pub rows: u32,
+    /// Points of image 1.
+    pub n: u32,
+    /// First row of the chunk.
+    pub i0: u32,
+    /// Points of image 0.
+    pub m: u32,
+    /// 1 on the first chunk.
+    pub first: u32,
+    /// 1 on the last chunk.
+    pub last: u32,
+    /// Padding.
+    pub _pad: [u32; 2],
+}
+
+/// Buffers the assignment passes read and write.
+pub struct AssignmentBuffers<'a> {
+    /// The similarity chunk `[R, N]`.
+    pub sim: &'a wgpu::Buffer,
+    /// Matchability logits of image 0 `[M]` and image 1 `[N]`.
+    pub z: [&'a wgpu::Buffer; 2],
+    /// Row log-sum-exp `[M]`.
+    pub row_lse: &'a wgpu::Buffer,
+    /// Column log-sum-exp `[N]` (running max during pass 1).
+    pub col_lse: &'a wgpu::Buffer,
+    /// Column running sum `[N]`.
+    pub col_sum: &'a wgpu::Buffer,
+    /// Row max of P and its argmax `[M]`.
+    pub row_best: (&'a wgpu::Buffer, &'a wgpu::Buffer),
+    /// Column max of P and its argmax `[N]`.
+    pub col_best: (&'a wgpu::Buffer, &'a wgpu::Buffer),
+}
+
+/// The assignment kernels.
+pub struct Assignment {
+    row_lse: Arc<Kernel>,
+    col_lse: Arc<Kernel>,
+    row_max: Arc<Kernel>,
+    col_max: Arc<Kernel>,
+    scores: Arc<Kernel>,
+}
+
+impl Assignment {
+    /// Compiles (or fetches) the kernels.
+    pub fn new(gpu: &GpuContext) -> Result<Self> {
+        let get = |e| gpu.pipelines().get(&shader!("assignment"), e, &[]);
+        Ok(Self {
+            row_lse: get("row_lse_pass")?,
+            col_lse: get("col_lse_pass")?,
+            row_max: get("row_max_pass")?,
+            col_max: get("col_max_pass")?,
+            scores: get("scores_pass")?,
+        })
+    }
+
+    /// Pass 1 over a chunk: row log-sum-exps, running column log-sum-exps.
+    pub fn lse(&self, rec: &mut Recorder, c: &Chunk, b: &AssignmentBuffers) {
+        rec.dispatch(&self.row_lse, c, &[b.sim, b.row_lse], [c.rows.div_ceil(64), 1, 1]);
+        rec.dispatch(&self.col_lse, c, &[b.sim, b.col_lse, b.col_sum], [c.n.div_ceil(64), 1, 1]);
+    }
+
+    /// Pass 2 over a chunk: row and column max/argmax of P.
+    pub fn best(&self, rec: &mut Recorder, c: &Chunk, b: &AssignmentBuffers) {
+        let rows = [b.sim, b.z[0], b.z[1], b.row_lse, b.col_lse, b.row_best.0, b.row_best.1];
+        rec.dispatch(&self.row_max, c, &rows, [c.rows.div_ceil(64), 1, 1]);
+        let cols = [b.sim, b.z[0], b.z[1], b.row_lse, b.col_lse, b.col_best.0, b.col_best.1];
+        rec.dispatch(&self.col_max, c, &cols, [c.n.div_ceil(64), 1, 1]);
+    }
+
+    /// Writes the chunk's rows of the full `[M+1, N+1]` log-assignment (debugging only).
+    pub fn scores(&self, rec: &mut Recorder, c: &Chunk, b: &AssignmentBuffers, out: &wgpu::Buffer) {
+        let bufs = [b.sim, b.z[0], b.z[1], b.row_lse, b.col_lse, out];
+        rec.dispatch(&self.scores, c, &bufs, [(c.n + 1).div_ceil(64), c.rows + 1, 1]);
+    }
+}

@@ -1,0 +1,63 @@
+//! `shaders/compact.wgsl`: prefix sum over the keep mask and gather of the survivors.
+
+use std::sync::Arc;
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::Result;
+use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::shader;
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    n: u32,
+    start: u32,
+    _pad: [u32; 2],
+}
+
+/// One image's compaction: from the current buffers to the spare ones.
+pub struct CompactBuffers<'a> {
+    /// Keep mask `[n]`.
+    pub keep: &'a wgpu::Buffer,
+    /// Scratch for the exclusive prefix sum `[n]`.
+    pub pos: &'a wgpu::Buffer,
+    /// States, encodings and original indices to read.
+    pub from: (&'a wgpu::Buffer, &'a wgpu::Buffer, &'a wgpu::Buffer),
+    /// Where the survivors go.
+    pub to: (&'a wgpu::Buffer, &'a wgpu::Buffer, &'a wgpu::Buffer),
+    /// Per original point, the number of layers it took part in.
+    pub prune: &'a wgpu::Buffer,
+}
+
+/// The scan and gather kernels.
+pub struct Compact {
+    scan: Arc<Kernel>,
+    gather: Arc<Kernel>,
+    init: Arc<Kernel>,
+}
+
+impl Compact {
+    /// Compiles (or fetches) the kernels.
+    pub fn new(gpu: &GpuContext) -> Result<Self> {
+        Ok(Self {
+            scan: gpu.pipelines().get(&shader!("compact"), "scan", &[])?,
+            gather: gpu.pipelines().get(&shader!("compact"), "gather", &[])?,
+            init: gpu.pipelines().get(&shader!("compact"), "init", &[])?,
+        })
+    }
+
+    /// Packs the `n` points' survivors into `to`, in order.
+    pub fn record(&self, rec: &mut Recorder, n: u32, b: &CompactBuffers) {
+        let params = Params { n, start: 0, _pad: [0; 2] };
+        rec.dispatch(&self.scan, &params, &[b.keep, b.pos], [1, 1, 1]);
+        let bufs = [b.keep, b.from.0, b.from.1, b.from.2, b.pos, b.to.0, b.to.1, b.to.2, b.prune];
+        rec.dispatch(&self.gather, &params, &bufs, [n.div_ceil(64), 1, 1]);
+    }
+
+    /// Identity index map over `n` points and prune counters set to `start`.
+    pub fn init(&self, rec: &mut Recorder, n: u32, ind: &wgpu::Buffer, prune: &wgpu::Buffer, start: u32) {
+        let params = Params { n, start, _pad: [0; 2] };
+        rec.dispatch(&self.init, &params, &[ind, prune], [n.div_ceil(64), 1, 1]);
+    }
+}

@@ -1,0 +1,60 @@
+//! `shaders/confidence.wgsl`: token confidence, matchability, the keep mask and the counts
+//! the host reads back.
+
+use std::sync::Arc;
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::Result;
+use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::shader;
+
+/// Mirrors `Params` in `shaders/confidence.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct Thresholds {
+    /// Points of this image.
+    pub n: u32,
+    /// 1: low-confidence points are kept (early exit on), as `get_pruning_mask`.
+    pub use_confidence: u32,
+    /// λ_ℓ.
+    pub lambda: f32,
+    /// Points are kept when σ(matchability) > this (1 − width_confidence).
+    pub keep_above: f32,
+    /// Which (unconfident, kept) counter pair to add to.
+    pub counter: u32,
+    /// Padding.
+    pub _pad: [u32; 3],
+}
+
+/// Buffers of one image for the confidence kernel.
+pub struct ConfidenceBuffers<'a> {
+    /// States `[n, 256]`.
+    pub x: &'a wgpu::Buffer,
+    /// Classifier weights: confidence `[256]`, matchability `[256]`, biases `[2]`.
+    pub weights: (&'a wgpu::Buffer, &'a wgpu::Buffer, &'a wgpu::Buffer),
+    /// Outputs: confidence, matchability (both σ), keep mask.
+    pub out: (&'a wgpu::Buffer, &'a wgpu::Buffer, &'a wgpu::Buffer),
+    /// The atomic counters `[2 · images]`.
+    pub counts: &'a wgpu::Buffer,
+}
+
+/// The confidence kernel.
+pub struct Confidence {
+    kernel: Arc<Kernel>,
+}
+
+impl Confidence {
+    /// Compiles (or fetches) the kernel.
+    pub fn new(gpu: &GpuContext) -> Result<Self> {
+        Ok(Self {
+            kernel: gpu.pipelines().get(&shader!("confidence"), "main", &[])?,
+        })
+    }
+
+    /// Records one image.
+    pub fn record(&self, rec: &mut Recorder, t: &Thresholds, b: &ConfidenceBuffers) {
+        let bufs = [b.x, b.weights.0, b.weights.1, b.weights.2, b.out.0, b.out.1, b.out.2, b.counts];
+        rec.dispatch(&self.kernel, t, &bufs, [t.n.div_ceil(64), 1, 1]);
+    }
+}

@@ -1,0 +1,71 @@
+//! `shaders/cross_attention.wgsl`: both messages of bidirectional cross-attention from one
+//! similarity chunk.
+
+use std::sync::Arc;
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::Result;
+use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::shader;
+use crate::weights::HEADS;
+
+/// Mirrors `Params` in `shaders/cross_attention.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct Chunk {
+    /// Rows of image 0 in this chunk.
+    pub rows: u32,
+    /// Points of image 1.
+    pub n: u32,
+    /// First row of the chunk.
+    pub i0: u32,
+    /// 1 on the first chunk.
+    pub first: u32,
+    /// 1 on the last chunk.
+    pub last: u32,
+    /// Padding.
+    pub _pad: [u32; 3],
+}
+
+/// The `rows` and `cols` kernels.
+pub struct CrossAttention {
+    rows: Arc<Kernel>,
+    cols: Arc<Kernel>,
+    tq: u32,
+}
+
+impl CrossAttention {
+    /// Compiles (or fetches) the variant for this adapter.
+    pub fn new(gpu: &GpuContext) -> Result<Self> {
+        let tq = if gpu.adapter().is_cpu() { 8 } else { 2 };
+        let consts = [("TQ", tq)];
+        Ok(Self {
+            rows: gpu.pipelines().get(&shader!("cross_attention"), "rows", &consts)?,
+            cols: gpu.pipelines().get(&shader!("cross_attention"), "cols", &consts)?,
+            tq,
+        })
+    }
+
+    /// Image 0 ← 1 for the chunk's rows: `m0 = softmax_j(S) v1`.
+    pub fn rows(&self, rec: &mut Recorder, c: &Chunk, sim: &wgpu::Buffer, v1: &wgpu::Buffer, m0: &wgpu::Buffer) {
+        let groups = [c.rows.div_ceil(self.tq * 64), HEADS as u32, 1];
+        rec.dispatch(&self.rows, c, &[sim, v1, m0], groups);
+    }
+
+    /// Image 1 ← 0, accumulated over chunks: `m1 = softmax_i(S)ᵀ v0`, written on the last chunk.
+    #[allow(clippy::too_many_arguments)]
+    pub fn cols(
+        &self,
+        rec: &mut Recorder,
+        c: &Chunk,
+        sim: &wgpu::Buffer,
+        v0: &wgpu::Buffer,
+        m1: &wgpu::Buffer,
+        col_stats: &wgpu::Buffer,
+        col_acc: &wgpu::Buffer,
+    ) {
+        let groups = [c.n.div_ceil(self.tq * 64), HEADS as u32, 1];
+        rec.dispatch(&self.cols, c, &[sim, v0, m1, col_stats, col_acc], groups);
+    }
+}

@@ -1,0 +1,76 @@
+//! `shaders/rotary.wgsl`: positional encoding of the keypoints and its rotary application.
+
+use std::sync::Arc;
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::Result;
+use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::shader;
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    n: u32,
+    pos_dims: u32,
+    width: f32,
+    height: f32,
+}
+
+/// The `encode` and `split` kernels.
+pub struct Rotary {
+    encode: Arc<Kernel>,
+    split: Arc<Kernel>,
+}
+
+impl Rotary {
+    /// Compiles (or fetches) both kernels.
+    pub fn new(gpu: &GpuContext) -> Result<Self> {
+        Ok(Self {
+            encode: gpu.pipelines().get(&shader!("rotary"), "encode", &[])?,
+            split: gpu.pipelines().get(&shader!("rotary"), "split", &[])?,
+        })
+    }
+
+    /// `enc [n, 32] × (cos, sin)` from keypoints `[n, pos_dims]` in pixels of an image of
+    /// `size` (W, H), with `wr` `[32, pos_dims]`.
+    pub fn encode(
+        &self,
+        rec: &mut Recorder,
+        kpts: &wgpu::Buffer,
+        wr: &wgpu::Buffer,
+        enc: &wgpu::Buffer,
+        n: u32,
+        pos_dims: u32,
+        size: [f32; 2],
+    ) {
+        let params = Params {
+            n,
+            pos_dims,
+            width: size[0],
+            height: size[1],
+        };
+        rec.dispatch(&self.encode, &params, &[kpts, wr, enc], [n.div_ceil(64), 1, 1]);
+    }
+
+    /// De-interleaves `qkv [n, 768]` into rotated `q`, `k` and plain `v`, each `[n, 256]`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn split(
+        &self,
+        rec: &mut Recorder,
+        qkv: &wgpu::Buffer,
+        enc: &wgpu::Buffer,
+        q: &wgpu::Buffer,
+        k: &wgpu::Buffer,
+        v: &wgpu::Buffer,
+        n: u32,
+    ) {
+        let params = Params {
+            n,
+            pos_dims: 0,
+            width: 0.0,
+            height: 0.0,
+        };
+        rec.dispatch(&self.split, &params, &[qkv, enc, q, k, v], [n.div_ceil(64), 4, 1]);
+    }
+}

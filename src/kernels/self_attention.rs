@@ -1,0 +1,58 @@
+//! `shaders/self_attention.wgsl`: flash-style multi-head attention within one image.
+
+use std::sync::Arc;
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::Result;
+use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::shader;
+use crate::weights::HEADS;
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    n: u32,
+    scale: f32,
+    _pad: [u32; 2],
+}
+
+/// The attention kernel, with its query tile chosen for the adapter.
+pub struct SelfAttention {
+    kernel: Arc<Kernel>,
+    tq: u32,
+}
+
+impl SelfAttention {
+    /// Compiles (or fetches) the variant for this adapter.
+    pub fn new(gpu: &GpuContext) -> Result<Self> {
+        // Queries per invocation: each key/value load feeds TQ rows. Large on software
+        // Vulkan, where loads dominate; small on GPUs, where registers do.
+        let (tq, tk) = if gpu.adapter().is_cpu() { (8, 8) } else { (2, 8) };
+        Ok(Self {
+            kernel: gpu
+                .pipelines()
+                .get(&shader!("self_attention"), "main", &[("TQ", tq), ("TK", tk)])?,
+            tq,
+        })
+    }
+
+    /// `out = softmax(q kᵀ / √64) v` per head; all `[n, 256]`.
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        q: &wgpu::Buffer,
+        k: &wgpu::Buffer,
+        v: &wgpu::Buffer,
+        out: &wgpu::Buffer,
+        n: u32,
+    ) {
+        let params = Params {
+            n,
+            scale: 0.125,
+            _pad: [0; 2],
+        };
+        let groups = [n.div_ceil(self.tq * 64), HEADS as u32, 1];
+        rec.dispatch(&self.kernel, &params, &[q, k, v, out], groups);
+    }
+}

@@ -1,0 +1,58 @@
+//! The matcher's settings.
+
+/// How a [`crate::Matcher`] runs. Defaults are the official LightGlue ones.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MatcherConfig {
+    /// Transformer layers to run at most (9 in the released models; fewer truncates).
+    pub n_layers: usize,
+    /// Early exit: stop after layer ℓ when more than this fraction of points is confident
+    /// (the paper's α). Negative disables early exit.
+    pub depth_confidence: f32,
+    /// Pruning: drop points whose matchability is at most `1 − width_confidence` and that are
+    /// confident. Negative disables pruning.
+    pub width_confidence: f32,
+    /// Matches need `exp(P_ij) > filter_threshold` (the paper's τ).
+    pub filter_threshold: f32,
+    /// Prune an image's points only while it has at least this many.
+    ///
+    /// Default 0 (always prune), which is what the official code does on the CPU. The official
+    /// code skips pruning below 1024 points on CUDA because there a gather costs about as much
+    /// as the attention it saves on small sets; here compaction is two small kernels per image
+    /// and the host reads back the counts for the exit test anyway, and on lavapipe pruning
+    /// paid off at every size measured (see the benchmarks). Always pruning also keeps results
+    /// identical to the official CPU run. Set 1025 for the official CUDA behaviour.
+    pub prune_min_points: usize,
+}
+
+impl Default for MatcherConfig {
+    fn default() -> Self {
+        Self {
+            n_layers: 9,
+            depth_confidence: 0.95,
+            width_confidence: 0.99,
+            filter_threshold: 0.1,
+            prune_min_points: 0,
+        }
+    }
+}
+
+impl MatcherConfig {
+    /// The official settings with early exit and pruning off: every layer, every point.
+    pub fn full() -> Self {
+        Self {
+            depth_confidence: -1.0,
+            width_confidence: -1.0,
+            ..Self::default()
+        }
+    }
+
+    /// Whether early exit is on (official `do_early_stop`).
+    pub fn early_exit(&self) -> bool {
+        self.depth_confidence > 0.0
+    }
+
+    /// Whether pruning is on (official `do_point_pruning`).
+    pub fn pruning(&self) -> bool {
+        self.width_confidence > 0.0
+    }
+}

@@ -1,0 +1,428 @@
+//! The matcher: the paper's Fig. 3 as host code over the GPU units.
+
+use std::sync::Mutex;
+
+use crate::error::{Error, Result};
+use crate::gpu::{BindCache, GpuContext, Readback, Recorder};
+use crate::kernels::confidence::Thresholds;
+use crate::kernels::linear::Linear;
+use crate::kernels::MatView;
+use crate::weights::{Variant, Weights, DIM};
+
+use super::config::MatcherConfig;
+use super::decisions::{confidence_threshold, keep_threshold, should_exit, should_prune};
+use super::features::{Features, GpuFeatures, LayerTrace, Matches, Trace};
+use super::units::{record_prune, AssignmentHead, CrossAttentionUnit, Kernels, SelfAttentionUnit, TokenConfidence};
+use super::workspace::Workspace;
+
+/// Workspaces kept for reuse (one per recent size class).
+const POOL: usize = 2;
+
+struct Layer {
+    self_attention: SelfAttentionUnit,
+    cross_attention: CrossAttentionUnit,
+    assignment: AssignmentHead,
+    /// Absent after the last layer, which never exits or prunes.
+    confidence: Option<TokenConfidence>,
+}
+
+/// LightGlue on a GPU: built once from weights, then matches image pairs.
+///
+/// `Send + Sync`: calls from several threads each take a workspace of their own and share the
+/// device's queue.
+pub struct Matcher {
+    gpu: GpuContext,
+    config: MatcherConfig,
+    variant: Variant,
+    kernels: Kernels,
+    input_proj: Option<Linear>,
+    posenc: wgpu::Buffer,
+    layers: Vec<Layer>,
+    pool: Mutex<Vec<Workspace>>,
+}
+
+/// What the forward pass asks of the host between layers.
+enum Wait {
+    Block,
+    Async,
+}
+
+impl Matcher {
+    /// Uploads the weights and compiles every kernel.
+    pub fn new(gpu: &GpuContext, weights: &Weights, config: MatcherConfig) -> Result<Self> {
+        let v = weights.variant;
+        if config.n_layers == 0 || config.n_layers > v.n_layers {
+            return Err(Error::InvalidInput(format!(
+                "n_layers = {} but the weights have {} layers",
+                config.n_layers, v.n_layers
+            )));
+        }
+        let kernels = Kernels::new(gpu)?;
+        let input_proj = match &weights.input_proj {
+            Some((w, b)) => Some(Linear::new(gpu, "input_proj", w, Some(b), 1.0)?),
+            None => None,
+        };
+        let mut layers = Vec::new();
+        for i in 0..config.n_layers {
+            layers.push(Layer {
+                self_attention: SelfAttentionUnit::new(gpu, i, &weights.self_attn[i])?,
+                cross_attention: CrossAttentionUnit::new(gpu, i, &weights.cross_attn[i])?,
+                assignment: AssignmentHead::new(gpu, i, &weights.assignment[i])?,
+                confidence: if i + 1 < config.n_layers {
+                    Some(TokenConfidence::new(gpu, i, weights.confidence.get(i), &weights.assignment[i])?)
+                } else {
+                    None
+                },
+            });
+        }
+        Ok(Self {
+            gpu: gpu.clone(),
+            config,
+            variant: v,
+            kernels,
+            input_proj,
+            posenc: gpu.upload("posenc.Wr", &weights.posenc.data)?,
+            layers,
+            pool: Mutex::new(Vec::new()),
+        })
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &MatcherConfig {
+        &self.config
+    }
+
+    /// The model variant of the weights.
+    pub fn variant(&self) -> Variant {
+        self.variant
+    }
+
+    /// The GPU context.
+    pub fn gpu(&self) -> &GpuContext {
+        &self.gpu
+    }
+
+    /// The most points per image this device can take: the largest buffer, `[n, 768]` f32
+    /// for the self-attention projections of a size class, must fit one storage binding.
+    pub fn max_points(&self) -> usize {
+        let l = self.gpu.limits();
+        let max = (l.max_storage_buffer_binding_size as u64).min(l.max_buffer_size);
+        let per_point = (3 * DIM * 4) as u64;
+        let mut n = (max / per_point) as usize;
+        while n > 0 && Workspace::class_for(n, n)[0] as u64 * per_point > max {
+            n -= n / 64 + 1;
+        }
+        n
+    }
+
+    /// Bytes of GPU memory the matcher's workspaces hold now.
+    pub fn workspace_bytes(&self) -> u64 {
+        self.pool.lock().map(|p| p.iter().map(|w| w.bytes).sum()).unwrap_or(0)
+    }
+
+    /// Matches two images' features, blocking the thread until done.
+    pub fn match_features(&self, f0: &Features, f1: &Features) -> Result<Matches> {
+        pollster::block_on(self.run_cpu(f0, f1, None, Wait::Block))
+    }
+
+    /// Matches without blocking the thread: between layers the future yields while the GPU
+    /// works, so it can be polled from a render loop or an async executor.
+    pub async fn match_features_async(&self, f0: &Features<'_>, f1: &Features<'_>) -> Result<Matches> {
+        self.run_cpu(f0, f1, None, Wait::Async).await
+    }
+
+    /// Matches and records intermediate tensors (slow: reads back every layer).
+    /// `log_assignment` also returns the final log-assignment matrix, which must fit one
+    /// similarity chunk.
+    pub fn match_traced(&self, f0: &Features, f1: &Features, log_assignment: bool) -> Result<(Matches, Trace)> {
+        let mut trace = Trace {
+            log_assignment: log_assignment.then(Vec::new),
+            ..Default::default()
+        };
+        let m = pollster::block_on(self.run_cpu(f0, f1, Some(&mut trace), Wait::Block))?;
+        Ok((m, trace))
+    }
+
+    /// Matches features that are already in GPU buffers on this matcher's device; nothing
+    /// goes through the CPU but the per-layer counts and the results. The buffers must be
+    /// `COPY_SRC`; their values are not checked (NaNs propagate).
+    pub fn match_gpu_features(&self, f0: &GpuFeatures, f1: &GpuFeatures) -> Result<Matches> {
+        let pd = self.variant.pos_dims as u64;
+        let dim = self.variant.input_dim as u64;
+        for (name, f) in [("image0", f0), ("image1", f1)] {
+            let need = (f.count as u64 * pd * 4, f.count as u64 * dim * 4);
+            if f.keypoints.size() < need.0 || f.descriptors.size() < need.1 {
+                return Err(Error::InvalidInput(format!(
+                    "{name}: {} points need {} keypoint and {} descriptor bytes; buffers hold {} and {}",
+                    f.count,
+                    need.0,
+                    need.1,
+                    f.keypoints.size(),
+                    f.descriptors.size()
+                )));
+            }
+            let [w, h] = f.image_size;
+            if !(w > 0.0 && h > 0.0 && w.is_finite() && h.is_finite()) {
+                return Err(Error::InvalidInput(format!("{name}: image size {w} × {h}")));
+            }
+        }
+        let (m, n) = (f0.count, f1.count);
+        self.check_size(m, n)?;
+        if m == 0 || n == 0 {
+            return Ok(Matches::empty(m, n));
+        }
+        let mut ws = self.take_workspace(m, n)?;
+        let mut binds = std::mem::take(&mut ws.binds);
+        let mut rec = Recorder::new(&self.gpu, &mut binds, "upload");
+        for (f, img) in [f0, f1].iter().zip(&ws.img) {
+            rec.copy(f.keypoints, 0, &img.kpts, 0, f.count as u64 * pd * 4);
+            rec.copy(f.descriptors, 0, &img.desc, 0, f.count as u64 * dim * 4);
+        }
+        rec.submit();
+        let sizes = [f0.image_size, f1.image_size];
+        let out = pollster::block_on(self.forward(&mut ws, &mut binds, [m as u32, n as u32], sizes, None, Wait::Block));
+        ws.binds = binds;
+        self.give_back(ws);
+        out
+    }
+
+    fn check_size(&self, m: usize, n: usize) -> Result<()> {
+        let max = self.max_points();
+        if m > max || n > max {
+            return Err(Error::TooLarge(format!(
+                "{m} × {n} points; this device's storage-binding limit allows at most {max} points per image"
+            )));
+        }
+        Ok(())
+    }
+
+    async fn run_cpu(&self, f0: &Features<'_>, f1: &Features<'_>, trace: Option<&mut Trace>, wait: Wait) -> Result<Matches> {
+        let (dim, pd) = (self.variant.input_dim, self.variant.pos_dims);
+        f0.validate("image0", dim, pd)?;
+        f1.validate("image1", dim, pd)?;
+        let (m, n) = (f0.len(), f1.len());
+        self.check_size(m, n)?;
+        if m == 0 || n == 0 {
+            return Ok(Matches::empty(m, n));
+        }
+        let mut ws = self.take_workspace(m, n)?;
+        for (f, img) in [f0, f1].iter().zip(&ws.img) {
+            self.gpu.write(&img.kpts, 0, &f.positional_rows(pd));
+            self.gpu.write(&img.desc, 0, f.descriptors);
+        }
+        let sizes = [f0.image_size, f1.image_size];
+        let mut binds = std::mem::take(&mut ws.binds);
+        let out = self.forward(&mut ws, &mut binds, [m as u32, n as u32], sizes, trace, wait).await;
+        ws.binds = binds;
+        self.give_back(ws);
+        out
+    }
+
+    fn take_workspace(&self, m: usize, n: usize) -> Result<Workspace> {
+        let class = Workspace::class_for(m, n);
+        let mut pool = self.pool.lock().expect("workspace pool poisoned");
+        if let Some(i) = pool.iter().position(|w| w.cap == class) {
+            return Ok(pool.swap_remove(i));
+        }
+        drop(pool);
+        Workspace::new(&self.gpu, class, self.variant.input_dim, self.variant.pos_dims)
+    }
+
+    fn give_back(&self, ws: Workspace) {
+        let mut pool = self.pool.lock().expect("workspace pool poisoned");
+        if pool.len() >= POOL {
+            pool.remove(0);
+        }
+        pool.push(ws);
+    }
+
+    /// Fig. 3: layers of self- and cross-attention; after each, the confidence classifier
+    /// decides whether to stop, and confidently unmatchable points are pruned.
+    #[allow(clippy::too_many_arguments)]
+    async fn forward(
+        &self,
+        ws: &mut Workspace,
+        binds: &mut BindCache,
+        counts: [u32; 2],
+        sizes: [[f32; 2]; 2],
+        mut trace: Option<&mut Trace>,
+        wait: Wait,
+    ) -> Result<Matches> {
+        let cfg = &self.config;
+        let total = counts[0] + counts[1];
+        let mut n = counts;
+        let mut prune_next = [false; 2];
+        let mut kept = [0u32; 2];
+        let mut stop = cfg.n_layers;
+        let mut emptied = false;
+
+        self.encode_inputs(ws, binds, n, sizes);
+        if let Some(t) = trace.as_deref_mut() {
+            for i in 0..2 {
+                let (x, enc, _) = ws.img[i].live();
+                t.input[i] = self.gpu.read(x, 0, n[i] as usize * DIM)?;
+                t.encoding[i] = self.gpu.read(enc, 0, n[i] as usize * 64)?;
+            }
+        }
+        for layer in 0..cfg.n_layers {
+            let mut rec = Recorder::new(&self.gpu, binds, "layer");
+            for i in 0..2 {
+                if prune_next[i] {
+                    record_prune(&self.kernels, &mut rec, &ws.img[i], n[i]);
+                    ws.img[i].cur = 1 - ws.img[i].cur;
+                    n[i] = kept[i];
+                }
+            }
+            if n[0] == 0 || n[1] == 0 {
+                // Everything of one image was pruned: the official code stops here.
+                rec.submit();
+                stop = layer + 1;
+                emptied = true;
+                break;
+            }
+            let l = &self.layers[layer];
+            l.self_attention.record(&self.kernels, &mut rec, ws, &ws.img[0], n[0]);
+            l.self_attention.record(&self.kernels, &mut rec, ws, &ws.img[1], n[1]);
+            l.cross_attention.record(&self.kernels, &mut rec, ws, n);
+            let decide = l.confidence.as_ref().filter(|_| cfg.early_exit() || cfg.pruning() || trace.is_some());
+            if let Some(conf) = decide {
+                rec.clear(&ws.s.counts);
+                for i in 0..2 {
+                    let t = Thresholds {
+                        n: n[i],
+                        use_confidence: cfg.early_exit() as u32,
+                        lambda: confidence_threshold(layer, cfg.n_layers),
+                        keep_above: keep_threshold(cfg),
+                        counter: 0,
+                        _pad: [0; 3],
+                    };
+                    conf.record(&self.kernels, &mut rec, ws, i, t);
+                }
+                rec.copy(&ws.s.counts, 0, ws.counts_rb.staging(), 0, 16);
+            }
+            rec.submit();
+            if let Some(t) = trace.as_deref_mut() {
+                t.layers.push(self.trace_layer(ws, n, decide.is_some())?);
+            }
+            let Some(_) = decide else { continue };
+            let c: Vec<u32> = read(&self.gpu, &ws.counts_rb, &wait).await?;
+            if should_exit(cfg, layer, c[0] + c[2], total) {
+                stop = layer + 1;
+                break;
+            }
+            for i in 0..2 {
+                prune_next[i] = should_prune(cfg, layer, n[i]);
+                kept[i] = c[2 * i + 1];
+            }
+        }
+        if emptied {
+            return self.finish(ws, binds, counts, stop, None, &wait).await;
+        }
+        self.finish(ws, binds, counts, stop, Some(n), &wait)
+            .await
+            .and_then(|m| self.trace_scores(ws, binds, n, trace, m))
+    }
+
+    /// Input projection, positional encodings, index maps and counters.
+    fn encode_inputs(&self, ws: &mut Workspace, binds: &mut BindCache, n: [u32; 2], sizes: [[f32; 2]; 2]) {
+        let k = &self.kernels;
+        let prune_start = if self.config.pruning() { 1 } else { self.config.n_layers as u32 };
+        let mut rec = Recorder::new(&self.gpu, binds, "encode");
+        for (i, img) in ws.img.iter().enumerate() {
+            let (x, enc, ind) = img.live();
+            match &self.input_proj {
+                Some(p) => {
+                    let d = self.variant.input_dim as u32;
+                    p.record(&k.linear, &mut rec, MatView::full(&img.desc, d), MatView::full(x, DIM as u32), n[i], false)
+                }
+                None => rec.copy(&img.desc, 0, x, 0, n[i] as u64 * DIM as u64 * 4),
+            }
+            k.rotary.encode(&mut rec, &img.kpts, &self.posenc, enc, n[i], self.variant.pos_dims as u32, sizes[i]);
+            k.compact.init(&mut rec, n[i], ind, &img.prune, prune_start);
+        }
+        rec.submit();
+    }
+
+    /// Assignment at the exit layer, match filter, and the one readback of the results.
+    async fn finish(&self, ws: &mut Workspace, binds: &mut BindCache, counts: [u32; 2], stop: usize, live: Option<[u32; 2]>, wait: &Wait) -> Result<Matches> {
+        let k = &self.kernels;
+        let mut rec = Recorder::new(&self.gpu, binds, "assignment");
+        for (i, img) in ws.img.iter().enumerate() {
+            k.filter.init(&mut rec, counts[i], &img.matches, &img.scores);
+        }
+        if let Some(n) = live {
+            let head = &self.layers[stop - 1].assignment;
+            head.record(k, &mut rec, ws, n, None);
+            AssignmentHead::filter(k, &mut rec, ws, n, self.config.filter_threshold);
+        }
+        let (m, n) = (counts[0] as u64, counts[1] as u64);
+        let staging = ws.out_rb.staging();
+        let mut off = 0;
+        for (img, len) in ws.img.iter().zip([m, n]) {
+            for b in [&img.matches, &img.scores, &img.prune] {
+                rec.copy(b, 0, staging, off, len * 4);
+                off += len * 4;
+            }
+        }
+        rec.submit();
+        let raw: Vec<u32> = read(&self.gpu, &ws.out_rb, wait).await?;
+        let (m, n) = (m as usize, n as usize);
+        let seg = |start: usize, len: usize| &raw[start..start + len];
+        let as_i32 = |s: &[u32]| s.iter().map(|&v| v as i32).collect::<Vec<_>>();
+        let as_f32 = |s: &[u32]| s.iter().map(|&v| f32::from_bits(v)).collect::<Vec<_>>();
+        let mut out = Matches {
+            matches: Vec::new(),
+            scores: Vec::new(),
+            matches0: as_i32(seg(0, m)),
+            scores0: as_f32(seg(m, m)),
+            prune0: seg(2 * m, m).to_vec(),
+            matches1: as_i32(seg(3 * m, n)),
+            scores1: as_f32(seg(3 * m + n, n)),
+            prune1: seg(3 * m + 2 * n, n).to_vec(),
+            stop_layer: stop,
+        };
+        out.collect_pairs();
+        Ok(out)
+    }
+
+    fn trace_layer(&self, ws: &Workspace, n: [u32; 2], with_conf: bool) -> Result<LayerTrace> {
+        let mut t = LayerTrace::default();
+        for i in 0..2 {
+            let img = &ws.img[i];
+            let (x, _, ind) = img.live();
+            let len = n[i] as usize;
+            t.states[i] = self.gpu.read(x, 0, len * DIM)?;
+            t.index[i] = self.gpu.read(ind, 0, len)?;
+            if with_conf {
+                t.confidence[i] = self.gpu.read(&img.conf, 0, len)?;
+                t.matchability[i] = self.gpu.read(&img.matchability, 0, len)?;
+            }
+        }
+        Ok(t)
+    }
+
+    /// Re-runs the exit layer's head writing the full log-assignment, when traced.
+    fn trace_scores(&self, ws: &mut Workspace, binds: &mut BindCache, n: [u32; 2], trace: Option<&mut Trace>, m: Matches) -> Result<Matches> {
+        let Some(slot) = trace.and_then(|t| t.log_assignment.as_mut()) else { return Ok(m) };
+        let (rows, cols) = (n[0] as u64 + 1, n[1] as u64 + 1);
+        if ws.chunk_rows(1, n[1]) < n[0] {
+            return Err(Error::TooLarge(format!(
+                "the full log-assignment of {} × {} points does not fit one similarity chunk ({} bytes)",
+                n[0], n[1], ws.s.sim_bytes
+            )));
+        }
+        let out = self.gpu.storage("log_assignment", rows * cols * 4)?;
+        let mut rec = Recorder::new(&self.gpu, binds, "log_assignment");
+        self.layers[m.stop_layer - 1].assignment.record(&self.kernels, &mut rec, ws, n, Some(&out));
+        rec.submit();
+        *slot = self.gpu.read(&out, 0, (rows * cols) as usize)?;
+        Ok(m)
+    }
+}
+
+async fn read(gpu: &GpuContext, rb: &Readback, wait: &Wait) -> Result<Vec<u32>> {
+    match wait {
+        Wait::Block => rb.wait(gpu),
+        Wait::Async => rb.wait_async(gpu).await,
+    }
+}

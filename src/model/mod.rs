@@ -1,0 +1,12 @@
+//! LightGlue: the matcher built from the GPU units, and its adaptive rules.
+
+mod config;
+pub mod decisions;
+mod features;
+mod matcher;
+mod units;
+mod workspace;
+
+pub use config::MatcherConfig;
+pub use features::{Features, GpuFeatures, LayerTrace, Matches, Trace};
+pub use matcher::Matcher;

@@ -1,0 +1,162 @@
+//! GPU buffers for one size class of inputs, allocated once and reused across calls.
+
+use crate::error::Result;
+use crate::gpu::{size_class, BindCache, GpuContext, Readback};
+use crate::weights::DIM;
+
+/// Bytes the similarity chunk may take at most: large enough that a 2048 × 2048 pair runs in
+/// one chunk, small enough to stay well inside the default 128 MiB binding limit.
+const SIM_BUDGET: u64 = 64 << 20;
+
+/// Buffers of one image.
+pub(crate) struct ImageBuffers {
+    pub kpts: wgpu::Buffer,
+    pub desc: wgpu::Buffer,
+    /// States, positional encodings and original indices; `[cur]` is live, the other is the
+    /// target of the next compaction.
+    pub x: [wgpu::Buffer; 2],
+    pub enc: [wgpu::Buffer; 2],
+    pub ind: [wgpu::Buffer; 2],
+    pub cur: usize,
+    pub keep: wgpu::Buffer,
+    pub pos: wgpu::Buffer,
+    pub prune: wgpu::Buffer,
+    pub conf: wgpu::Buffer,
+    pub matchability: wgpu::Buffer,
+    /// Assignment head: projected states, matchability logits, row/col statistics.
+    pub mproj: wgpu::Buffer,
+    pub z: wgpu::Buffer,
+    pub lse: wgpu::Buffer,
+    pub sum: wgpu::Buffer,
+    pub best: wgpu::Buffer,
+    pub arg: wgpu::Buffer,
+    /// Cross-attention: shared query/key, value and incoming message.
+    pub qk: wgpu::Buffer,
+    pub v: wgpu::Buffer,
+    pub cmsg: wgpu::Buffer,
+    /// Outputs over original indices.
+    pub matches: wgpu::Buffer,
+    pub scores: wgpu::Buffer,
+}
+
+impl ImageBuffers {
+    fn new(gpu: &GpuContext, img: usize, cap: u64, input_dim: u64, pos_dims: u64) -> Result<Self> {
+        let f = |name: &str, floats: u64| gpu.storage(&format!("image{img}.{name}"), floats * 4);
+        let d = DIM as u64;
+        Ok(Self {
+            kpts: f("kpts", cap * pos_dims)?,
+            desc: f("desc", cap * input_dim)?,
+            x: [f("x.a", cap * d)?, f("x.b", cap * d)?],
+            enc: [f("enc.a", cap * 64)?, f("enc.b", cap * 64)?],
+            ind: [f("ind.a", cap)?, f("ind.b", cap)?],
+            cur: 0,
+            keep: f("keep", cap)?,
+            pos: f("pos", cap)?,
+            prune: f("prune", cap)?,
+            conf: f("conf", cap)?,
+            matchability: f("matchability", cap)?,
+            mproj: f("mproj", cap * d)?,
+            z: f("z", cap)?,
+            lse: f("lse", cap)?,
+            sum: f("sum", cap)?,
+            best: f("best", cap)?,
+            arg: f("arg", cap)?,
+            qk: f("qk", cap * d)?,
+            v: f("v", cap * d)?,
+            cmsg: f("cmsg", cap * d)?,
+            matches: f("matches", cap)?,
+            scores: f("scores", cap)?,
+        })
+    }
+
+    /// The live states, encodings and index map.
+    pub fn live(&self) -> (&wgpu::Buffer, &wgpu::Buffer, &wgpu::Buffer) {
+        (&self.x[self.cur], &self.enc[self.cur], &self.ind[self.cur])
+    }
+
+    /// The spare set, target of a compaction.
+    pub fn spare(&self) -> (&wgpu::Buffer, &wgpu::Buffer, &wgpu::Buffer) {
+        let o = 1 - self.cur;
+        (&self.x[o], &self.enc[o], &self.ind[o])
+    }
+}
+
+/// Scratch shared by both images, sized for the larger.
+pub(crate) struct Scratch {
+    pub qkv: wgpu::Buffer,
+    pub q: wgpu::Buffer,
+    pub k: wgpu::Buffer,
+    pub v: wgpu::Buffer,
+    pub attn: wgpu::Buffer,
+    pub msg: wgpu::Buffer,
+    pub hidden: wgpu::Buffer,
+    pub sim: wgpu::Buffer,
+    pub sim_bytes: u64,
+    pub col_stats: wgpu::Buffer,
+    pub col_acc: wgpu::Buffer,
+    pub counts: wgpu::Buffer,
+}
+
+/// Everything one forward pass needs for inputs up to `cap` points per image.
+pub(crate) struct Workspace {
+    pub cap: [u32; 2],
+    pub img: [ImageBuffers; 2],
+    pub s: Scratch,
+    pub binds: BindCache,
+    pub counts_rb: Readback,
+    pub out_rb: Readback,
+    /// Bytes of GPU memory held.
+    pub bytes: u64,
+}
+
+impl Workspace {
+    /// The size class that holds `m` and `n` points.
+    pub fn class_for(m: usize, n: usize) -> [u32; 2] {
+        [size_class(m as u64) as u32, size_class(n as u64) as u32]
+    }
+
+    pub fn new(gpu: &GpuContext, cap: [u32; 2], input_dim: usize, pos_dims: usize) -> Result<Self> {
+        let (c0, c1) = (cap[0] as u64, cap[1] as u64);
+        let cmax = c0.max(c1);
+        let img = [
+            ImageBuffers::new(gpu, 0, c0, input_dim as u64, pos_dims as u64)?,
+            ImageBuffers::new(gpu, 1, c1, input_dim as u64, pos_dims as u64)?,
+        ];
+        let f = |name: &str, floats: u64| gpu.storage(name, floats * 4);
+        let d = DIM as u64;
+        let binding = gpu.limits().max_storage_buffer_binding_size as u64;
+        let sim_bytes = (16 * c0 * c1).min(SIM_BUDGET).min(binding).max(16 * c1);
+        let s = Scratch {
+            qkv: f("qkv", cmax * 3 * d)?,
+            q: f("q", cmax * d)?,
+            k: f("k", cmax * d)?,
+            v: f("v", cmax * d)?,
+            attn: f("attn", cmax * d)?,
+            msg: f("msg", cmax * d)?,
+            hidden: f("hidden", cmax * 2 * d)?,
+            sim: gpu.storage("sim", sim_bytes)?,
+            sim_bytes,
+            col_stats: f("col_stats", 4 * c1 * 2)?,
+            col_acc: f("col_acc", 4 * c1 * 64)?,
+            counts: f("counts", 4)?,
+        };
+        // matches (i32) + scores (f32) + prune (u32) per original point of both images.
+        let out_bytes = 3 * 4 * (c0 + c1);
+        let per_image = 4 * (pos_dims as u64 + input_dim as u64 + 2 * d + 2 * 64 + 2 + 12 + 3 * d + d);
+        let bytes = per_image * (c0 + c1) + 4 * cmax * (3 * d + 4 * d + 2 * d) + sim_bytes + 4 * c1 * 66 * 4 + 16;
+        Ok(Self {
+            cap,
+            img,
+            s,
+            binds: BindCache::default(),
+            counts_rb: Readback::new(gpu, "counts", 16),
+            out_rb: Readback::new(gpu, "outputs", out_bytes),
+            bytes: bytes + out_bytes + 16,
+        })
+    }
+
+    /// Rows of image 0 per similarity chunk, for `heads` similarity matrices over `n` columns.
+    pub fn chunk_rows(&self, heads: u64, n: u32) -> u32 {
+        (self.s.sim_bytes / (4 * heads * n.max(1) as u64)).max(1) as u32
+    }
+}

@@ -1,0 +1,143 @@
+//! The matcher against the official PyTorch LightGlue (fixtures from tools/reference.py).
+
+mod common;
+
+use common::{fixture, gpu, max_abs_diff, path};
+use lightglue_wgpu::{Features, Matcher, MatcherConfig, Matches, TensorFile, Weights};
+
+struct Pair {
+    kpts: [Vec<[f32; 2]>; 2],
+    desc: [Vec<f32>; 2],
+    size: [[f32; 2]; 2],
+}
+
+fn load_pair(f: &TensorFile) -> Pair {
+    let k = |n: &str| f.f32(n).unwrap().data.chunks(2).map(|c| [c[0], c[1]]).collect::<Vec<_>>();
+    let s = |n: &str| {
+        let t = f.f32(n).unwrap().data;
+        [t[0], t[1]]
+    };
+    Pair {
+        kpts: [k("kpts0"), k("kpts1")],
+        desc: [f.f32("desc0").unwrap().data, f.f32("desc1").unwrap().data],
+        size: [s("size0"), s("size1")],
+    }
+}
+
+impl Pair {
+    fn features(&self, i: usize) -> Features<'_> {
+        Features::new(&self.kpts[i], &self.desc[i], self.size[i])
+    }
+}
+
+fn weights_for(f: &TensorFile) -> Weights {
+    let name = match f.metadata("features") {
+        Some("aliked") => "weights/aliked_lightglue.safetensors",
+        _ => "weights/disk_lightglue.safetensors",
+    };
+    Weights::from_file(path(name)).unwrap()
+}
+
+fn ints(f: &TensorFile, name: &str) -> Vec<i32> {
+    f.i32(name).unwrap().1
+}
+
+/// Per-layer parity with adaptivity off. Tolerances: f32 throughout; the states grow to
+/// |x| ~ 10 and pass through 9 layers of 512-wide dot products, so different summation
+/// orders give ~1e-4 absolute by the last layer. A swapped softmax axis, a missing scale or a
+/// shifted rotary pair changes layer-0 states by > 0.1.
+fn check_layers(name: &str) {
+    let g = gpu();
+    let f = fixture(name);
+    let pair = load_pair(&f);
+    let w = weights_for(&f);
+    let matcher = Matcher::new(&g, &w, MatcherConfig::full()).unwrap();
+    let (m, trace) = matcher.match_traced(&pair.features(0), &pair.features(1), true).unwrap();
+    for i in 0..2 {
+        let want = f.f32(&format!("full.input{i}")).unwrap().data;
+        let (e, at) = max_abs_diff(&trace.input[i], &want);
+        assert!(e < 2e-5, "{name}: input_proj image {i}: {e} at {at}");
+        // Official encoding [2, n, 64]: cos then sin, each frequency repeated for its pair.
+        let enc = f.f32(&format!("full.enc{i}")).unwrap();
+        let n = enc.shape[1];
+        let mut ours_as_official = vec![0f32; 2 * n * 64];
+        for p in 0..n {
+            for j in 0..32 {
+                for c in 0..2 {
+                    let v = trace.encoding[i][(p * 32 + j) * 2 + c];
+                    ours_as_official[(c * n + p) * 64 + 2 * j] = v;
+                    ours_as_official[(c * n + p) * 64 + 2 * j + 1] = v;
+                }
+            }
+        }
+        let (e, at) = max_abs_diff(&ours_as_official, &enc.data);
+        assert!(e < 2e-6, "{name}: positional encoding image {i}: {e} at {at}");
+    }
+    let mut worst = Vec::new();
+    for (l, lt) in trace.layers.iter().enumerate() {
+        let mut layer_worst = 0f32;
+        for i in 0..2 {
+            let want = f.f32(&format!("full.layer{l}.desc{i}")).unwrap().data;
+            let (e, at) = max_abs_diff(&lt.states[i], &want);
+            let tol = 1e-4 * (1 + l) as f32;
+            assert!(e < tol, "{name}: layer {l} image {i} states: max abs error {e} at {at} (tol {tol})");
+            layer_worst = layer_worst.max(e);
+            let want = f.f32(&format!("full.layer{l}.match{i}")).unwrap().data;
+            if l + 1 < trace.layers.len() {
+                let (e, at) = max_abs_diff(&lt.matchability[i], &want);
+                assert!(e < 1e-5, "{name}: layer {l} image {i} matchability: {e} at {at}");
+                let want = f.f32(&format!("full.layer{l}.conf{i}")).unwrap().data;
+                let (e, at) = max_abs_diff(&lt.confidence[i], &want);
+                assert!(e < 1e-5, "{name}: layer {l} image {i} confidence: {e} at {at}");
+            }
+        }
+        worst.push(layer_worst);
+    }
+    eprintln!("{name}: per-layer max abs state error {worst:?}");
+    let want = f.f32("full.scores").unwrap().data;
+    let got = trace.log_assignment.as_ref().unwrap();
+    // Compare where the official probability is not vanishing (log P > -20); far in the tail
+    // both sides are dominated by rounding of the log-sum-exp.
+    let mut e = 0f32;
+    for (a, b) in got.iter().zip(&want) {
+        if *b > -20.0 {
+            e = e.max((a - b).abs());
+        }
+    }
+    assert!(e < 2e-3, "{name}: log-assignment max abs error {e}");
+    eprintln!("{name}: log-assignment max abs error {e:.2e}");
+    check_matches(name, &f, "full", &m);
+}
+
+fn check_matches(name: &str, f: &TensorFile, run: &str, m: &Matches) {
+    let want0 = ints(f, &format!("{run}.matches0"));
+    let want1 = ints(f, &format!("{run}.matches1"));
+    let s0 = f.f32(&format!("{run}.mscores0")).unwrap().data;
+    let differ: Vec<usize> = (0..want0.len()).filter(|&i| m.matches0[i] != want0[i]).collect();
+    let differ1 = (0..want1.len()).filter(|&j| m.matches1[j] != want1[j]).count();
+    let matched = want0.iter().filter(|&&v| v >= 0).count();
+    eprintln!(
+        "{name} {run}: {} official matches, {} ours, {} rows differ, {differ1} columns differ",
+        matched,
+        m.matches.len(),
+        differ.len()
+    );
+    // Differences are only allowed at a score within 1e-5 of the threshold (a tie).
+    for &i in &differ {
+        assert!(
+            (s0[i] - 0.1).abs() < 1e-4 || (m.scores0[i] - 0.1).abs() < 1e-4,
+            "{name} {run}: point {i}: ours {} (score {}), official {} (score {})",
+            m.matches0[i],
+            m.scores0[i],
+            want0[i],
+            s0[i]
+        );
+    }
+    let (e, at) = max_abs_diff(&m.scores0, &s0);
+    assert!(e < 1e-3, "{name} {run}: scores0 max abs error {e} at {at}");
+}
+
+#[test]
+fn tiny_per_layer() {
+    check_layers("disk_synth_tiny_32");
+}
