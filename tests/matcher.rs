@@ -84,11 +84,13 @@ fn check_layers(name: &str) {
             layer_worst = layer_worst.max(e);
             let want = f.f32(&format!("full.layer{l}.match{i}")).unwrap().data;
             if l + 1 < trace.layers.len() {
+                // σ(w·x + b): the state error above, through |w| and σ' <= 1/4.
+                let tol = 1e-5 * (1 + l) as f32;
                 let (e, at) = max_abs_diff(&lt.matchability[i], &want);
-                assert!(e < 1e-5, "{name}: layer {l} image {i} matchability: {e} at {at}");
+                assert!(e < tol, "{name}: layer {l} image {i} matchability: {e} at {at}");
                 let want = f.f32(&format!("full.layer{l}.conf{i}")).unwrap().data;
                 let (e, at) = max_abs_diff(&lt.confidence[i], &want);
-                assert!(e < 1e-5, "{name}: layer {l} image {i} confidence: {e} at {at}");
+                assert!(e < tol, "{name}: layer {l} image {i} confidence: {e} at {at}");
             }
         }
         worst.push(layer_worst);
@@ -140,4 +142,70 @@ fn check_matches(name: &str, f: &TensorFile, run: &str, m: &Matches) {
 #[test]
 fn tiny_per_layer() {
     check_layers("disk_synth_tiny_32");
+}
+
+#[test]
+fn easy_per_layer() {
+    check_layers("disk_synth_easy_256");
+}
+
+#[test]
+fn hard_per_layer() {
+    check_layers("disk_synth_hard_256");
+}
+
+fn check_full(name: &str) {
+    let g = gpu();
+    let f = fixture(name);
+    let pair = load_pair(&f);
+    let matcher = Matcher::new(&g, &weights_for(&f), MatcherConfig::full()).unwrap();
+    let t = std::time::Instant::now();
+    let m = matcher.match_features(&pair.features(0), &pair.features(1)).unwrap();
+    eprintln!("{name} full: {:.2} s", t.elapsed().as_secs_f64());
+    assert_eq!(m.stop_layer, 9, "{name}: a full run uses every layer");
+    assert!(m.prune0.iter().chain(&m.prune1).all(|&p| p == 9), "{name}: without pruning, prune = n_layers");
+    check_matches(name, &f, "full", &m);
+}
+
+fn check_adaptive(name: &str) {
+    let g = gpu();
+    let f = fixture(name);
+    let pair = load_pair(&f);
+    let matcher = Matcher::new(&g, &weights_for(&f), MatcherConfig::default()).unwrap();
+    let t = std::time::Instant::now();
+    let m = matcher.match_features(&pair.features(0), &pair.features(1)).unwrap();
+    eprintln!("{name} adaptive: {:.2} s, stop {}", t.elapsed().as_secs_f64(), m.stop_layer);
+    assert_eq!(m.stop_layer as i32, ints(&f, "adaptive.stop")[0], "{name}: stop layer");
+    let p0: Vec<u32> = ints(&f, "adaptive.prune0").iter().map(|&v| v as u32).collect();
+    let p1: Vec<u32> = ints(&f, "adaptive.prune1").iter().map(|&v| v as u32).collect();
+    let d0 = (0..p0.len()).filter(|&i| p0[i] != m.prune0[i]).count();
+    let d1 = (0..p1.len()).filter(|&i| p1[i] != m.prune1[i]).count();
+    assert!(d0 == 0 && d1 == 0, "{name}: prune0 differs at {d0} points, prune1 at {d1}");
+    check_matches(name, &f, "adaptive", &m);
+}
+
+#[test]
+fn synthetic_pairs_full_and_adaptive() {
+    for name in ["disk_synth_tiny_32", "disk_synth_easy_256", "disk_synth_hard_256", "disk_synth_medium_512"] {
+        check_full(name);
+        check_adaptive(name);
+    }
+}
+
+#[test]
+fn real_pair_easy_1024() {
+    check_full("disk_dsc_1024");
+    check_adaptive("disk_dsc_1024");
+}
+
+#[test]
+fn real_pair_difficult_2048() {
+    check_full("disk_sacre_2048");
+    check_adaptive("disk_sacre_2048");
+}
+
+#[test]
+fn aliked_weights_1024() {
+    check_full("aliked_sacre_1024");
+    check_adaptive("aliked_sacre_1024");
 }

@@ -118,13 +118,25 @@ impl Readback {
     /// Maps and reads the staging buffer, blocking the thread until the GPU is done.
     pub fn wait<T: Pod>(&self, gpu: &GpuContext) -> Result<Vec<T>> {
         let state = self.start_map();
-        gpu.device()
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| Error::Gpu {
-                context: "waiting for the GPU".into(),
-                message: e.to_string(),
-            })?;
-        let result = state.lock().expect("readback state").result.take();
+        // Another thread polling the same device may be the one that runs our callback, a
+        // moment after our own poll returned; give it time once the GPU is idle.
+        let mut idle_since: Option<std::time::Instant> = None;
+        let result = loop {
+            gpu.device()
+                .poll(wgpu::PollType::wait_indefinitely())
+                .map_err(|e| Error::Gpu {
+                    context: "waiting for the GPU".into(),
+                    message: e.to_string(),
+                })?;
+            if let Some(r) = state.lock().expect("readback state").result.take() {
+                break Some(r);
+            }
+            let since = *idle_since.get_or_insert_with(std::time::Instant::now);
+            if since.elapsed() > std::time::Duration::from_secs(10) {
+                break None;
+            }
+            std::thread::sleep(std::time::Duration::from_micros(200));
+        };
         self.finish(result)
     }
 
