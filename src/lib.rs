@@ -22,5 +22,6 @@ pub use gpu::{ContextOptions, GpuContext};
 pub use model::{Features, GpuFeatures, Matcher, MatcherConfig, Matches, Trace};
 pub use tensors::{DType, Tensor, TensorFile};
 pub use weights::{
-    AssignmentWeights, CrossWeights, FfnWeights, SelfWeights, Variant, Weights, DIM, HEADS, HEAD_DIM,
+    AssignmentWeights, CrossWeights, FfnWeights, SelfWeights, Variant, Weights, DIM, HEADS,
+    HEAD_DIM,
 };

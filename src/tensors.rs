@@ -17,7 +17,11 @@ pub struct Tensor {
 impl Tensor {
     /// A tensor, checking that `data` fits `shape`.
     pub fn new(shape: Vec<usize>, data: Vec<f32>) -> Self {
-        assert_eq!(shape.iter().product::<usize>(), data.len(), "shape {shape:?}");
+        assert_eq!(
+            shape.iter().product::<usize>(),
+            data.len(),
+            "shape {shape:?}"
+        );
         Self { shape, data }
     }
 }
@@ -72,9 +76,10 @@ impl TensorFile {
             path: name.to_string(),
             message,
         };
-        let (_, meta) =
-            safetensors::SafeTensors::read_metadata(bytes).map_err(|e| parse_error(e.to_string()))?;
-        let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| parse_error(e.to_string()))?;
+        let (_, meta) = safetensors::SafeTensors::read_metadata(bytes)
+            .map_err(|e| parse_error(e.to_string()))?;
+        let st =
+            safetensors::SafeTensors::deserialize(bytes).map_err(|e| parse_error(e.to_string()))?;
         let mut tensors = BTreeMap::new();
         for (tname, view) in st.tensors() {
             let dtype = match view.dtype() {

@@ -114,7 +114,9 @@ impl Reader<'_> {
         self.used.borrow_mut().push(stored.to_string());
         self.file.f32_exact(stored, shape).map_err(|e| match e {
             // Report the name the model asked for, with the file's spelling if it differs.
-            Error::BadTensor { found, expected, .. } if stored != name => Error::BadTensor {
+            Error::BadTensor {
+                found, expected, ..
+            } if stored != name => Error::BadTensor {
                 name: format!("{name} (stored as {stored})"),
                 found,
                 expected,
@@ -279,13 +281,21 @@ impl Weights {
         let ffn = |f: &FfnWeights| lin(&f.fc0) + lin(&f.norm) + lin(&f.fc1);
         self.input_proj.as_ref().map_or(0, lin)
             + self.posenc.data.len()
-            + self.self_attn.iter().map(|s| lin(&s.wqkv) + lin(&s.out_proj) + ffn(&s.ffn)).sum::<usize>()
+            + self
+                .self_attn
+                .iter()
+                .map(|s| lin(&s.wqkv) + lin(&s.out_proj) + ffn(&s.ffn))
+                .sum::<usize>()
             + self
                 .cross_attn
                 .iter()
                 .map(|c| lin(&c.to_qk) + lin(&c.to_v) + lin(&c.to_out) + ffn(&c.ffn))
                 .sum::<usize>()
-            + self.assignment.iter().map(|a| lin(&a.final_proj) + lin(&a.matchability)).sum::<usize>()
+            + self
+                .assignment
+                .iter()
+                .map(|a| lin(&a.final_proj) + lin(&a.matchability))
+                .sum::<usize>()
             + self.confidence.iter().map(lin).sum::<usize>()
     }
 }

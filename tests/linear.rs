@@ -13,7 +13,14 @@ fn run_linear(rows: usize, inp: usize, out: usize, accumulate: bool, window: boo
     let x = random(rows * inp, 1);
     let w = random(out * inp, 2);
     let b = random(out, 3);
-    let lin = Linear::new(&g, "t", &Tensor::new(vec![out, inp], w.clone()), Some(&Tensor::new(vec![out], b.clone())), 1.0).unwrap();
+    let lin = Linear::new(
+        &g,
+        "t",
+        &Tensor::new(vec![out, inp], w.clone()),
+        Some(&Tensor::new(vec![out], b.clone())),
+        1.0,
+    )
+    .unwrap();
     let kernel = LinearKernel::new(&g).unwrap();
     // Optionally read from / write to a column window of wider buffers.
     let (xs, xo) = if window { (inp + 8, 4) } else { (inp, 0) };
@@ -46,7 +53,10 @@ fn run_linear(rows: usize, inp: usize, out: usize, accumulate: bool, window: boo
                 if accumulate {
                     e += y0[r * ys + c];
                 }
-                assert!((got - e).abs() <= 1e-4 * (1.0 + e.abs()), "[{r},{c}] {got} vs {e}");
+                assert!(
+                    (got - e).abs() <= 1e-4 * (1.0 + e.abs()),
+                    "[{r},{c}] {got} vs {e}"
+                );
             } else {
                 assert_eq!(got, y0[r * ys + c], "outside the window at [{r},{c}]");
             }
@@ -67,7 +77,10 @@ fn linear_matches_reference_on_odd_shapes() {
 fn input_proj_matches_official() {
     let g = gpu();
     let weights = Weights::from_file(path("weights/disk_lightglue.safetensors")).unwrap();
-    let (w, b) = weights.input_proj.as_ref().expect("DISK LightGlue has input_proj");
+    let (w, b) = weights
+        .input_proj
+        .as_ref()
+        .expect("DISK LightGlue has input_proj");
     let lin = Linear::new(&g, "input_proj", w, Some(b), 1.0).unwrap();
     let kernel = LinearKernel::new(&g).unwrap();
     let f = fixture("disk_synth_easy_256");
@@ -78,7 +91,14 @@ fn input_proj_matches_official() {
     let yg = g.storage("proj", (rows * 256 * 4) as u64).unwrap();
     let mut cache = BindCache::default();
     let mut rec = Recorder::new(&g, &mut cache, "input_proj");
-    lin.record(&kernel, &mut rec, MatView::full(&xg, 128), MatView::full(&yg, 256), rows as u32, false);
+    lin.record(
+        &kernel,
+        &mut rec,
+        MatView::full(&xg, 128),
+        MatView::full(&yg, 256),
+        rows as u32,
+        false,
+    );
     rec.submit();
     let got: Vec<f32> = g.read(&yg, 0, rows * 256).unwrap();
     let (err, at) = max_abs_diff(&got, &want.data);

@@ -12,7 +12,14 @@ struct Pair {
 }
 
 fn load_pair(f: &TensorFile) -> Pair {
-    let k = |n: &str| f.f32(n).unwrap().data.chunks(2).map(|c| [c[0], c[1]]).collect::<Vec<_>>();
+    let k = |n: &str| {
+        f.f32(n)
+            .unwrap()
+            .data
+            .chunks(2)
+            .map(|c| [c[0], c[1]])
+            .collect::<Vec<_>>()
+    };
     let s = |n: &str| {
         let t = f.f32(n).unwrap().data;
         [t[0], t[1]]
@@ -52,7 +59,9 @@ fn check_layers(name: &str) {
     let pair = load_pair(&f);
     let w = weights_for(&f);
     let matcher = Matcher::new(&g, &w, MatcherConfig::full()).unwrap();
-    let (m, trace) = matcher.match_traced(&pair.features(0), &pair.features(1), true).unwrap();
+    let (m, trace) = matcher
+        .match_traced(&pair.features(0), &pair.features(1), true)
+        .unwrap();
     for i in 0..2 {
         let want = f.f32(&format!("full.input{i}")).unwrap().data;
         let (e, at) = max_abs_diff(&trace.input[i], &want);
@@ -71,7 +80,10 @@ fn check_layers(name: &str) {
             }
         }
         let (e, at) = max_abs_diff(&ours_as_official, &enc.data);
-        assert!(e < 2e-6, "{name}: positional encoding image {i}: {e} at {at}");
+        assert!(
+            e < 2e-6,
+            "{name}: positional encoding image {i}: {e} at {at}"
+        );
     }
     let mut worst = Vec::new();
     for (l, lt) in trace.layers.iter().enumerate() {
@@ -80,17 +92,26 @@ fn check_layers(name: &str) {
             let want = f.f32(&format!("full.layer{l}.desc{i}")).unwrap().data;
             let (e, at) = max_abs_diff(&lt.states[i], &want);
             let tol = 1e-4 * (1 + l) as f32;
-            assert!(e < tol, "{name}: layer {l} image {i} states: max abs error {e} at {at} (tol {tol})");
+            assert!(
+                e < tol,
+                "{name}: layer {l} image {i} states: max abs error {e} at {at} (tol {tol})"
+            );
             layer_worst = layer_worst.max(e);
             let want = f.f32(&format!("full.layer{l}.match{i}")).unwrap().data;
             if l + 1 < trace.layers.len() {
                 // σ(w·x + b): the state error above, through |w| and σ' <= 1/4.
                 let tol = 1e-5 * (1 + l) as f32;
                 let (e, at) = max_abs_diff(&lt.matchability[i], &want);
-                assert!(e < tol, "{name}: layer {l} image {i} matchability: {e} at {at}");
+                assert!(
+                    e < tol,
+                    "{name}: layer {l} image {i} matchability: {e} at {at}"
+                );
                 let want = f.f32(&format!("full.layer{l}.conf{i}")).unwrap().data;
                 let (e, at) = max_abs_diff(&lt.confidence[i], &want);
-                assert!(e < tol, "{name}: layer {l} image {i} confidence: {e} at {at}");
+                assert!(
+                    e < tol,
+                    "{name}: layer {l} image {i} confidence: {e} at {at}"
+                );
             }
         }
         worst.push(layer_worst);
@@ -115,8 +136,12 @@ fn check_matches(name: &str, f: &TensorFile, run: &str, m: &Matches) {
     let want0 = ints(f, &format!("{run}.matches0"));
     let want1 = ints(f, &format!("{run}.matches1"));
     let s0 = f.f32(&format!("{run}.mscores0")).unwrap().data;
-    let differ: Vec<usize> = (0..want0.len()).filter(|&i| m.matches0[i] != want0[i]).collect();
-    let differ1 = (0..want1.len()).filter(|&j| m.matches1[j] != want1[j]).count();
+    let differ: Vec<usize> = (0..want0.len())
+        .filter(|&i| m.matches0[i] != want0[i])
+        .collect();
+    let differ1 = (0..want1.len())
+        .filter(|&j| m.matches1[j] != want1[j])
+        .count();
     let matched = want0.iter().filter(|&&v| v >= 0).count();
     eprintln!(
         "{name} {run}: {} official matches, {} ours, {} rows differ, {differ1} columns differ",
@@ -155,38 +180,75 @@ fn hard_per_layer() {
 }
 
 fn check_full(name: &str) {
+    check_full_with(name, MatcherConfig::full())
+}
+
+fn check_full_with(name: &str, cfg: MatcherConfig) {
     let g = gpu();
     let f = fixture(name);
     let pair = load_pair(&f);
-    let matcher = Matcher::new(&g, &weights_for(&f), MatcherConfig::full()).unwrap();
+    let matcher = Matcher::new(&g, &weights_for(&f), cfg).unwrap();
     let t = std::time::Instant::now();
-    let m = matcher.match_features(&pair.features(0), &pair.features(1)).unwrap();
+    let m = matcher
+        .match_features(&pair.features(0), &pair.features(1))
+        .unwrap();
     eprintln!("{name} full: {:.2} s", t.elapsed().as_secs_f64());
     assert_eq!(m.stop_layer, 9, "{name}: a full run uses every layer");
-    assert!(m.prune0.iter().chain(&m.prune1).all(|&p| p == 9), "{name}: without pruning, prune = n_layers");
+    assert!(
+        m.prune0.iter().chain(&m.prune1).all(|&p| p == 9),
+        "{name}: without pruning, prune = n_layers"
+    );
     check_matches(name, &f, "full", &m);
 }
 
 fn check_adaptive(name: &str) {
+    check_adaptive_with(name, MatcherConfig::default())
+}
+
+fn check_adaptive_with(name: &str, cfg: MatcherConfig) {
     let g = gpu();
     let f = fixture(name);
     let pair = load_pair(&f);
-    let matcher = Matcher::new(&g, &weights_for(&f), MatcherConfig::default()).unwrap();
+    let matcher = Matcher::new(&g, &weights_for(&f), cfg).unwrap();
     let t = std::time::Instant::now();
-    let m = matcher.match_features(&pair.features(0), &pair.features(1)).unwrap();
-    eprintln!("{name} adaptive: {:.2} s, stop {}", t.elapsed().as_secs_f64(), m.stop_layer);
-    assert_eq!(m.stop_layer as i32, ints(&f, "adaptive.stop")[0], "{name}: stop layer");
-    let p0: Vec<u32> = ints(&f, "adaptive.prune0").iter().map(|&v| v as u32).collect();
-    let p1: Vec<u32> = ints(&f, "adaptive.prune1").iter().map(|&v| v as u32).collect();
+    let m = matcher
+        .match_features(&pair.features(0), &pair.features(1))
+        .unwrap();
+    eprintln!(
+        "{name} adaptive: {:.2} s, stop {}",
+        t.elapsed().as_secs_f64(),
+        m.stop_layer
+    );
+    assert_eq!(
+        m.stop_layer as i32,
+        ints(&f, "adaptive.stop")[0],
+        "{name}: stop layer"
+    );
+    let p0: Vec<u32> = ints(&f, "adaptive.prune0")
+        .iter()
+        .map(|&v| v as u32)
+        .collect();
+    let p1: Vec<u32> = ints(&f, "adaptive.prune1")
+        .iter()
+        .map(|&v| v as u32)
+        .collect();
     let d0 = (0..p0.len()).filter(|&i| p0[i] != m.prune0[i]).count();
     let d1 = (0..p1.len()).filter(|&i| p1[i] != m.prune1[i]).count();
-    assert!(d0 == 0 && d1 == 0, "{name}: prune0 differs at {d0} points, prune1 at {d1}");
+    assert!(
+        d0 == 0 && d1 == 0,
+        "{name}: prune0 differs at {d0} points, prune1 at {d1}"
+    );
     check_matches(name, &f, "adaptive", &m);
 }
 
 #[test]
 fn synthetic_pairs_full_and_adaptive() {
-    for name in ["disk_synth_tiny_32", "disk_synth_easy_256", "disk_synth_hard_256", "disk_synth_medium_512"] {
+    for name in [
+        "disk_synth_tiny_32",
+        "disk_synth_easy_256",
+        "disk_synth_hard_256",
+        "disk_synth_medium_512",
+    ] {
         check_full(name);
         check_adaptive(name);
     }
@@ -208,4 +270,29 @@ fn real_pair_difficult_2048() {
 fn aliked_weights_1024() {
     check_full("aliked_sacre_1024");
     check_adaptive("aliked_sacre_1024");
+}
+
+/// The similarity in many chunks of image-0 rows (as 8192-point inputs run): the online
+/// column softmax of cross-attention and the recomputed assignment scores must give the same
+/// result as one chunk. 5 rows per cross-attention chunk, 20 per assignment chunk, with a
+/// ragged last chunk.
+#[test]
+fn chunked_similarity_matches_official() {
+    let chunk = 16 * 256 * 5 + 12;
+    for name in ["disk_synth_easy_256", "disk_synth_hard_256"] {
+        check_full_with(
+            name,
+            MatcherConfig {
+                similarity_chunk_bytes: chunk,
+                ..MatcherConfig::full()
+            },
+        );
+        check_adaptive_with(
+            name,
+            MatcherConfig {
+                similarity_chunk_bytes: chunk,
+                ..MatcherConfig::default()
+            },
+        );
+    }
 }

@@ -38,7 +38,7 @@ impl GpuContext {
         let limits = self.limits();
         let max = limits
             .max_buffer_size
-            .min(limits.max_storage_buffer_binding_size as u64);
+            .min(limits.max_storage_buffer_binding_size);
         if bytes > max {
             return Err(Error::TooLarge(format!(
                 "buffer `{label}` needs {bytes} bytes; this device binds at most {max}"
@@ -70,11 +70,18 @@ impl GpuContext {
 
     /// Copies `count` elements from `buffer` at element `start` back to the CPU, blocking
     /// until the GPU is done. For tests and tools; the matcher uses [`Readback`].
-    pub fn read<T: Pod>(&self, buffer: &wgpu::Buffer, start: usize, count: usize) -> Result<Vec<T>> {
+    pub fn read<T: Pod>(
+        &self,
+        buffer: &wgpu::Buffer,
+        start: usize,
+        count: usize,
+    ) -> Result<Vec<T>> {
         let mut rb = Readback::new(self, "read", (count * std::mem::size_of::<T>()) as u64);
         let mut enc = self
             .device()
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("read") });
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("read"),
+            });
         rb.record(&mut enc, buffer, (start * std::mem::size_of::<T>()) as u64);
         self.queue().submit([enc.finish()]);
         rb.wait(self)

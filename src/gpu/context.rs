@@ -32,7 +32,9 @@ impl AdapterSummary {
             name: info.name.clone(),
             backend: info.backend,
             device_type: info.device_type,
-            driver: format!("{} {}", info.driver, info.driver_info).trim().to_string(),
+            driver: format!("{} {}", info.driver, info.driver_info)
+                .trim()
+                .to_string(),
         }
     }
 
@@ -148,12 +150,14 @@ impl GpuContext {
         queue: wgpu::Queue,
         adapter: Option<&wgpu::AdapterInfo>,
     ) -> Self {
-        let adapter = adapter.map(AdapterSummary::from_info).unwrap_or(AdapterSummary {
-            name: "caller-provided device".into(),
-            backend: wgpu::Backend::Noop,
-            device_type: wgpu::DeviceType::Other,
-            driver: String::new(),
-        });
+        let adapter = adapter
+            .map(AdapterSummary::from_info)
+            .unwrap_or(AdapterSummary {
+                name: "caller-provided device".into(),
+                backend: wgpu::Backend::Noop,
+                device_type: wgpu::DeviceType::Other,
+                driver: String::new(),
+            });
         let limits = device.limits();
         let features = device.features();
         let pipelines = PipelineCache::new(device.clone());
@@ -196,7 +200,9 @@ impl GpuContext {
 
     /// Whether the device can record GPU timestamps between passes.
     pub fn has_timestamps(&self) -> bool {
-        self.inner.features.contains(wgpu::Features::TIMESTAMP_QUERY)
+        self.inner
+            .features
+            .contains(wgpu::Features::TIMESTAMP_QUERY)
     }
 
     /// The per-device pipeline cache.

@@ -81,7 +81,12 @@ impl PipelineCache {
             entry,
             consts: consts.iter().map(|(n, v)| (n.to_string(), *v)).collect(),
         };
-        if let Some(k) = self.kernels.lock().expect("pipeline cache poisoned").get(&key) {
+        if let Some(k) = self
+            .kernels
+            .lock()
+            .expect("pipeline cache poisoned")
+            .get(&key)
+        {
             return Ok(k.clone());
         }
         let kernel = Arc::new(self.compile(src, entry, consts)?);
@@ -192,7 +197,9 @@ fn reflect_bindings(
 ) -> std::result::Result<Vec<(u32, BindKind)>, String> {
     let mut found: Vec<(u32, BindKind)> = Vec::new();
     for (handle, var) in module.global_variables.iter() {
-        let Some(binding) = &var.binding else { continue };
+        let Some(binding) = &var.binding else {
+            continue;
+        };
         if usage[handle].is_empty() {
             continue;
         }
@@ -214,7 +221,9 @@ fn reflect_bindings(
     }
     found.sort_by_key(|(b, _)| *b);
     if found.first().map(|(b, k)| (*b, *k)) != Some((0, BindKind::Uniform)) {
-        return Err("binding 0 must be the uniform parameter block, used by every entry point".into());
+        return Err(
+            "binding 0 must be the uniform parameter block, used by every entry point".into(),
+        );
     }
     Ok(found)
 }

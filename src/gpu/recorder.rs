@@ -35,7 +35,10 @@ impl UniformArena {
     }
 
     fn push(&mut self, bytes: &[u8]) -> u32 {
-        assert!(bytes.len() as u64 <= Self::SLOT_MAX, "parameter block too large");
+        assert!(
+            bytes.len() as u64 <= Self::SLOT_MAX,
+            "parameter block too large"
+        );
         let offset = self.data.len().next_multiple_of(self.align as usize);
         self.data.resize(offset, 0);
         self.data.extend_from_slice(bytes);
@@ -106,7 +109,12 @@ impl<'a> Recorder<'a> {
             kernel.bindings.len(),
             buffers.len()
         );
-        assert_eq!(kernel.bindings[0], (0, BindKind::Uniform), "{}: binding 0", kernel.name);
+        assert_eq!(
+            kernel.bindings[0],
+            (0, BindKind::Uniform),
+            "{}: binding 0",
+            kernel.name
+        );
         if groups.contains(&0) {
             return;
         }
@@ -191,10 +199,18 @@ impl<'a> Recorder<'a> {
     }
 
     /// Copies `size` bytes between buffers, after the dispatches queued so far.
-    pub fn copy(&mut self, src: &wgpu::Buffer, src_off: u64, dst: &wgpu::Buffer, dst_off: u64, size: u64) {
+    pub fn copy(
+        &mut self,
+        src: &wgpu::Buffer,
+        src_off: u64,
+        dst: &wgpu::Buffer,
+        dst_off: u64,
+        size: u64,
+    ) {
         self.flush_dispatches();
         if size > 0 {
-            self.encoder.copy_buffer_to_buffer(src, src_off, dst, dst_off, size);
+            self.encoder
+                .copy_buffer_to_buffer(src, src_off, dst, dst_off, size);
         }
     }
 

@@ -17,7 +17,12 @@ macro_rules! shader {
     ($name:literal) => {
         $crate::gpu::ShaderSource {
             file: concat!("shaders/", $name, ".wgsl"),
-            text: include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders/", $name, ".wgsl")),
+            text: include_str!(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/shaders/",
+                $name,
+                ".wgsl"
+            )),
         }
     };
 }

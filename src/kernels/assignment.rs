@@ -71,21 +71,52 @@ impl Assignment {
 
     /// Pass 1 over a chunk: row log-sum-exps, running column log-sum-exps.
     pub fn lse(&self, rec: &mut Recorder, c: &Chunk, b: &AssignmentBuffers) {
-        rec.dispatch(&self.row_lse, c, &[b.sim, b.row_lse], [c.rows.div_ceil(64), 1, 1]);
-        rec.dispatch(&self.col_lse, c, &[b.sim, b.col_lse, b.col_sum], [c.n.div_ceil(64), 1, 1]);
+        rec.dispatch(
+            &self.row_lse,
+            c,
+            &[b.sim, b.row_lse],
+            [c.rows.div_ceil(64), 1, 1],
+        );
+        rec.dispatch(
+            &self.col_lse,
+            c,
+            &[b.sim, b.col_lse, b.col_sum],
+            [c.n.div_ceil(64), 1, 1],
+        );
     }
 
     /// Pass 2 over a chunk: row and column max/argmax of P.
     pub fn best(&self, rec: &mut Recorder, c: &Chunk, b: &AssignmentBuffers) {
-        let rows = [b.sim, b.z[0], b.z[1], b.row_lse, b.col_lse, b.row_best.0, b.row_best.1];
+        let rows = [
+            b.sim,
+            b.z[0],
+            b.z[1],
+            b.row_lse,
+            b.col_lse,
+            b.row_best.0,
+            b.row_best.1,
+        ];
         rec.dispatch(&self.row_max, c, &rows, [c.rows.div_ceil(64), 1, 1]);
-        let cols = [b.sim, b.z[0], b.z[1], b.row_lse, b.col_lse, b.col_best.0, b.col_best.1];
+        let cols = [
+            b.sim,
+            b.z[0],
+            b.z[1],
+            b.row_lse,
+            b.col_lse,
+            b.col_best.0,
+            b.col_best.1,
+        ];
         rec.dispatch(&self.col_max, c, &cols, [c.n.div_ceil(64), 1, 1]);
     }
 
     /// Writes the chunk's rows of the full `[M+1, N+1]` log-assignment (debugging only).
     pub fn scores(&self, rec: &mut Recorder, c: &Chunk, b: &AssignmentBuffers, out: &wgpu::Buffer) {
         let bufs = [b.sim, b.z[0], b.z[1], b.row_lse, b.col_lse, out];
-        rec.dispatch(&self.scores, c, &bufs, [(c.n + 1).div_ceil(64), c.rows + 1, 1]);
+        rec.dispatch(
+            &self.scores,
+            c,
+            &bufs,
+            [(c.n + 1).div_ceil(64), c.rows + 1, 1],
+        );
     }
 }

@@ -49,15 +49,32 @@ impl Compact {
 
     /// Packs the `n` points' survivors into `to`, in order.
     pub fn record(&self, rec: &mut Recorder, n: u32, b: &CompactBuffers) {
-        let params = Params { n, start: 0, _pad: [0; 2] };
+        let params = Params {
+            n,
+            start: 0,
+            _pad: [0; 2],
+        };
         rec.dispatch(&self.scan, &params, &[b.keep, b.pos], [1, 1, 1]);
-        let bufs = [b.keep, b.from.0, b.from.1, b.from.2, b.pos, b.to.0, b.to.1, b.to.2, b.prune];
+        let bufs = [
+            b.keep, b.from.0, b.from.1, b.from.2, b.pos, b.to.0, b.to.1, b.to.2, b.prune,
+        ];
         rec.dispatch(&self.gather, &params, &bufs, [n.div_ceil(64), 1, 1]);
     }
 
     /// Identity index map over `n` points and prune counters set to `start`.
-    pub fn init(&self, rec: &mut Recorder, n: u32, ind: &wgpu::Buffer, prune: &wgpu::Buffer, start: u32) {
-        let params = Params { n, start, _pad: [0; 2] };
+    pub fn init(
+        &self,
+        rec: &mut Recorder,
+        n: u32,
+        ind: &wgpu::Buffer,
+        prune: &wgpu::Buffer,
+        start: u32,
+    ) {
+        let params = Params {
+            n,
+            start,
+            _pad: [0; 2],
+        };
         rec.dispatch(&self.init, &params, &[ind, prune], [n.div_ceil(64), 1, 1]);
     }
 }

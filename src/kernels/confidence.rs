@@ -54,7 +54,16 @@ impl Confidence {
 
     /// Records one image.
     pub fn record(&self, rec: &mut Recorder, t: &Thresholds, b: &ConfidenceBuffers) {
-        let bufs = [b.x, b.weights.0, b.weights.1, b.weights.2, b.out.0, b.out.1, b.out.2, b.counts];
+        let bufs = [
+            b.x,
+            b.weights.0,
+            b.weights.1,
+            b.weights.2,
+            b.out.0,
+            b.out.1,
+            b.out.2,
+            b.counts,
+        ];
         rec.dispatch(&self.kernel, t, &bufs, [t.n.div_ceil(64), 1, 1]);
     }
 }

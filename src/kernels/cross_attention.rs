@@ -41,14 +41,25 @@ impl CrossAttention {
         let tq = if gpu.adapter().is_cpu() { 8 } else { 2 };
         let consts = [("TQ", tq)];
         Ok(Self {
-            rows: gpu.pipelines().get(&shader!("cross_attention"), "rows", &consts)?,
-            cols: gpu.pipelines().get(&shader!("cross_attention"), "cols", &consts)?,
+            rows: gpu
+                .pipelines()
+                .get(&shader!("cross_attention"), "rows", &consts)?,
+            cols: gpu
+                .pipelines()
+                .get(&shader!("cross_attention"), "cols", &consts)?,
             tq,
         })
     }
 
     /// Image 0 ← 1 for the chunk's rows: `m0 = softmax_j(S) v1`.
-    pub fn rows(&self, rec: &mut Recorder, c: &Chunk, sim: &wgpu::Buffer, v1: &wgpu::Buffer, m0: &wgpu::Buffer) {
+    pub fn rows(
+        &self,
+        rec: &mut Recorder,
+        c: &Chunk,
+        sim: &wgpu::Buffer,
+        v1: &wgpu::Buffer,
+        m0: &wgpu::Buffer,
+    ) {
         let groups = [c.rows.div_ceil(self.tq * 64), HEADS as u32, 1];
         rec.dispatch(&self.rows, c, &[sim, v1, m0], groups);
     }

@@ -49,25 +49,51 @@ impl Filter {
     }
 
     /// Sets all `n_orig` outputs to unmatched.
-    pub fn init(&self, rec: &mut Recorder, n_orig: u32, matches: &wgpu::Buffer, scores: &wgpu::Buffer) {
+    pub fn init(
+        &self,
+        rec: &mut Recorder,
+        n_orig: u32,
+        matches: &wgpu::Buffer,
+        scores: &wgpu::Buffer,
+    ) {
         let params = Params {
             n_self: 0,
             n_orig,
             threshold: 0.0,
             _pad: 0,
         };
-        rec.dispatch(&self.init, &params, &[matches, scores], [n_orig.div_ceil(64), 1, 1]);
+        rec.dispatch(
+            &self.init,
+            &params,
+            &[matches, scores],
+            [n_orig.div_ceil(64), 1, 1],
+        );
     }
 
     /// Writes image `side`'s matches; `max0` is image 0's row max of P.
-    pub fn record(&self, rec: &mut Recorder, side: usize, s: &FilterSide, max0: &wgpu::Buffer, threshold: f32) {
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        side: usize,
+        s: &FilterSide,
+        max0: &wgpu::Buffer,
+        threshold: f32,
+    ) {
         let params = Params {
             n_self: s.n,
             n_orig: 0,
             threshold,
             _pad: 0,
         };
-        let bufs = [s.arg_self, s.arg_other, max0, s.ind.0, s.ind.1, s.out.0, s.out.1];
+        let bufs = [
+            s.arg_self,
+            s.arg_other,
+            max0,
+            s.ind.0,
+            s.ind.1,
+            s.out.0,
+            s.out.1,
+        ];
         rec.dispatch(&self.side[side], &params, &bufs, [s.n.div_ceil(64), 1, 1]);
     }
 }

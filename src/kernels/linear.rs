@@ -82,9 +82,11 @@ impl LinearKernel {
     pub fn new(gpu: &GpuContext) -> Result<Self> {
         let tile = tile_for(gpu);
         Ok(Self {
-            kernel: gpu
-                .pipelines()
-                .get(&shader!("linear"), "main", &[("TM", tile.0), ("TN", tile.1)])?,
+            kernel: gpu.pipelines().get(
+                &shader!("linear"),
+                "main",
+                &[("TM", tile.0), ("TN", tile.1)],
+            )?,
             tile,
             no_bias: gpu.storage("no bias", 4)?,
         })
@@ -93,10 +95,24 @@ impl LinearKernel {
     /// Records one product.
     pub fn record(&self, rec: &mut Recorder, p: &Product) {
         let k = p.x.cols;
-        assert_eq!(k, p.w.cols, "{}: inner dimensions {} and {}", self.kernel.name, k, p.w.cols);
-        assert_eq!(p.y.cols, p.out, "{}: y window has {} columns", self.kernel.name, p.y.cols);
-        for v in [p.x.stride, p.x.offset, p.w.stride, p.w.offset, k, p.shift.0, p.shift.1] {
-            assert!(v % 4 == 0, "{}: operands must be vec4-aligned", self.kernel.name);
+        assert_eq!(
+            k, p.w.cols,
+            "{}: inner dimensions {} and {}",
+            self.kernel.name, k, p.w.cols
+        );
+        assert_eq!(
+            p.y.cols, p.out,
+            "{}: y window has {} columns",
+            self.kernel.name, p.y.cols
+        );
+        for v in [
+            p.x.stride, p.x.offset, p.w.stride, p.w.offset, k, p.shift.0, p.shift.1,
+        ] {
+            assert!(
+                v % 4 == 0,
+                "{}: operands must be vec4-aligned",
+                self.kernel.name
+            );
         }
         let params = Params {
             rows: p.rows,
@@ -122,7 +138,12 @@ impl LinearKernel {
             p.heads,
         ];
         let bias = p.bias.unwrap_or(&self.no_bias);
-        rec.dispatch(&self.kernel, &params, &[p.x.buffer, p.w.buffer, bias, p.y.buffer], groups);
+        rec.dispatch(
+            &self.kernel,
+            &params,
+            &[p.x.buffer, p.w.buffer, bias, p.y.buffer],
+            groups,
+        );
     }
 }
 
@@ -139,11 +160,23 @@ pub struct Linear {
 impl Linear {
     /// Uploads `weight` `[out, in]` and `bias` `[out]`, both multiplied by `scale` (the
     /// assignment head folds its 1/256^¼ into `final_proj` this way; a power of two is exact).
-    pub fn new(gpu: &GpuContext, label: &str, weight: &Tensor, bias: Option<&Tensor>, scale: f32) -> Result<Self> {
+    pub fn new(
+        gpu: &GpuContext,
+        label: &str,
+        weight: &Tensor,
+        bias: Option<&Tensor>,
+        scale: f32,
+    ) -> Result<Self> {
         let [out, inp] = weight.shape[..] else {
-            return Err(Error::InvalidInput(format!("{label}: weight must be 2-D, is {:?}", weight.shape)));
+            return Err(Error::InvalidInput(format!(
+                "{label}: weight must be 2-D, is {:?}",
+                weight.shape
+            )));
         };
-        Self::from_columns(gpu, label, weight, 0, inp, bias, scale).map(|l| Self { out_features: out as u32, ..l })
+        Self::from_columns(gpu, label, weight, 0, inp, bias, scale).map(|l| Self {
+            out_features: out as u32,
+            ..l
+        })
     }
 
     /// A layer made of columns `start..start + len` of `weight` (one half of the update MLP's
@@ -158,17 +191,30 @@ impl Linear {
         scale: f32,
     ) -> Result<Self> {
         let [out, inp] = weight.shape[..] else {
-            return Err(Error::InvalidInput(format!("{label}: weight must be 2-D, is {:?}", weight.shape)));
+            return Err(Error::InvalidInput(format!(
+                "{label}: weight must be 2-D, is {:?}",
+                weight.shape
+            )));
         };
         if len % 4 != 0 || start + len > inp {
-            return Err(Error::InvalidInput(format!("{label}: columns {start}..{} of {inp}", start + len)));
+            return Err(Error::InvalidInput(format!(
+                "{label}: columns {start}..{} of {inp}",
+                start + len
+            )));
         }
         let w: Vec<f32> = (0..out)
-            .flat_map(|o| weight.data[o * inp + start..o * inp + start + len].iter().map(|v| v * scale))
+            .flat_map(|o| {
+                weight.data[o * inp + start..o * inp + start + len]
+                    .iter()
+                    .map(|v| v * scale)
+            })
             .collect();
         let bias = match bias {
             Some(b) if b.shape != [out] => {
-                return Err(Error::InvalidInput(format!("{label}: bias {:?} for {out} outputs", b.shape)))
+                return Err(Error::InvalidInput(format!(
+                    "{label}: bias {:?} for {out} outputs",
+                    b.shape
+                )))
             }
             Some(b) => {
                 let scaled: Vec<f32> = b.data.iter().map(|v| v * scale).collect();
@@ -185,7 +231,15 @@ impl Linear {
     }
 
     /// Records `y (+)= x Wᵀ + b` over `rows` rows.
-    pub fn record(&self, k: &LinearKernel, rec: &mut Recorder, x: MatView, y: MatView, rows: u32, accumulate: bool) {
+    pub fn record(
+        &self,
+        k: &LinearKernel,
+        rec: &mut Recorder,
+        x: MatView,
+        y: MatView,
+        rows: u32,
+        accumulate: bool,
+    ) {
         k.record(
             rec,
             &Product {

@@ -25,17 +25,31 @@ impl LayerNormGelu {
     /// Compiles (or fetches) the kernel.
     pub fn new(gpu: &GpuContext) -> Result<Self> {
         Ok(Self {
-            kernel: gpu.pipelines().get(&shader!("mlp"), "layernorm_gelu", &[])?,
+            kernel: gpu
+                .pipelines()
+                .get(&shader!("mlp"), "layernorm_gelu", &[])?,
         })
     }
 
     /// `h = GELU(LayerNorm(h) · γ + β)` in place over `n` rows of 512.
-    pub fn record(&self, rec: &mut Recorder, gamma: &wgpu::Buffer, beta: &wgpu::Buffer, h: &wgpu::Buffer, n: u32) {
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        gamma: &wgpu::Buffer,
+        beta: &wgpu::Buffer,
+        h: &wgpu::Buffer,
+        n: u32,
+    ) {
         let params = Params {
             n,
             eps: 1e-5,
             _pad: [0; 2],
         };
-        rec.dispatch(&self.kernel, &params, &[gamma, beta, h], [n.div_ceil(64), 1, 1]);
+        rec.dispatch(
+            &self.kernel,
+            &params,
+            &[gamma, beta, h],
+            [n.div_ceil(64), 1, 1],
+        );
     }
 }

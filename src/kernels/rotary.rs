@@ -32,6 +32,7 @@ impl Rotary {
         })
     }
 
+    #[allow(clippy::too_many_arguments)]
     /// `enc [n, 32] × (cos, sin)` from keypoints `[n, pos_dims]` in pixels of an image of
     /// `size` (W, H), with `wr` `[32, pos_dims]`.
     pub fn encode(
@@ -50,7 +51,12 @@ impl Rotary {
             width: size[0],
             height: size[1],
         };
-        rec.dispatch(&self.encode, &params, &[kpts, wr, enc], [n.div_ceil(64), 1, 1]);
+        rec.dispatch(
+            &self.encode,
+            &params,
+            &[kpts, wr, enc],
+            [n.div_ceil(64), 1, 1],
+        );
     }
 
     /// De-interleaves `qkv [n, 768]` into rotated `q`, `k` and plain `v`, each `[n, 256]`.
@@ -71,6 +77,11 @@ impl Rotary {
             width: 0.0,
             height: 0.0,
         };
-        rec.dispatch(&self.split, &params, &[qkv, enc, q, k, v], [n.div_ceil(64), 4, 1]);
+        rec.dispatch(
+            &self.split,
+            &params,
+            &[qkv, enc, q, k, v],
+            [n.div_ceil(64), 4, 1],
+        );
     }
 }

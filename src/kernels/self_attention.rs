@@ -28,11 +28,17 @@ impl SelfAttention {
     pub fn new(gpu: &GpuContext) -> Result<Self> {
         // Queries per invocation: each key/value load feeds TQ rows. Large on software
         // Vulkan, where loads dominate; small on GPUs, where registers do.
-        let (tq, tk) = if gpu.adapter().is_cpu() { (8, 8) } else { (2, 8) };
+        let (tq, tk) = if gpu.adapter().is_cpu() {
+            (8, 8)
+        } else {
+            (2, 8)
+        };
         Ok(Self {
-            kernel: gpu
-                .pipelines()
-                .get(&shader!("self_attention"), "main", &[("TQ", tq), ("TK", tk)])?,
+            kernel: gpu.pipelines().get(
+                &shader!("self_attention"),
+                "main",
+                &[("TQ", tq), ("TK", tk)],
+            )?,
             tq,
         })
     }

@@ -22,6 +22,12 @@ pub struct MatcherConfig {
     /// paid off at every size measured (see the benchmarks). Always pruning also keeps results
     /// identical to the official CPU run. Set 1025 for the official CUDA behaviour.
     pub prune_min_points: usize,
+    /// Largest similarity block, in bytes, that cross-attention and the assignment hold at once.
+    /// The M×N similarity is computed in chunks of image-0 rows of at most this size, so
+    /// memory does not grow with M×N (8192 × 8192 points fit the default 128 MiB binding
+    /// limit). The default, 64 MiB, holds a 2048 × 2048 pair in one chunk; it is capped by the
+    /// device's binding limit.
+    pub similarity_chunk_bytes: u64,
 }
 
 impl Default for MatcherConfig {
@@ -32,6 +38,7 @@ impl Default for MatcherConfig {
             width_confidence: 0.99,
             filter_threshold: 0.1,
             prune_min_points: 0,
+            similarity_chunk_bytes: 64 << 20,
         }
     }
 }

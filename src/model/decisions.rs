@@ -40,7 +40,9 @@ mod tests {
 
     #[test]
     fn thresholds_decay_as_in_the_paper() {
-        let want = [0.9, 0.864118, 0.841111, 0.826360, 0.816901, 0.810837, 0.806948, 0.804455, 0.802857];
+        let want = [
+            0.9, 0.864118, 0.841111, 0.826360, 0.816901, 0.810837, 0.806948, 0.804455, 0.802857,
+        ];
         for (l, w) in want.iter().enumerate() {
             assert!((confidence_threshold(l, 9) - w).abs() < 1e-6, "layer {l}");
         }

@@ -44,7 +44,11 @@ impl<'a> Features<'a> {
         let n = self.keypoints.len();
         if self.descriptors.len() != n * dim {
             let got = if n > 0 && self.descriptors.len() % n == 0 {
-                format!("{} values ({n} × {})", self.descriptors.len(), self.descriptors.len() / n)
+                format!(
+                    "{} values ({n} × {})",
+                    self.descriptors.len(),
+                    self.descriptors.len() / n
+                )
             } else {
                 format!("{} values", self.descriptors.len())
             };
@@ -58,7 +62,11 @@ impl<'a> Features<'a> {
                 "{name}: image size must be positive and finite, got {w} × {h}"
             )));
         }
-        if let Some(i) = self.keypoints.iter().position(|k| !k.iter().all(|v| v.is_finite())) {
+        if let Some(i) = self
+            .keypoints
+            .iter()
+            .position(|k| !k.iter().all(|v| v.is_finite()))
+        {
             return Err(Error::InvalidInput(format!(
                 "{name}: keypoints[{i}] = {:?} is not finite",
                 self.keypoints[i]

@@ -1,5 +1,8 @@
 //! The matcher: the paper's Fig. 3 as host code over the GPU units.
 
+// Per-image loops index several per-image arrays at once (counts, buffers, flags).
+#![allow(clippy::needless_range_loop)]
+
 use std::sync::Mutex;
 
 use crate::error::{Error, Result};
@@ -12,7 +15,9 @@ use crate::weights::{Variant, Weights, DIM};
 use super::config::MatcherConfig;
 use super::decisions::{confidence_threshold, keep_threshold, should_exit, should_prune};
 use super::features::{Features, GpuFeatures, LayerTrace, Matches, Trace};
-use super::units::{record_prune, AssignmentHead, CrossAttentionUnit, Kernels, SelfAttentionUnit, TokenConfidence};
+use super::units::{
+    record_prune, AssignmentHead, CrossAttentionUnit, Kernels, SelfAttentionUnit, TokenConfidence,
+};
 use super::workspace::Workspace;
 
 /// Workspaces kept for reuse (one per recent size class).
@@ -69,7 +74,12 @@ impl Matcher {
                 cross_attention: CrossAttentionUnit::new(gpu, i, &weights.cross_attn[i])?,
                 assignment: AssignmentHead::new(gpu, i, &weights.assignment[i])?,
                 confidence: if i + 1 < config.n_layers {
-                    Some(TokenConfidence::new(gpu, i, weights.confidence.get(i), &weights.assignment[i])?)
+                    Some(TokenConfidence::new(
+                        gpu,
+                        i,
+                        weights.confidence.get(i),
+                        &weights.assignment[i],
+                    )?)
                 } else {
                     None
                 },
@@ -106,7 +116,7 @@ impl Matcher {
     /// for the self-attention projections of a size class, must fit one storage binding.
     pub fn max_points(&self) -> usize {
         let l = self.gpu.limits();
-        let max = (l.max_storage_buffer_binding_size as u64).min(l.max_buffer_size);
+        let max = l.max_storage_buffer_binding_size.min(l.max_buffer_size);
         let per_point = (3 * DIM * 4) as u64;
         let mut n = (max / per_point) as usize;
         while n > 0 && Workspace::class_for(n, n)[0] as u64 * per_point > max {
@@ -117,7 +127,10 @@ impl Matcher {
 
     /// Bytes of GPU memory the matcher's workspaces hold now.
     pub fn workspace_bytes(&self) -> u64 {
-        self.pool.lock().map(|p| p.iter().map(|w| w.bytes).sum()).unwrap_or(0)
+        self.pool
+            .lock()
+            .map(|p| p.iter().map(|w| w.bytes).sum())
+            .unwrap_or(0)
     }
 
     /// Matches two images' features, blocking the thread until done.
@@ -127,14 +140,23 @@ impl Matcher {
 
     /// Matches without blocking the thread: between layers the future yields while the GPU
     /// works, so it can be polled from a render loop or an async executor.
-    pub async fn match_features_async(&self, f0: &Features<'_>, f1: &Features<'_>) -> Result<Matches> {
+    pub async fn match_features_async(
+        &self,
+        f0: &Features<'_>,
+        f1: &Features<'_>,
+    ) -> Result<Matches> {
         self.run_cpu(f0, f1, None, Wait::Async).await
     }
 
     /// Matches and records intermediate tensors (slow: reads back every layer).
     /// `log_assignment` also returns the final log-assignment matrix, which must fit one
     /// similarity chunk.
-    pub fn match_traced(&self, f0: &Features, f1: &Features, log_assignment: bool) -> Result<(Matches, Trace)> {
+    pub fn match_traced(
+        &self,
+        f0: &Features,
+        f1: &Features,
+        log_assignment: bool,
+    ) -> Result<(Matches, Trace)> {
         let mut trace = Trace {
             log_assignment: log_assignment.then(Vec::new),
             ..Default::default()
@@ -180,7 +202,14 @@ impl Matcher {
         }
         rec.submit();
         let sizes = [f0.image_size, f1.image_size];
-        let out = pollster::block_on(self.forward(&mut ws, &mut binds, [m as u32, n as u32], sizes, None, Wait::Block));
+        let out = pollster::block_on(self.forward(
+            &mut ws,
+            &mut binds,
+            [m as u32, n as u32],
+            sizes,
+            None,
+            Wait::Block,
+        ));
         ws.binds = binds;
         self.give_back(ws);
         out
@@ -196,7 +225,13 @@ impl Matcher {
         Ok(())
     }
 
-    async fn run_cpu(&self, f0: &Features<'_>, f1: &Features<'_>, trace: Option<&mut Trace>, wait: Wait) -> Result<Matches> {
+    async fn run_cpu(
+        &self,
+        f0: &Features<'_>,
+        f1: &Features<'_>,
+        trace: Option<&mut Trace>,
+        wait: Wait,
+    ) -> Result<Matches> {
         let (dim, pd) = (self.variant.input_dim, self.variant.pos_dims);
         f0.validate("image0", dim, pd)?;
         f1.validate("image1", dim, pd)?;
@@ -212,7 +247,16 @@ impl Matcher {
         }
         let sizes = [f0.image_size, f1.image_size];
         let mut binds = std::mem::take(&mut ws.binds);
-        let out = self.forward(&mut ws, &mut binds, [m as u32, n as u32], sizes, trace, wait).await;
+        let out = self
+            .forward(
+                &mut ws,
+                &mut binds,
+                [m as u32, n as u32],
+                sizes,
+                trace,
+                wait,
+            )
+            .await;
         ws.binds = binds;
         self.give_back(ws);
         out
@@ -225,7 +269,13 @@ impl Matcher {
             return Ok(pool.swap_remove(i));
         }
         drop(pool);
-        Workspace::new(&self.gpu, class, self.variant.input_dim, self.variant.pos_dims)
+        Workspace::new(
+            &self.gpu,
+            class,
+            self.variant.input_dim,
+            self.variant.pos_dims,
+            self.config.similarity_chunk_bytes,
+        )
     }
 
     fn give_back(&self, ws: Workspace) {
@@ -281,10 +331,15 @@ impl Matcher {
                 break;
             }
             let l = &self.layers[layer];
-            l.self_attention.record(&self.kernels, &mut rec, ws, &ws.img[0], n[0]);
-            l.self_attention.record(&self.kernels, &mut rec, ws, &ws.img[1], n[1]);
+            l.self_attention
+                .record(&self.kernels, &mut rec, ws, &ws.img[0], n[0]);
+            l.self_attention
+                .record(&self.kernels, &mut rec, ws, &ws.img[1], n[1]);
             l.cross_attention.record(&self.kernels, &mut rec, ws, n);
-            let decide = l.confidence.as_ref().filter(|_| cfg.early_exit() || cfg.pruning() || trace.is_some());
+            let decide = l
+                .confidence
+                .as_ref()
+                .filter(|_| cfg.early_exit() || cfg.pruning() || trace.is_some());
             if let Some(conf) = decide {
                 rec.clear(&ws.s.counts);
                 for i in 0..2 {
@@ -324,31 +379,65 @@ impl Matcher {
     }
 
     /// Input projection, positional encodings, index maps and counters.
-    fn encode_inputs(&self, ws: &mut Workspace, binds: &mut BindCache, n: [u32; 2], sizes: [[f32; 2]; 2]) {
+    fn encode_inputs(
+        &self,
+        ws: &mut Workspace,
+        binds: &mut BindCache,
+        n: [u32; 2],
+        sizes: [[f32; 2]; 2],
+    ) {
         let k = &self.kernels;
-        let prune_start = if self.config.pruning() { 1 } else { self.config.n_layers as u32 };
+        let prune_start = if self.config.pruning() {
+            1
+        } else {
+            self.config.n_layers as u32
+        };
         let mut rec = Recorder::new(&self.gpu, binds, "encode");
         for (i, img) in ws.img.iter().enumerate() {
             let (x, enc, ind) = img.live();
             match &self.input_proj {
                 Some(p) => {
                     let d = self.variant.input_dim as u32;
-                    p.record(&k.linear, &mut rec, MatView::full(&img.desc, d), MatView::full(x, DIM as u32), n[i], false)
+                    p.record(
+                        &k.linear,
+                        &mut rec,
+                        MatView::full(&img.desc, d),
+                        MatView::full(x, DIM as u32),
+                        n[i],
+                        false,
+                    )
                 }
                 None => rec.copy(&img.desc, 0, x, 0, n[i] as u64 * DIM as u64 * 4),
             }
-            k.rotary.encode(&mut rec, &img.kpts, &self.posenc, enc, n[i], self.variant.pos_dims as u32, sizes[i]);
+            k.rotary.encode(
+                &mut rec,
+                &img.kpts,
+                &self.posenc,
+                enc,
+                n[i],
+                self.variant.pos_dims as u32,
+                sizes[i],
+            );
             k.compact.init(&mut rec, n[i], ind, &img.prune, prune_start);
         }
         rec.submit();
     }
 
     /// Assignment at the exit layer, match filter, and the one readback of the results.
-    async fn finish(&self, ws: &mut Workspace, binds: &mut BindCache, counts: [u32; 2], stop: usize, live: Option<[u32; 2]>, wait: &Wait) -> Result<Matches> {
+    async fn finish(
+        &self,
+        ws: &mut Workspace,
+        binds: &mut BindCache,
+        counts: [u32; 2],
+        stop: usize,
+        live: Option<[u32; 2]>,
+        wait: &Wait,
+    ) -> Result<Matches> {
         let k = &self.kernels;
         let mut rec = Recorder::new(&self.gpu, binds, "assignment");
         for (i, img) in ws.img.iter().enumerate() {
-            k.filter.init(&mut rec, counts[i], &img.matches, &img.scores);
+            k.filter
+                .init(&mut rec, counts[i], &img.matches, &img.scores);
         }
         if let Some(n) = live {
             let head = &self.layers[stop - 1].assignment;
@@ -402,8 +491,17 @@ impl Matcher {
     }
 
     /// Re-runs the exit layer's head writing the full log-assignment, when traced.
-    fn trace_scores(&self, ws: &mut Workspace, binds: &mut BindCache, n: [u32; 2], trace: Option<&mut Trace>, m: Matches) -> Result<Matches> {
-        let Some(slot) = trace.and_then(|t| t.log_assignment.as_mut()) else { return Ok(m) };
+    fn trace_scores(
+        &self,
+        ws: &mut Workspace,
+        binds: &mut BindCache,
+        n: [u32; 2],
+        trace: Option<&mut Trace>,
+        m: Matches,
+    ) -> Result<Matches> {
+        let Some(slot) = trace.and_then(|t| t.log_assignment.as_mut()) else {
+            return Ok(m);
+        };
         let (rows, cols) = (n[0] as u64 + 1, n[1] as u64 + 1);
         if ws.chunk_rows(1, n[1]) < n[0] {
             return Err(Error::TooLarge(format!(
@@ -413,7 +511,9 @@ impl Matcher {
         }
         let out = self.gpu.storage("log_assignment", rows * cols * 4)?;
         let mut rec = Recorder::new(&self.gpu, binds, "log_assignment");
-        self.layers[m.stop_layer - 1].assignment.record(&self.kernels, &mut rec, ws, n, Some(&out));
+        self.layers[m.stop_layer - 1]
+            .assignment
+            .record(&self.kernels, &mut rec, ws, n, Some(&out));
         rec.submit();
         *slot = self.gpu.read(&out, 0, (rows * cols) as usize)?;
         Ok(m)

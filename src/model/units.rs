@@ -1,5 +1,8 @@
 //! The paper's units on the GPU: each holds its weights and records its kernels.
 
+// Per-image loops index several per-image arrays at once (counts, buffers, flags).
+#![allow(clippy::needless_range_loop)]
+
 use crate::error::Result;
 use crate::gpu::{GpuContext, Recorder};
 use crate::kernels::assignment::{Assignment, AssignmentBuffers, Chunk as AssignChunk};
@@ -13,7 +16,9 @@ use crate::kernels::rotary::Rotary;
 use crate::kernels::self_attention::SelfAttention;
 use crate::kernels::MatView;
 use crate::tensors::Tensor;
-use crate::weights::{AssignmentWeights, CrossWeights, FfnWeights, SelfWeights, DIM, HEADS, HEAD_DIM};
+use crate::weights::{
+    AssignmentWeights, CrossWeights, FfnWeights, SelfWeights, DIM, HEADS, HEAD_DIM,
+};
 
 use super::workspace::{ImageBuffers, Workspace};
 
@@ -65,20 +70,48 @@ pub(crate) struct Ffn {
 impl Ffn {
     fn new(gpu: &GpuContext, label: &str, w: &FfnWeights) -> Result<Self> {
         Ok(Self {
-            fc0_x: Linear::from_columns(gpu, &format!("{label}.ffn.0.x"), &w.fc0.0, 0, DIM, Some(&w.fc0.1), 1.0)?,
-            fc0_m: Linear::from_columns(gpu, &format!("{label}.ffn.0.m"), &w.fc0.0, DIM, DIM, None, 1.0)?,
+            fc0_x: Linear::from_columns(
+                gpu,
+                &format!("{label}.ffn.0.x"),
+                &w.fc0.0,
+                0,
+                DIM,
+                Some(&w.fc0.1),
+                1.0,
+            )?,
+            fc0_m: Linear::from_columns(
+                gpu,
+                &format!("{label}.ffn.0.m"),
+                &w.fc0.0,
+                DIM,
+                DIM,
+                None,
+                1.0,
+            )?,
             gamma: gpu.upload(&format!("{label}.ffn.1.weight"), &w.norm.0.data)?,
             beta: gpu.upload(&format!("{label}.ffn.1.bias"), &w.norm.1.data)?,
             fc1: linear(gpu, &format!("{label}.ffn.3"), &w.fc1)?,
         })
     }
 
-    fn record(&self, k: &Kernels, rec: &mut Recorder, x: &wgpu::Buffer, msg: &wgpu::Buffer, hidden: &wgpu::Buffer, n: u32) {
+    fn record(
+        &self,
+        k: &Kernels,
+        rec: &mut Recorder,
+        x: &wgpu::Buffer,
+        msg: &wgpu::Buffer,
+        hidden: &wgpu::Buffer,
+        n: u32,
+    ) {
         let h = MatView::full(hidden, 2 * D);
-        self.fc0_x.record(&k.linear, rec, MatView::full(x, D), h, n, false);
-        self.fc0_m.record(&k.linear, rec, MatView::full(msg, D), h, n, true);
-        k.layernorm_gelu.record(rec, &self.gamma, &self.beta, hidden, n);
-        self.fc1.record(&k.linear, rec, h, MatView::full(x, D), n, true);
+        self.fc0_x
+            .record(&k.linear, rec, MatView::full(x, D), h, n, false);
+        self.fc0_m
+            .record(&k.linear, rec, MatView::full(msg, D), h, n, true);
+        k.layernorm_gelu
+            .record(rec, &self.gamma, &self.beta, hidden, n);
+        self.fc1
+            .record(&k.linear, rec, h, MatView::full(x, D), n, true);
     }
 }
 
@@ -100,13 +133,34 @@ impl SelfAttentionUnit {
     }
 
     /// Updates one image's live states in place.
-    pub fn record(&self, k: &Kernels, rec: &mut Recorder, ws: &Workspace, img: &ImageBuffers, n: u32) {
+    pub fn record(
+        &self,
+        k: &Kernels,
+        rec: &mut Recorder,
+        ws: &Workspace,
+        img: &ImageBuffers,
+        n: u32,
+    ) {
         let s = &ws.s;
         let (x, enc, _) = img.live();
-        self.wqkv.record(&k.linear, rec, MatView::full(x, D), MatView::full(&s.qkv, 3 * D), n, false);
+        self.wqkv.record(
+            &k.linear,
+            rec,
+            MatView::full(x, D),
+            MatView::full(&s.qkv, 3 * D),
+            n,
+            false,
+        );
         k.rotary.split(rec, &s.qkv, enc, &s.q, &s.k, &s.v, n);
         k.self_attention.record(rec, &s.q, &s.k, &s.v, &s.attn, n);
-        self.out_proj.record(&k.linear, rec, MatView::full(&s.attn, D), MatView::full(&s.msg, D), n, false);
+        self.out_proj.record(
+            &k.linear,
+            rec,
+            MatView::full(&s.attn, D),
+            MatView::full(&s.msg, D),
+            n,
+            false,
+        );
         self.ffn.record(k, rec, x, &s.msg, &s.hidden, n);
     }
 }
@@ -135,8 +189,10 @@ impl CrossAttentionUnit {
         let s = &ws.s;
         for (img, &count) in ws.img.iter().zip(&n) {
             let x = MatView::full(img.live().0, D);
-            self.to_qk.record(&k.linear, rec, x, MatView::full(&img.qk, D), count, false);
-            self.to_v.record(&k.linear, rec, x, MatView::full(&img.v, D), count, false);
+            self.to_qk
+                .record(&k.linear, rec, x, MatView::full(&img.qk, D), count, false);
+            self.to_v
+                .record(&k.linear, rec, x, MatView::full(&img.v, D), count, false);
         }
         let [a, b] = &ws.img;
         let rows = ws.chunk_rows(HEADS as u64, n[1]);
@@ -168,11 +224,20 @@ impl CrossAttentionUnit {
                 },
             );
             k.cross_attention.rows(rec, &c, &s.sim, &b.v, &a.cmsg);
-            k.cross_attention.cols(rec, &c, &s.sim, &a.v, &b.cmsg, &s.col_stats, &s.col_acc);
+            k.cross_attention
+                .cols(rec, &c, &s.sim, &a.v, &b.cmsg, &s.col_stats, &s.col_acc);
         }
         for (img, &count) in ws.img.iter().zip(&n) {
-            self.to_out.record(&k.linear, rec, MatView::full(&img.cmsg, D), MatView::full(&s.msg, D), count, false);
-            self.ffn.record(k, rec, img.live().0, &s.msg, &s.hidden, count);
+            self.to_out.record(
+                &k.linear,
+                rec,
+                MatView::full(&img.cmsg, D),
+                MatView::full(&s.msg, D),
+                count,
+                false,
+            );
+            self.ffn
+                .record(k, rec, img.live().0, &s.msg, &s.hidden, count);
         }
     }
 }
@@ -189,18 +254,39 @@ impl AssignmentHead {
         // m = final_proj(x) / 256^¼: the power of two folds exactly into the weights.
         let scale = 1.0 / (DIM as f32).powf(0.25);
         Ok(Self {
-            final_proj: Linear::new(gpu, &format!("{l}.final_proj"), &w.final_proj.0, Some(&w.final_proj.1), scale)?,
+            final_proj: Linear::new(
+                gpu,
+                &format!("{l}.final_proj"),
+                &w.final_proj.0,
+                Some(&w.final_proj.1),
+                scale,
+            )?,
             matchability: linear(gpu, &format!("{l}.matchability"), &w.matchability)?,
         })
     }
 
     /// Row/column statistics and argmaxes of P over the live points; with `scores`, also
     /// writes the full log-assignment (the caller checked that one chunk holds S).
-    pub fn record(&self, k: &Kernels, rec: &mut Recorder, ws: &Workspace, n: [u32; 2], scores: Option<&wgpu::Buffer>) {
+    pub fn record(
+        &self,
+        k: &Kernels,
+        rec: &mut Recorder,
+        ws: &Workspace,
+        n: [u32; 2],
+        scores: Option<&wgpu::Buffer>,
+    ) {
         for (img, &count) in ws.img.iter().zip(&n) {
             let x = MatView::full(img.live().0, D);
-            self.final_proj.record(&k.linear, rec, x, MatView::full(&img.mproj, D), count, false);
-            self.matchability.record(&k.linear, rec, x, MatView::full(&img.z, 1), count, false);
+            self.final_proj.record(
+                &k.linear,
+                rec,
+                x,
+                MatView::full(&img.mproj, D),
+                count,
+                false,
+            );
+            self.matchability
+                .record(&k.linear, rec, x, MatView::full(&img.z, 1), count, false);
         }
         let [a, b] = &ws.img;
         let bufs = AssignmentBuffers {
@@ -289,19 +375,40 @@ pub(crate) struct TokenConfidence {
 impl TokenConfidence {
     /// `conf` is `None` after the last layer's head only if the caller asks for the
     /// matchability alone (pruning without early exit).
-    pub fn new(gpu: &GpuContext, layer: usize, conf: Option<&(Tensor, Tensor)>, m: &AssignmentWeights) -> Result<Self> {
-        let zeros = (Tensor::new(vec![1, DIM], vec![0.0; DIM]), Tensor::new(vec![1], vec![0.0]));
+    pub fn new(
+        gpu: &GpuContext,
+        layer: usize,
+        conf: Option<&(Tensor, Tensor)>,
+        m: &AssignmentWeights,
+    ) -> Result<Self> {
+        let zeros = (
+            Tensor::new(vec![1, DIM], vec![0.0; DIM]),
+            Tensor::new(vec![1], vec![0.0]),
+        );
         let c = conf.unwrap_or(&zeros);
         Ok(Self {
             w_conf: gpu.upload(&format!("token_confidence.{layer}.weight"), &c.0.data)?,
-            w_match: gpu.upload(&format!("log_assignment.{layer}.matchability.weight"), &m.matchability.0.data)?,
-            biases: gpu.upload(&format!("confidence.{layer}.biases"), &[c.1.data[0], m.matchability.1.data[0]])?,
+            w_match: gpu.upload(
+                &format!("log_assignment.{layer}.matchability.weight"),
+                &m.matchability.0.data,
+            )?,
+            biases: gpu.upload(
+                &format!("confidence.{layer}.biases"),
+                &[c.1.data[0], m.matchability.1.data[0]],
+            )?,
         })
     }
 
     /// Writes confidence, matchability and the keep mask of one image's live points, and
     /// adds its (unconfident, kept) counts to pair `img` of the counters.
-    pub fn record(&self, k: &Kernels, rec: &mut Recorder, ws: &Workspace, img: usize, t: Thresholds) {
+    pub fn record(
+        &self,
+        k: &Kernels,
+        rec: &mut Recorder,
+        ws: &Workspace,
+        img: usize,
+        t: Thresholds,
+    ) {
         let b = &ws.img[img];
         let bufs = ConfidenceBuffers {
             x: b.live().0,
@@ -309,7 +416,14 @@ impl TokenConfidence {
             out: (&b.conf, &b.matchability, &b.keep),
             counts: &ws.s.counts,
         };
-        k.confidence.record(rec, &Thresholds { counter: img as u32, ..t }, &bufs);
+        k.confidence.record(
+            rec,
+            &Thresholds {
+                counter: img as u32,
+                ..t
+            },
+            &bufs,
+        );
     }
 }
 

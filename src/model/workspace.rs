@@ -4,10 +4,6 @@ use crate::error::Result;
 use crate::gpu::{size_class, BindCache, GpuContext, Readback};
 use crate::weights::DIM;
 
-/// Bytes the similarity chunk may take at most: large enough that a 2048 × 2048 pair runs in
-/// one chunk, small enough to stay well inside the default 128 MiB binding limit.
-const SIM_BUDGET: u64 = 64 << 20;
-
 /// Buffers of one image.
 pub(crate) struct ImageBuffers {
     pub kpts: wgpu::Buffer,
@@ -115,7 +111,13 @@ impl Workspace {
         [size_class(m as u64) as u32, size_class(n as u64) as u32]
     }
 
-    pub fn new(gpu: &GpuContext, cap: [u32; 2], input_dim: usize, pos_dims: usize) -> Result<Self> {
+    pub fn new(
+        gpu: &GpuContext,
+        cap: [u32; 2],
+        input_dim: usize,
+        pos_dims: usize,
+        sim_budget: u64,
+    ) -> Result<Self> {
         let (c0, c1) = (cap[0] as u64, cap[1] as u64);
         let cmax = c0.max(c1);
         let img = [
@@ -124,8 +126,8 @@ impl Workspace {
         ];
         let f = |name: &str, floats: u64| gpu.storage(name, floats * 4);
         let d = DIM as u64;
-        let binding = gpu.limits().max_storage_buffer_binding_size as u64;
-        let sim_bytes = (16 * c0 * c1).min(SIM_BUDGET).min(binding).max(16 * c1);
+        let binding = gpu.limits().max_storage_buffer_binding_size;
+        let sim_bytes = (16 * c0 * c1).min(sim_budget).min(binding).max(16 * c1);
         let s = Scratch {
             qkv: f("qkv", cmax * 3 * d)?,
             q: f("q", cmax * d)?,
@@ -142,8 +144,13 @@ impl Workspace {
         };
         // matches (i32) + scores (f32) + prune (u32) per original point of both images.
         let out_bytes = 3 * 4 * (c0 + c1);
-        let per_image = 4 * (pos_dims as u64 + input_dim as u64 + 2 * d + 2 * 64 + 2 + 12 + 3 * d + d);
-        let bytes = per_image * (c0 + c1) + 4 * cmax * (3 * d + 4 * d + 2 * d) + sim_bytes + 4 * c1 * 66 * 4 + 16;
+        let per_image =
+            4 * (pos_dims as u64 + input_dim as u64 + 2 * d + 2 * 64 + 2 + 12 + 3 * d + d);
+        let bytes = per_image * (c0 + c1)
+            + 4 * cmax * (3 * d + 4 * d + 2 * d)
+            + sim_bytes
+            + 4 * c1 * 66 * 4
+            + 16;
         Ok(Self {
             cap,
             img,

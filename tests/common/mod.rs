@@ -12,7 +12,12 @@ pub fn gpu() -> GpuContext {
     static GPU: OnceLock<GpuContext> = OnceLock::new();
     GPU.get_or_init(|| match GpuContext::new() {
         Ok(g) => {
-            eprintln!("adapter: {} ({:?}, {:?})", g.adapter().name, g.adapter().backend, g.adapter().device_type);
+            eprintln!(
+                "adapter: {} ({:?}, {:?})",
+                g.adapter().name,
+                g.adapter().backend,
+                g.adapter().device_type
+            );
             g
         }
         Err(e) => panic!(
@@ -31,15 +36,20 @@ pub fn path(rel: &str) -> PathBuf {
 /// A committed fixture, `tests/fixtures/<name>.safetensors`.
 pub fn fixture(name: &str) -> TensorFile {
     let p = path(&format!("tests/fixtures/{name}.safetensors"));
-    TensorFile::open(&p).unwrap_or_else(|e| panic!("fixture {name}: {e} (regenerate with tools/reference.py)"))
+    TensorFile::open(&p)
+        .unwrap_or_else(|e| panic!("fixture {name}: {e} (regenerate with tools/reference.py)"))
 }
 
 /// Deterministic pseudo-random values in [-1, 1).
 pub fn random(n: usize, seed: u64) -> Vec<f32> {
-    let mut s = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+    let mut s = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
     (0..n)
         .map(|_| {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
         })
         .collect()

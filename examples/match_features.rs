@@ -1,0 +1,171 @@
+//! Matches two feature files with LightGlue and writes the result as JSON.
+//!
+//! ```sh
+//! cargo run --release --example match_features -- A.safetensors B.safetensors --output matches.json
+//! ```
+//! Each input holds `keypoints` (f32 [N, 2], pixels x, y), `descriptors` (f32 [N, D]) and
+//! `image_size` (f32 [2], width, height).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use clap::Parser;
+use lightglue_wgpu::{Features, GpuContext, Matcher, MatcherConfig, TensorFile, Weights};
+use serde::Serialize;
+
+#[derive(Parser)]
+#[command(about = "Match two feature files (safetensors) with LightGlue on the GPU")]
+struct Args {
+    /// Features of image 0: `keypoints` [N,2], `descriptors` [N,D], `image_size` [2].
+    features0: PathBuf,
+    /// Features of image 1.
+    features1: PathBuf,
+    /// Where to write the JSON result.
+    #[arg(long, default_value = "matches.json")]
+    output: PathBuf,
+    /// LightGlue weights (safetensors).
+    #[arg(long, default_value = "weights/disk_lightglue.safetensors")]
+    weights: PathBuf,
+    /// Early-exit confidence α; negative disables early exit.
+    #[arg(long, default_value_t = 0.95, allow_negative_numbers = true)]
+    depth_confidence: f32,
+    /// Pruning confidence; negative disables pruning.
+    #[arg(long, default_value_t = 0.99, allow_negative_numbers = true)]
+    width_confidence: f32,
+    /// Minimum match score.
+    #[arg(long, default_value_t = 0.1)]
+    filter_threshold: f32,
+    /// Prune an image only while it has at least this many points (0 = always, the official
+    /// CPU behaviour).
+    #[arg(long, default_value_t = 0)]
+    prune_min_points: usize,
+}
+
+#[derive(Serialize)]
+struct Output {
+    matches: Vec<[u32; 2]>,
+    scores: Vec<f32>,
+    matches0: Vec<i32>,
+    matches1: Vec<i32>,
+    stop_layer: usize,
+    prune0: Vec<u32>,
+    prune1: Vec<u32>,
+    adapter: String,
+    backend: String,
+    timings_ms: Timings,
+}
+
+#[derive(Serialize)]
+struct Timings {
+    load: f64,
+    setup: f64,
+    matching: f64,
+}
+
+struct Loaded {
+    kpts: Vec<[f32; 2]>,
+    desc: Vec<f32>,
+    size: [f32; 2],
+}
+
+fn load(path: &PathBuf) -> Result<Loaded, String> {
+    let f = TensorFile::open(path).map_err(|e| e.to_string())?;
+    let at = |e: lightglue_wgpu::Error| format!("{}: {e}", path.display());
+    let k = f.f32("keypoints").map_err(at)?;
+    let d = f.f32("descriptors").map_err(at)?;
+    let s = f.f32("image_size").map_err(at)?;
+    if k.shape.len() != 2 || k.shape[1] != 2 {
+        return Err(format!(
+            "{}: keypoints must be [N, 2], are {:?}",
+            path.display(),
+            k.shape
+        ));
+    }
+    if d.shape.len() != 2 || d.shape[0] != k.shape[0] {
+        return Err(format!(
+            "{}: descriptors must be [{}, D], are {:?}",
+            path.display(),
+            k.shape[0],
+            d.shape
+        ));
+    }
+    if s.data.len() != 2 {
+        return Err(format!(
+            "{}: image_size must be [2], is {:?}",
+            path.display(),
+            s.shape
+        ));
+    }
+    Ok(Loaded {
+        kpts: k.data.chunks(2).map(|c| [c[0], c[1]]).collect(),
+        desc: d.data,
+        size: [s.data[0], s.data[1]],
+    })
+}
+
+fn run(args: Args) -> Result<(), String> {
+    let t0 = Instant::now();
+    let a = load(&args.features0)?;
+    let b = load(&args.features1)?;
+    let weights = Weights::from_file(&args.weights).map_err(|e| e.to_string())?;
+    let t_load = t0.elapsed();
+    let gpu = GpuContext::new().map_err(|e| e.to_string())?;
+    let cfg = MatcherConfig {
+        depth_confidence: args.depth_confidence,
+        width_confidence: args.width_confidence,
+        filter_threshold: args.filter_threshold,
+        prune_min_points: args.prune_min_points,
+        ..MatcherConfig::default()
+    };
+    let matcher = Matcher::new(&gpu, &weights, cfg).map_err(|e| e.to_string())?;
+    let t_setup = t0.elapsed() - t_load;
+    let t1 = Instant::now();
+    let m = matcher
+        .match_features(
+            &Features::new(&a.kpts, &a.desc, a.size),
+            &Features::new(&b.kpts, &b.desc, b.size),
+        )
+        .map_err(|e| e.to_string())?;
+    let t_match = t1.elapsed();
+    let out = Output {
+        matches: m.matches,
+        scores: m.scores,
+        matches0: m.matches0,
+        matches1: m.matches1,
+        stop_layer: m.stop_layer,
+        prune0: m.prune0,
+        prune1: m.prune1,
+        adapter: gpu.adapter().name.clone(),
+        backend: format!("{:?}", gpu.adapter().backend),
+        timings_ms: Timings {
+            load: t_load.as_secs_f64() * 1e3,
+            setup: t_setup.as_secs_f64() * 1e3,
+            matching: t_match.as_secs_f64() * 1e3,
+        },
+    };
+    let json = serde_json::to_string(&out).map_err(|e| e.to_string())?;
+    // Write beside the target and rename, so a failure never leaves a partial file.
+    let tmp = args.output.with_extension("json.tmp");
+    std::fs::write(&tmp, json).map_err(|e| format!("cannot write {}: {e}", tmp.display()))?;
+    std::fs::rename(&tmp, &args.output)
+        .map_err(|e| format!("cannot write {}: {e}", args.output.display()))?;
+    println!(
+        "{} matches (stopped after layer {}) in {:.1} ms; wrote {}",
+        out.matches.len(),
+        out.stop_layer,
+        out.timings_ms.matching,
+        args.output.display()
+    );
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,169 @@
+//! The matcher's API: async and GPU-resident inputs, determinism, degenerate sizes, a device
+//! owned by the caller.
+
+mod common;
+
+use common::{fixture, gpu, path};
+use lightglue_wgpu::{Features, GpuContext, GpuFeatures, Matcher, MatcherConfig, Weights};
+
+fn weights() -> Weights {
+    Weights::from_file(path("weights/disk_lightglue.safetensors")).unwrap()
+}
+
+struct Pair {
+    kpts: [Vec<[f32; 2]>; 2],
+    desc: [Vec<f32>; 2],
+    size: [f32; 2],
+}
+
+fn pair() -> Pair {
+    let f = fixture("disk_synth_tiny_32");
+    let k = |n: &str| {
+        f.f32(n)
+            .unwrap()
+            .data
+            .chunks(2)
+            .map(|c| [c[0], c[1]])
+            .collect::<Vec<_>>()
+    };
+    let s = f.f32("size0").unwrap().data;
+    Pair {
+        kpts: [k("kpts0"), k("kpts1")],
+        desc: [f.f32("desc0").unwrap().data, f.f32("desc1").unwrap().data],
+        size: [s[0], s[1]],
+    }
+}
+
+impl Pair {
+    fn f(&self, i: usize) -> Features<'_> {
+        Features::new(&self.kpts[i], &self.desc[i], self.size)
+    }
+}
+
+#[test]
+fn async_and_gpu_inputs_give_the_blocking_result() {
+    let g = gpu();
+    let m = Matcher::new(&g, &weights(), MatcherConfig::default()).unwrap();
+    let p = pair();
+    let blocking = m.match_features(&p.f(0), &p.f(1)).unwrap();
+    let asynchronous = pollster::block_on(m.match_features_async(&p.f(0), &p.f(1))).unwrap();
+    assert_eq!(blocking, asynchronous);
+    let flat = |k: &[[f32; 2]]| k.iter().flatten().copied().collect::<Vec<f32>>();
+    let kb: Vec<_> = (0..2)
+        .map(|i| g.upload("k", &flat(&p.kpts[i])).unwrap())
+        .collect();
+    let db: Vec<_> = (0..2).map(|i| g.upload("d", &p.desc[i]).unwrap()).collect();
+    let gf = |i: usize| GpuFeatures {
+        keypoints: &kb[i],
+        descriptors: &db[i],
+        count: p.kpts[i].len(),
+        image_size: p.size,
+    };
+    let on_gpu = m.match_gpu_features(&gf(0), &gf(1)).unwrap();
+    assert_eq!(blocking, on_gpu);
+}
+
+#[test]
+fn same_input_twice_is_bitwise_identical() {
+    let g = gpu();
+    let f = fixture("disk_synth_hard_256");
+    let k = |n: &str| {
+        f.f32(n)
+            .unwrap()
+            .data
+            .chunks(2)
+            .map(|c| [c[0], c[1]])
+            .collect::<Vec<_>>()
+    };
+    let (k0, k1) = (k("kpts0"), k("kpts1"));
+    let (d0, d1) = (f.f32("desc0").unwrap().data, f.f32("desc1").unwrap().data);
+    let s = f.f32("size0").unwrap().data;
+    let m = Matcher::new(&g, &weights(), MatcherConfig::default()).unwrap();
+    let a = m
+        .match_features(
+            &Features::new(&k0, &d0, [s[0], s[1]]),
+            &Features::new(&k1, &d1, [s[0], s[1]]),
+        )
+        .unwrap();
+    let b = m
+        .match_features(
+            &Features::new(&k0, &d0, [s[0], s[1]]),
+            &Features::new(&k1, &d1, [s[0], s[1]]),
+        )
+        .unwrap();
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    assert_eq!(a.matches0, b.matches0);
+    assert_eq!(a.prune0, b.prune0);
+    assert_eq!(bits(&a.scores0), bits(&b.scores0));
+    assert_eq!(bits(&a.scores1), bits(&b.scores1));
+}
+
+#[test]
+fn empty_and_single_point_inputs() {
+    let g = gpu();
+    let m = Matcher::new(&g, &weights(), MatcherConfig::default()).unwrap();
+    let p = pair();
+    let none: Vec<[f32; 2]> = Vec::new();
+    let empty = Features::new(&none, &[], p.size);
+    let r = m.match_features(&empty, &p.f(1)).unwrap();
+    assert!(r.matches.is_empty() && r.matches0.is_empty() && r.matches1.iter().all(|&v| v == -1));
+    assert_eq!(r.matches1.len(), 32);
+    let r = m.match_features(&p.f(0), &empty).unwrap();
+    assert!(r.matches.is_empty() && r.matches0.iter().all(|&v| v == -1));
+    // One point against 32: at most one match, and it must be a mutual nearest neighbour.
+    let one = Features::new(&p.kpts[0][..1], &p.desc[0][..128], p.size);
+    let r = m.match_features(&one, &p.f(1)).unwrap();
+    assert_eq!(r.matches0.len(), 1);
+    assert!(r.matches.len() <= 1);
+    for cfg in [MatcherConfig::full(), MatcherConfig::default()] {
+        let m = Matcher::new(&g, &weights(), cfg).unwrap();
+        let r = m.match_features(&one, &one).unwrap();
+        assert_eq!(r.matches0.len(), 1);
+    }
+}
+
+#[test]
+fn a_device_owned_by_the_caller() {
+    let instance =
+        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let adapter =
+        pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
+            .expect("no adapter: apt-get install mesa-vulkan-drivers");
+    let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+        label: Some("the app's device"),
+        required_limits: adapter.limits(),
+        ..Default::default()
+    }))
+    .unwrap();
+    let g = GpuContext::from_device(device, queue, Some(&adapter.get_info()));
+    let m = Matcher::new(&g, &weights(), MatcherConfig::default()).unwrap();
+    let p = pair();
+    let ours = m.match_features(&p.f(0), &p.f(1)).unwrap();
+    let reference = Matcher::new(&gpu(), &weights(), MatcherConfig::default()).unwrap();
+    assert_eq!(ours, reference.match_features(&p.f(0), &p.f(1)).unwrap());
+}
+
+#[test]
+fn bad_inputs_are_errors() {
+    let g = gpu();
+    let m = Matcher::new(&g, &weights(), MatcherConfig::default()).unwrap();
+    let p = pair();
+    let msg = |r: lightglue_wgpu::Result<lightglue_wgpu::Matches>| r.unwrap_err().to_string();
+    let short = Features::new(&p.kpts[0], &p.desc[0][..128 * 31], p.size);
+    assert!(msg(m.match_features(&short, &p.f(1))).contains("need 32 × 128"));
+    let mut d = p.desc[0].clone();
+    d[5 * 128 + 7] = f32::NAN;
+    let nan = Features::new(&p.kpts[0], &d, p.size);
+    assert!(msg(m.match_features(&nan, &p.f(1))).contains("descriptors[5][7]"));
+    let mut k = p.kpts[1].clone();
+    k[3][1] = f32::INFINITY;
+    let inf = Features::new(&k, &p.desc[1], p.size);
+    assert!(msg(m.match_features(&p.f(0), &inf)).contains("image1: keypoints[3]"));
+    let zero = Features::new(&p.kpts[0], &p.desc[0], [0.0, 10.0]);
+    assert!(msg(m.match_features(&zero, &p.f(1))).contains("image size"));
+    let wide: Vec<f32> = p.desc[0].iter().chain(&p.desc[0]).copied().collect();
+    let d256 = Features::new(&p.kpts[0], &wide, p.size);
+    assert!(msg(m.match_features(&d256, &p.f(1))).contains("32 × 256"));
+    let max = m.max_points();
+    assert!(max >= 8192, "this device takes only {max} points");
+}
