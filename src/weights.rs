@@ -40,20 +40,20 @@ pub struct Variant {
 /// The weights of one attention-unit update MLP: Linear(2d,2d) → LayerNorm → GELU → Linear(2d,d).
 #[derive(Clone, Debug)]
 pub struct FfnWeights {
-    /// `ffn.0`: [512, 512] and [512].
+    /// `ffn.0`: `[512, 512]` and `[512]`.
     pub fc0: (Tensor, Tensor),
-    /// `ffn.1` (LayerNorm): weight and bias, [512] each.
+    /// `ffn.1` (LayerNorm): weight and bias, `[512]` each.
     pub norm: (Tensor, Tensor),
-    /// `ffn.3`: [256, 512] and [256].
+    /// `ffn.3`: `[256, 512]` and `[256]`.
     pub fc1: (Tensor, Tensor),
 }
 
 /// Self-attention unit weights (shared by both images).
 #[derive(Clone, Debug)]
 pub struct SelfWeights {
-    /// `Wqkv`: [768, 256], [768], head-interleaved.
+    /// `Wqkv`: `[768, 256]`, `[768]`, head-interleaved.
     pub wqkv: (Tensor, Tensor),
-    /// `out_proj`: [256, 256], [256].
+    /// `out_proj`: `[256, 256]`, `[256]`.
     pub out_proj: (Tensor, Tensor),
     /// The update MLP.
     pub ffn: FfnWeights,
@@ -62,11 +62,11 @@ pub struct SelfWeights {
 /// Cross-attention unit weights (shared by both images).
 #[derive(Clone, Debug)]
 pub struct CrossWeights {
-    /// `to_qk`: [256, 256], [256].
+    /// `to_qk`: `[256, 256]`, `[256]`.
     pub to_qk: (Tensor, Tensor),
-    /// `to_v`: [256, 256], [256].
+    /// `to_v`: `[256, 256]`, `[256]`.
     pub to_v: (Tensor, Tensor),
-    /// `to_out`: [256, 256], [256].
+    /// `to_out`: `[256, 256]`, `[256]`.
     pub to_out: (Tensor, Tensor),
     /// The update MLP.
     pub ffn: FfnWeights,
@@ -75,9 +75,9 @@ pub struct CrossWeights {
 /// Assignment head of one layer.
 #[derive(Clone, Debug)]
 pub struct AssignmentWeights {
-    /// `final_proj`: [256, 256], [256].
+    /// `final_proj`: `[256, 256]`, `[256]`.
     pub final_proj: (Tensor, Tensor),
-    /// `matchability`: [1, 256], [1].
+    /// `matchability`: `[1, 256]`, `[1]`.
     pub matchability: (Tensor, Tensor),
 }
 
@@ -86,7 +86,7 @@ pub struct AssignmentWeights {
 pub struct Weights {
     /// What kind of model this is.
     pub variant: Variant,
-    /// `input_proj` [256, input_dim], [256], when present.
+    /// `input_proj` [256, input_dim], `[256]`, when present.
     pub input_proj: Option<(Tensor, Tensor)>,
     /// `posenc.Wr.weight` [32, pos_dims].
     pub posenc: Tensor,
@@ -96,7 +96,7 @@ pub struct Weights {
     pub cross_attn: Vec<CrossWeights>,
     /// One per layer.
     pub assignment: Vec<AssignmentWeights>,
-    /// `token_confidence.{i}.token.0`: [1, 256], [1]; one per layer but the last.
+    /// `token_confidence.{i}.token.0`: `[1, 256]`, `[1]`; one per layer but the last.
     pub confidence: Vec<(Tensor, Tensor)>,
     /// Tensors in the file that the model does not use.
     pub unused: Vec<String>,

@@ -3,7 +3,7 @@
 
 use super::config::MatcherConfig;
 
-/// λ_ℓ = 0.8 + 0.1·exp(−4ℓ/L), clipped to [0, 1] (paper eq. 12; lightglue.py
+/// λ_ℓ = 0.8 + 0.1·exp(−4ℓ/L), clipped to `[0, 1]` (paper eq. 12; lightglue.py
 /// `confidence_threshold`), as the f32 the official buffer holds.
 pub fn confidence_threshold(layer: usize, n_layers: usize) -> f32 {
     let t = 0.8 + 0.1 * (-4.0 * layer as f64 / n_layers as f64).exp();
