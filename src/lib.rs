@@ -10,6 +10,7 @@
 #![warn(missing_docs)]
 
 pub mod cpu;
+pub mod disk;
 mod error;
 pub mod gpu;
 pub mod kernels;

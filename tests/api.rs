@@ -167,3 +167,49 @@ fn bad_inputs_are_errors() {
     let max = m.max_points();
     assert!(max >= 8192, "this device takes only {max} points");
 }
+
+/// 8192 points per image: the similarity runs in many chunks (8192 × 8192 × 4 heads would be
+/// 1 GiB in one piece) and everything stays within the default 128 MiB binding limit. The
+/// features are one set against a jittered copy of itself, so most points must match.
+/// Minutes on lavapipe: run with `cargo test --release --test api -- --ignored`.
+#[test]
+#[ignore]
+fn eight_thousand_points() {
+    let g = gpu();
+    let n = 8192;
+    let f = fixture("disk_sacre_2048");
+    let base: Vec<f32> = f.f32("desc0").unwrap().data;
+    let kb: Vec<f32> = f.f32("kpts0").unwrap().data;
+    let mut kpts = Vec::new();
+    let mut desc = Vec::new();
+    for i in 0..n {
+        let src = i % 2048;
+        let shift = (i / 2048) as f32 * 2.5;
+        kpts.push([kb[2 * src] + shift, kb[2 * src + 1] + shift]);
+        let row = &base[src * 128..(src + 1) * 128];
+        let noise = (i / 2048) as f32 * 0.03;
+        let mut r: Vec<f32> = row.iter().enumerate().map(|(k, v)| v + noise * (((k * 7 + i) % 13) as f32 / 13.0 - 0.5)).collect();
+        let norm = r.iter().map(|v| v * v).sum::<f32>().sqrt();
+        r.iter_mut().for_each(|v| *v /= norm);
+        desc.extend(r);
+    }
+    let kpts1: Vec<[f32; 2]> = kpts.iter().map(|k| [k[0] + 0.7, k[1] - 0.4]).collect();
+    let size = [1024.0, 731.0];
+    for cfg in [MatcherConfig::full(), MatcherConfig::default()] {
+        let m = Matcher::new(&g, &weights(), cfg.clone()).unwrap();
+        let t = std::time::Instant::now();
+        let r = m.match_features(&Features::new(&kpts, &desc, size), &Features::new(&kpts1, &desc, size)).unwrap();
+        let correct = r.matches.iter().filter(|p| p[0] == p[1]).count();
+        eprintln!(
+            "8192 × 8192 (depth {}, width {}): {:.1} s, {} matches ({} to the same point), stop {}, workspace {} MiB",
+            cfg.depth_confidence,
+            cfg.width_confidence,
+            t.elapsed().as_secs_f64(),
+            r.matches.len(),
+            correct,
+            r.stop_layer,
+            m.workspace_bytes() >> 20
+        );
+        assert!(correct > n / 2, "only {correct} of {n} points matched themselves");
+    }
+}

@@ -3,4 +3,5 @@
 //! For tests and debugging, not a fallback: each function is the oracle for the kernel of the
 //! same name in [`crate::kernels`].
 
+pub mod disk;
 pub mod linear;

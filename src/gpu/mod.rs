@@ -5,12 +5,14 @@
 mod buffer;
 mod context;
 mod pipeline;
+mod profiler;
 mod recorder;
 mod shader;
 
 pub use buffer::{size_class, Readback, STORAGE};
 pub use context::{AdapterSummary, ContextOptions, GpuContext};
 pub use pipeline::{BindKind, Kernel, PipelineCache};
+pub use profiler::Profiler;
 pub use recorder::{BindCache, Recorder};
 pub use shader::{specialize, validate, ShaderSource};
 

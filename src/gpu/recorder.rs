@@ -5,6 +5,7 @@ use std::collections::HashMap;
 use bytemuck::Pod;
 
 use super::pipeline::{BindKind, Kernel};
+use super::profiler::Profiler;
 use super::GpuContext;
 
 /// Parameter blocks of one submission, packed at the device's uniform offset alignment and
@@ -52,6 +53,8 @@ impl UniformArena {
 pub struct BindCache {
     groups: HashMap<(wgpu::ComputePipeline, Vec<wgpu::Buffer>), wgpu::BindGroup>,
     arena: Option<UniformArena>,
+    /// When set, every pass records its GPU time under the recorder's current stage.
+    pub profiler: Option<Profiler>,
 }
 
 impl BindCache {
@@ -68,9 +71,11 @@ pub struct Recorder<'a> {
     encoder: wgpu::CommandEncoder,
     pending: Vec<Pending>,
     params: Vec<u8>,
+    stage: &'static str,
 }
 
 struct Pending {
+    stage: &'static str,
     kernel: std::sync::Arc<Kernel>,
     buffers: Vec<wgpu::Buffer>,
     offset: u32,
@@ -89,7 +94,13 @@ impl<'a> Recorder<'a> {
             encoder,
             pending: Vec::new(),
             params: Vec::new(),
+            stage: "other",
         }
+    }
+
+    /// Labels the dispatches that follow (for the profiler).
+    pub fn stage(&mut self, stage: &'static str) {
+        self.stage = stage;
     }
 
     /// Queues `kernel` over `groups` workgroups with `params` at binding 0 and `buffers` at
@@ -129,6 +140,7 @@ impl<'a> Recorder<'a> {
         self.params.resize(offset, 0);
         self.params.extend_from_slice(bytemuck::bytes_of(params));
         self.pending.push(Pending {
+            stage: self.stage,
             kernel: kernel.clone(),
             buffers: buffers.iter().map(|b| (*b).clone()).collect(),
             offset: offset as u32,
@@ -185,11 +197,12 @@ impl<'a> Recorder<'a> {
                     entries: &entries,
                 })
             });
+            let timestamp_writes = self.cache.profiler.as_mut().and_then(|pr| pr.next_pass(p.stage));
             let mut pass = self
                 .encoder
                 .begin_compute_pass(&wgpu::ComputePassDescriptor {
                     label: Some(&p.kernel.name),
-                    timestamp_writes: None,
+                    timestamp_writes,
                 });
             pass.set_pipeline(&p.kernel.pipeline);
             pass.set_bind_group(0, &*group, &[base + p.offset]);
@@ -227,6 +240,16 @@ impl<'a> Recorder<'a> {
             // Parameters of this submission stay put until the next recording starts over.
             a.data.clear();
         }
-        self.gpu.queue().submit([self.encoder.finish()])
+        if let Some(p) = &self.cache.profiler {
+            p.resolve(&mut self.encoder);
+        }
+        let index = self.gpu.queue().submit([self.encoder.finish()]);
+        if let Some(p) = self.cache.profiler.as_mut() {
+            // Profiling waits for each submission; timings are only read in benchmarks.
+            if let Err(e) = p.collect(self.gpu) {
+                log::warn!("profiler: {e}");
+            }
+        }
+        index
     }
 }

@@ -6,7 +6,7 @@
 use std::sync::Mutex;
 
 use crate::error::{Error, Result};
-use crate::gpu::{BindCache, GpuContext, Readback, Recorder};
+use crate::gpu::{BindCache, GpuContext, Profiler, Readback, Recorder};
 use crate::kernels::confidence::Thresholds;
 use crate::kernels::linear::Linear;
 use crate::kernels::MatView;
@@ -46,10 +46,44 @@ pub struct Matcher {
     pool: Mutex<Vec<Workspace>>,
 }
 
-/// What the forward pass asks of the host between layers.
+/// How the host waits for the per-layer counts.
 enum Wait {
     Block,
     Async,
+}
+
+/// One call's options and what it measured.
+struct Run<'t> {
+    trace: Option<&'t mut Trace>,
+    wait: Wait,
+    profile: bool,
+    stats: RunStats,
+}
+
+impl<'t> Run<'t> {
+    fn new(wait: Wait) -> Self {
+        Self {
+            trace: None,
+            wait,
+            profile: false,
+            stats: RunStats::default(),
+        }
+    }
+}
+
+/// Where the time of one call went.
+#[derive(Clone, Debug, Default)]
+pub struct RunStats {
+    /// From the call to the result.
+    pub wall: std::time::Duration,
+    /// Time the host spent waiting for the per-layer counts (GPU work of the layer included).
+    pub readback_wait: std::time::Duration,
+    /// Live points of (image 0, image 1) in each layer run.
+    pub points: Vec<[u32; 2]>,
+    /// GPU milliseconds and pass count per stage (`projections`, `self_attention`,
+    /// `cross_attention`, `ffn`, `assignment`, `confidence`, `compaction`, `encode`), when
+    /// profiled on a device with timestamp queries; empty otherwise.
+    pub gpu_ms: std::collections::BTreeMap<&'static str, (f64, u32)>,
 }
 
 impl Matcher {
@@ -135,7 +169,16 @@ impl Matcher {
 
     /// Matches two images' features, blocking the thread until done.
     pub fn match_features(&self, f0: &Features, f1: &Features) -> Result<Matches> {
-        pollster::block_on(self.run_cpu(f0, f1, None, Wait::Block))
+        pollster::block_on(self.run_cpu(f0, f1, &mut Run::new(Wait::Block)))
+    }
+
+    /// Matches and reports where the time went; with `gpu_timestamps`, also the GPU time per
+    /// stage (each submission is then waited for, so the wall time is not representative).
+    pub fn match_profiled(&self, f0: &Features, f1: &Features, gpu_timestamps: bool) -> Result<(Matches, RunStats)> {
+        let mut run = Run::new(Wait::Block);
+        run.profile = gpu_timestamps;
+        let m = pollster::block_on(self.run_cpu(f0, f1, &mut run))?;
+        Ok((m, run.stats))
     }
 
     /// Matches without blocking the thread: between layers the future yields while the GPU
@@ -145,7 +188,7 @@ impl Matcher {
         f0: &Features<'_>,
         f1: &Features<'_>,
     ) -> Result<Matches> {
-        self.run_cpu(f0, f1, None, Wait::Async).await
+        self.run_cpu(f0, f1, &mut Run::new(Wait::Async)).await
     }
 
     /// Matches and records intermediate tensors (slow: reads back every layer).
@@ -161,7 +204,9 @@ impl Matcher {
             log_assignment: log_assignment.then(Vec::new),
             ..Default::default()
         };
-        let m = pollster::block_on(self.run_cpu(f0, f1, Some(&mut trace), Wait::Block))?;
+        let mut run = Run::new(Wait::Block);
+        run.trace = Some(&mut trace);
+        let m = pollster::block_on(self.run_cpu(f0, f1, &mut run))?;
         Ok((m, trace))
     }
 
@@ -202,14 +247,8 @@ impl Matcher {
         }
         rec.submit();
         let sizes = [f0.image_size, f1.image_size];
-        let out = pollster::block_on(self.forward(
-            &mut ws,
-            &mut binds,
-            [m as u32, n as u32],
-            sizes,
-            None,
-            Wait::Block,
-        ));
+        let mut run = Run::new(Wait::Block);
+        let out = pollster::block_on(self.forward(&mut ws, &mut binds, [m as u32, n as u32], sizes, &mut run));
         ws.binds = binds;
         self.give_back(ws);
         out
@@ -229,9 +268,9 @@ impl Matcher {
         &self,
         f0: &Features<'_>,
         f1: &Features<'_>,
-        trace: Option<&mut Trace>,
-        wait: Wait,
+        run: &mut Run<'_>,
     ) -> Result<Matches> {
+        let started = std::time::Instant::now();
         let (dim, pd) = (self.variant.input_dim, self.variant.pos_dims);
         f0.validate("image0", dim, pd)?;
         f1.validate("image1", dim, pd)?;
@@ -247,18 +286,16 @@ impl Matcher {
         }
         let sizes = [f0.image_size, f1.image_size];
         let mut binds = std::mem::take(&mut ws.binds);
-        let out = self
-            .forward(
-                &mut ws,
-                &mut binds,
-                [m as u32, n as u32],
-                sizes,
-                trace,
-                wait,
-            )
-            .await;
+        if run.profile {
+            binds.profiler = Profiler::new(&self.gpu, 4096);
+        }
+        let out = self.forward(&mut ws, &mut binds, [m as u32, n as u32], sizes, run).await;
+        if let Some(p) = binds.profiler.take() {
+            run.stats.gpu_ms = p.totals_ms();
+        }
         ws.binds = binds;
         self.give_back(ws);
+        run.stats.wall = started.elapsed();
         out
     }
 
@@ -295,9 +332,10 @@ impl Matcher {
         binds: &mut BindCache,
         counts: [u32; 2],
         sizes: [[f32; 2]; 2],
-        mut trace: Option<&mut Trace>,
-        wait: Wait,
+        run: &mut Run<'_>,
     ) -> Result<Matches> {
+        let wait = &run.wait;
+        let mut trace = run.trace.as_deref_mut();
         let cfg = &self.config;
         let total = counts[0] + counts[1];
         let mut n = counts;
@@ -331,6 +369,7 @@ impl Matcher {
                 break;
             }
             let l = &self.layers[layer];
+            run.stats.points.push(n);
             l.self_attention
                 .record(&self.kernels, &mut rec, ws, &ws.img[0], n[0]);
             l.self_attention
@@ -360,7 +399,9 @@ impl Matcher {
                 t.layers.push(self.trace_layer(ws, n, decide.is_some())?);
             }
             let Some(_) = decide else { continue };
-            let c: Vec<u32> = read(&self.gpu, &ws.counts_rb, &wait).await?;
+            let waited = std::time::Instant::now();
+            let c: Vec<u32> = read(&self.gpu, &ws.counts_rb, wait).await?;
+            run.stats.readback_wait += waited.elapsed();
             if should_exit(cfg, layer, c[0] + c[2], total) {
                 stop = layer + 1;
                 break;
@@ -371,9 +412,9 @@ impl Matcher {
             }
         }
         if emptied {
-            return self.finish(ws, binds, counts, stop, None, &wait).await;
+            return self.finish(ws, binds, counts, stop, None, wait).await;
         }
-        self.finish(ws, binds, counts, stop, Some(n), &wait)
+        self.finish(ws, binds, counts, stop, Some(n), wait)
             .await
             .and_then(|m| self.trace_scores(ws, binds, n, trace, m))
     }
@@ -393,6 +434,7 @@ impl Matcher {
             self.config.n_layers as u32
         };
         let mut rec = Recorder::new(&self.gpu, binds, "encode");
+        rec.stage("encode");
         for (i, img) in ws.img.iter().enumerate() {
             let (x, enc, ind) = img.live();
             match &self.input_proj {

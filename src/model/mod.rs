@@ -9,4 +9,4 @@ mod workspace;
 
 pub use config::MatcherConfig;
 pub use features::{Features, GpuFeatures, LayerTrace, Matches, Trace};
-pub use matcher::Matcher;
+pub use matcher::{Matcher, RunStats};

@@ -103,6 +103,7 @@ impl Ffn {
         hidden: &wgpu::Buffer,
         n: u32,
     ) {
+        rec.stage("ffn");
         let h = MatView::full(hidden, 2 * D);
         self.fc0_x
             .record(&k.linear, rec, MatView::full(x, D), h, n, false);
@@ -143,6 +144,7 @@ impl SelfAttentionUnit {
     ) {
         let s = &ws.s;
         let (x, enc, _) = img.live();
+        rec.stage("projections");
         self.wqkv.record(
             &k.linear,
             rec,
@@ -151,8 +153,10 @@ impl SelfAttentionUnit {
             n,
             false,
         );
+        rec.stage("self_attention");
         k.rotary.split(rec, &s.qkv, enc, &s.q, &s.k, &s.v, n);
         k.self_attention.record(rec, &s.q, &s.k, &s.v, &s.attn, n);
+        rec.stage("projections");
         self.out_proj.record(
             &k.linear,
             rec,
@@ -187,6 +191,7 @@ impl CrossAttentionUnit {
     /// Updates both images' live states.
     pub fn record(&self, k: &Kernels, rec: &mut Recorder, ws: &Workspace, n: [u32; 2]) {
         let s = &ws.s;
+        rec.stage("projections");
         for (img, &count) in ws.img.iter().zip(&n) {
             let x = MatView::full(img.live().0, D);
             self.to_qk
@@ -195,6 +200,7 @@ impl CrossAttentionUnit {
                 .record(&k.linear, rec, x, MatView::full(&img.v, D), count, false);
         }
         let [a, b] = &ws.img;
+        rec.stage("cross_attention");
         let rows = ws.chunk_rows(HEADS as u64, n[1]);
         let hd = HEAD_DIM as u32;
         for i0 in (0..n[0]).step_by(rows as usize) {
@@ -228,6 +234,7 @@ impl CrossAttentionUnit {
                 .cols(rec, &c, &s.sim, &a.v, &b.cmsg, &s.col_stats, &s.col_acc);
         }
         for (img, &count) in ws.img.iter().zip(&n) {
+            rec.stage("projections");
             self.to_out.record(
                 &k.linear,
                 rec,
@@ -410,6 +417,7 @@ impl TokenConfidence {
         t: Thresholds,
     ) {
         let b = &ws.img[img];
+        rec.stage("confidence");
         let bufs = ConfidenceBuffers {
             x: b.live().0,
             weights: (&self.w_conf, &self.w_match, &self.biases),
@@ -430,6 +438,7 @@ impl TokenConfidence {
 /// Records the compaction of image `img`'s `n` live points into its spare buffers; the
 /// caller flips `cur` afterwards.
 pub(crate) fn record_prune(k: &Kernels, rec: &mut Recorder, img: &ImageBuffers, n: u32) {
+    rec.stage("compaction");
     let bufs = CompactBuffers {
         keep: &img.keep,
         pos: &img.pos,

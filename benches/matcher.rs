@@ -1,0 +1,231 @@
+//! Matcher benchmark: time, FLOPs, GFLOP/s, GPU time per stage, readback share, memory, and
+//! the sgemm ceiling of this adapter at the model's shapes, all in one run.
+//!
+//! ```sh
+//! cargo bench --bench matcher                          # all cases
+//! LGW_BENCH_SIZES=1024,2048 LGW_BENCH_REPS=3 cargo bench --bench matcher
+//! ```
+//! Writes `target/bench/matcher.json` (read by `tools/bench_compare.sh`) and prints a table.
+//!
+//! A custom harness rather than criterion: one 2048-point forward takes most of a minute on
+//! lavapipe, and criterion's minimum of 10 samples per case would take hours; the median of a
+//! few repetitions after a warm-up is reported instead.
+
+use std::time::{Duration, Instant};
+
+use lightglue_wgpu::gpu::{BindCache, Recorder};
+use lightglue_wgpu::kernels::linear::{LinearKernel, Product};
+use lightglue_wgpu::kernels::MatView;
+use lightglue_wgpu::{Features, GpuContext, Matcher, MatcherConfig, TensorFile, Weights};
+
+struct Case {
+    name: String,
+    source: &'static str,
+    kpts: [Vec<[f32; 2]>; 2],
+    desc: [Vec<f32>; 2],
+    size: [[f32; 2]; 2],
+}
+
+fn fixture_case(file: &str, source: &'static str) -> Case {
+    let f = TensorFile::open(format!("{}/tests/fixtures/{file}.safetensors", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let k = |n: &str| f.f32(n).unwrap().data.chunks(2).map(|c| [c[0], c[1]]).collect::<Vec<_>>();
+    let s = |n: &str| {
+        let t = f.f32(n).unwrap().data;
+        [t[0], t[1]]
+    };
+    Case {
+        name: file.to_string(),
+        source,
+        kpts: [k("kpts0"), k("kpts1")],
+        desc: [f.f32("desc0").unwrap().data, f.f32("desc1").unwrap().data],
+        size: [s("size0"), s("size1")],
+    }
+}
+
+/// 4096 points per image: no real fixture has that many, so the difficult pair's 2048 are
+/// doubled with a 1.5-pixel shift and descriptors perturbed and renormalised.
+fn doubled(c: &Case) -> Case {
+    let mut out = Case {
+        name: format!("{}x2", c.name),
+        source: "synthetic: sacre_coeur 2048 doubled (shifted, perturbed)",
+        kpts: [Vec::new(), Vec::new()],
+        desc: [Vec::new(), Vec::new()],
+        size: c.size,
+    };
+    for i in 0..2 {
+        out.kpts[i] = c.kpts[i].iter().copied().chain(c.kpts[i].iter().map(|k| [k[0] + 1.5, k[1] + 1.5])).collect();
+        let mut d2 = c.desc[i].clone();
+        for (j, row) in d2.chunks_mut(128).enumerate() {
+            for (k, v) in row.iter_mut().enumerate() {
+                *v += 0.05 * (((j * 131 + k * 17) % 97) as f32 / 97.0 - 0.5);
+            }
+            let norm = row.iter().map(|v| v * v).sum::<f32>().sqrt();
+            row.iter_mut().for_each(|v| *v /= norm);
+        }
+        out.desc[i] = c.desc[i].iter().copied().chain(d2).collect();
+    }
+    out
+}
+
+/// FLOPs of the work done: per layer run, with the live points of that layer.
+/// Projections and FFN are 2·rows·in·out; attention is 2·n_q·n_k·256 for the scores and
+/// again for the values; cross-attention computes one similarity and two value products;
+/// the assignment head is two projections and one similarity. Softmax, norms and
+/// element-wise work are not counted (a few % at these sizes).
+fn flops(points: &[[u32; 2]], final_points: [u32; 2], input: [usize; 2]) -> f64 {
+    let d = 256.0;
+    let lin = |rows: f64, i: f64, o: f64| 2.0 * rows * i * o;
+    let ffn = |n: f64| lin(n, 2.0 * d, 2.0 * d) + lin(n, 2.0 * d, d);
+    let mut total = lin((input[0] + input[1]) as f64, 128.0, d);
+    for p in points {
+        let (m, n) = (p[0] as f64, p[1] as f64);
+        for x in [m, n] {
+            total += lin(x, d, 3.0 * d) + 4.0 * x * x * d + lin(x, d, d) + ffn(x);
+        }
+        total += 3.0 * lin(m + n, d, d) + 3.0 * 2.0 * m * n * d + ffn(m) + ffn(n);
+    }
+    let (m, n) = (final_points[0] as f64, final_points[1] as f64);
+    total + lin(m + n, d, d) + 2.0 * m * n * d
+}
+
+fn median(mut v: Vec<Duration>) -> Duration {
+    v.sort();
+    v[v.len() / 2]
+}
+
+/// The product kernel alone at the model's shapes: GFLOP/s of the crate's best matmul.
+fn sgemm_ceiling(gpu: &GpuContext, n: u32) -> Vec<(String, f64)> {
+    let k = LinearKernel::new(gpu).unwrap();
+    let shapes = [(n, 256u32, 256u32, "N×256·256×256"), (n, 512, 512, "N×512·512×512"), (n, 64, n, "N×64·64×N")];
+    let mut out = Vec::new();
+    for (rows, inner, cols, label) in shapes {
+        let x = gpu.upload("x", &vec![0.01f32; (rows * inner) as usize]).unwrap();
+        let w = gpu.upload("w", &vec![0.02f32; (cols * inner) as usize]).unwrap();
+        let y = gpu.storage("y", rows as u64 * cols as u64 * 4).unwrap();
+        let mut binds = BindCache::default();
+        let run = |binds: &mut BindCache| {
+            let mut rec = Recorder::new(gpu, binds, "sgemm");
+            k.record(
+                &mut rec,
+                &Product {
+                    x: MatView::full(&x, inner),
+                    w: MatView::full(&w, inner),
+                    y: MatView::full(&y, cols),
+                    rows,
+                    out: cols,
+                    heads: 1,
+                    shift: (0, 0, 0),
+                    scale: 1.0,
+                    bias: None,
+                    accumulate: false,
+                },
+            );
+            rec.submit();
+            gpu.device().poll(wgpu::PollType::wait_indefinitely()).unwrap();
+        };
+        run(&mut binds);
+        let times: Vec<Duration> = (0..5)
+            .map(|_| {
+                let t = Instant::now();
+                run(&mut binds);
+                t.elapsed()
+            })
+            .collect();
+        let f = 2.0 * rows as f64 * inner as f64 * cols as f64;
+        out.push((format!("{label} (N={n})"), f / median(times).as_secs_f64() / 1e9));
+    }
+    out
+}
+
+fn main() {
+    let sizes: Vec<usize> = std::env::var("LGW_BENCH_SIZES")
+        .unwrap_or_else(|_| "512,1024,2048,4096".into())
+        .split(',')
+        .filter_map(|s| s.trim().parse().ok())
+        .collect();
+    let reps: usize = std::env::var("LGW_BENCH_REPS").ok().and_then(|s| s.parse().ok()).unwrap_or(3);
+    let gpu = GpuContext::new().expect("no adapter: apt-get install mesa-vulkan-drivers");
+    let weights = Weights::from_file(format!("{}/weights/disk_lightglue.safetensors", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let weight_bytes = weights.parameter_count() as u64 * 4;
+    println!("adapter: {} ({:?}, {:?}), driver {}", gpu.adapter().name, gpu.adapter().backend, gpu.adapter().device_type, gpu.adapter().driver);
+    let sacre = fixture_case("disk_sacre_2048", "real: sacre_coeur (difficult)");
+    let mut cases = Vec::new();
+    for &s in &sizes {
+        cases.push(match s {
+            512 => fixture_case("disk_synth_medium_512", "synthetic homography (medium)"),
+            1024 => fixture_case("disk_dsc_1024", "real: DSC_0410/0411 (easy)"),
+            2048 => fixture_case("disk_sacre_2048", "real: sacre_coeur (difficult)"),
+            4096 => doubled(&sacre),
+            other => panic!("no case for {other} points"),
+        });
+    }
+    let mut rows = Vec::new();
+    for case in &cases {
+        let f0 = Features::new(&case.kpts[0], &case.desc[0], case.size[0]);
+        let f1 = Features::new(&case.kpts[1], &case.desc[1], case.size[1]);
+        for (mode, cfg) in [("off", MatcherConfig::full()), ("on", MatcherConfig::default())] {
+            let matcher = Matcher::new(&gpu, &weights, cfg).unwrap();
+            let (_, warm) = matcher.match_profiled(&f0, &f1, false).unwrap();
+            let mut walls = Vec::new();
+            let mut waits = Vec::new();
+            let mut last = warm;
+            let mut matches = 0;
+            for _ in 0..reps {
+                let (m, st) = matcher.match_profiled(&f0, &f1, false).unwrap();
+                walls.push(st.wall);
+                waits.push(st.readback_wait);
+                matches = m.matches.len();
+                last = st;
+            }
+            let (m, prof) = matcher.match_profiled(&f0, &f1, true).unwrap();
+            let final_pts = *last.points.last().unwrap();
+            let fl = flops(&last.points, final_pts, [case.kpts[0].len(), case.kpts[1].len()]);
+            let wall = median(walls);
+            let wait = median(waits);
+            let row = serde_json::json!({
+                "case": case.name, "source": case.source,
+                "points": [case.kpts[0].len(), case.kpts[1].len()], "adaptive": mode,
+                "median_ms": wall.as_secs_f64() * 1e3, "reps": reps,
+                "gflop": fl / 1e9, "gflops": fl / wall.as_secs_f64() / 1e9,
+                "stop_layer": m.stop_layer, "matches": matches,
+                "points_per_layer": last.points,
+                "readback_wait_share": wait.as_secs_f64() / wall.as_secs_f64(),
+                "gpu_ms": prof.gpu_ms.iter().map(|(k, v)| (k.to_string(), v.0)).collect::<std::collections::BTreeMap<_, _>>(),
+                "workspace_bytes": matcher.workspace_bytes(), "weight_bytes": weight_bytes,
+            });
+            println!(
+                "{:<24} {:>5}x{:<5} adaptive {:<3}: {:>9.1} ms  {:>7.1} GFLOP  {:>6.2} GFLOP/s  stop {}  {} matches  readback-wait {:>4.1} %  mem {:.1} MiB",
+                case.name,
+                case.kpts[0].len(),
+                case.kpts[1].len(),
+                mode,
+                wall.as_secs_f64() * 1e3,
+                fl / 1e9,
+                fl / wall.as_secs_f64() / 1e9,
+                m.stop_layer,
+                matches,
+                100.0 * wait.as_secs_f64() / wall.as_secs_f64(),
+                (matcher.workspace_bytes() + weight_bytes) as f64 / (1 << 20) as f64
+            );
+            let total_gpu: f64 = prof.gpu_ms.values().map(|v| v.0).sum();
+            for (stage, (ms, passes)) in &prof.gpu_ms {
+                println!("      {stage:<16} {ms:>9.1} ms GPU  {:>5.1} %  ({passes} passes)", 100.0 * ms / total_gpu.max(1e-9));
+            }
+            rows.push(row);
+        }
+    }
+    let n_ceiling = sizes.iter().copied().max().unwrap_or(2048).min(2048) as u32;
+    let ceiling = sgemm_ceiling(&gpu, n_ceiling);
+    for (label, g) in &ceiling {
+        println!("sgemm {label}: {g:.2} GFLOP/s");
+    }
+    let report = serde_json::json!({
+        "adapter": gpu.adapter().name, "backend": format!("{:?}", gpu.adapter().backend),
+        "driver": gpu.adapter().driver, "cases": rows,
+        "sgemm_gflops": ceiling.iter().map(|(l, g)| serde_json::json!({"shape": l, "gflops": g})).collect::<Vec<_>>(),
+    });
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/bench");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("matcher.json"), serde_json::to_string_pretty(&report).unwrap()).unwrap();
+    println!("wrote {}", dir.join("matcher.json").display());
+}
