@@ -120,7 +120,7 @@ fn sgemm_ceiling(gpu: &GpuContext, n: u32) -> Vec<(String, f64)> {
                     accumulate: false,
                 },
             );
-            rec.submit();
+            rec.submit().unwrap();
             gpu.device().poll(wgpu::PollType::wait_indefinitely()).unwrap();
         };
         run(&mut binds);

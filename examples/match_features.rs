@@ -11,7 +11,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::Parser;
-use lightglue_wgpu::{Features, GpuContext, Matcher, MatcherConfig, TensorFile, Weights};
+use lightglue_wgpu::{FeatureSet, GpuContext, Matcher, MatcherConfig, Weights};
 use serde::Serialize;
 
 #[derive(Parser)]
@@ -63,51 +63,10 @@ struct Timings {
     matching: f64,
 }
 
-struct Loaded {
-    kpts: Vec<[f32; 2]>,
-    desc: Vec<f32>,
-    size: [f32; 2],
-}
-
-fn load(path: &PathBuf) -> Result<Loaded, String> {
-    let f = TensorFile::open(path).map_err(|e| e.to_string())?;
-    let at = |e: lightglue_wgpu::Error| format!("{}: {e}", path.display());
-    let k = f.f32("keypoints").map_err(at)?;
-    let d = f.f32("descriptors").map_err(at)?;
-    let s = f.f32("image_size").map_err(at)?;
-    if k.shape.len() != 2 || k.shape[1] != 2 {
-        return Err(format!(
-            "{}: keypoints must be [N, 2], are {:?}",
-            path.display(),
-            k.shape
-        ));
-    }
-    if d.shape.len() != 2 || d.shape[0] != k.shape[0] {
-        return Err(format!(
-            "{}: descriptors must be [{}, D], are {:?}",
-            path.display(),
-            k.shape[0],
-            d.shape
-        ));
-    }
-    if s.data.len() != 2 {
-        return Err(format!(
-            "{}: image_size must be [2], is {:?}",
-            path.display(),
-            s.shape
-        ));
-    }
-    Ok(Loaded {
-        kpts: k.data.chunks(2).map(|c| [c[0], c[1]]).collect(),
-        desc: d.data,
-        size: [s.data[0], s.data[1]],
-    })
-}
-
 fn run(args: Args) -> Result<(), String> {
     let t0 = Instant::now();
-    let a = load(&args.features0)?;
-    let b = load(&args.features1)?;
+    let a = FeatureSet::open(&args.features0).map_err(|e| e.to_string())?;
+    let b = FeatureSet::open(&args.features1).map_err(|e| e.to_string())?;
     let weights = Weights::from_file(&args.weights).map_err(|e| e.to_string())?;
     let t_load = t0.elapsed();
     let gpu = GpuContext::new().map_err(|e| e.to_string())?;
@@ -122,10 +81,7 @@ fn run(args: Args) -> Result<(), String> {
     let t_setup = t0.elapsed() - t_load;
     let t1 = Instant::now();
     let m = matcher
-        .match_features(
-            &Features::new(&a.kpts, &a.desc, a.size),
-            &Features::new(&b.kpts, &b.desc, b.size),
-        )
+        .match_features(&a.features(), &b.features())
         .map_err(|e| e.to_string())?;
     let t_match = t1.elapsed();
     let out = Output {

@@ -20,7 +20,7 @@ mod weights;
 
 pub use error::{Error, Result};
 pub use gpu::{ContextOptions, GpuContext};
-pub use model::{Features, GpuFeatures, Matcher, MatcherConfig, Matches, Trace};
+pub use model::{FeatureSet, Features, GpuFeatures, Matcher, MatcherConfig, Matches, Trace};
 pub use tensors::{DType, Tensor, TensorFile};
 pub use weights::{
     AssignmentWeights, CrossWeights, FfnWeights, SelfWeights, Variant, Weights, DIM, HEADS,

@@ -176,7 +176,15 @@ impl TensorFile {
                 expected,
             });
         }
-        self.f32(name)
+        let t = self.f32(name)?;
+        if let Some(i) = t.data.iter().position(|v| !v.is_finite()) {
+            return Err(Error::BadTensor {
+                name: name.into(),
+                found: format!("a non-finite value ({}) at flat index {i}", t.data[i]),
+                expected: format!("{expected} of finite values"),
+            });
+        }
+        Ok(t)
     }
 
     /// An integer tensor (I32, or I64 narrowed) with its shape.

@@ -42,7 +42,7 @@ fn run_linear(rows: usize, inp: usize, out: usize, accumulate: bool, window: boo
         rows as u32,
         accumulate,
     );
-    rec.submit();
+    rec.submit().unwrap();
     let y: Vec<f32> = g.read(&yg, 0, rows * ys).unwrap();
     let want = cpu::linear::linear(&x, &w, Some(&b), inp, out);
     for r in 0..rows {
@@ -99,7 +99,7 @@ fn input_proj_matches_official() {
         rows as u32,
         false,
     );
-    rec.submit();
+    rec.submit().unwrap();
     let got: Vec<f32> = g.read(&yg, 0, rows * 256).unwrap();
     let (err, at) = max_abs_diff(&got, &want.data);
     // f32 dot products of length 128 over unit-norm descriptors: rounding is ~1e-6; the

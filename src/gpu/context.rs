@@ -69,6 +69,8 @@ struct Inner {
     limits: wgpu::Limits,
     features: wgpu::Features,
     pipelines: PipelineCache,
+    /// Why the device was lost, once it was (set by the lost callback of devices we create).
+    lost: Arc<std::sync::Mutex<Option<String>>>,
 }
 
 impl std::fmt::Debug for GpuContext {
@@ -139,7 +141,17 @@ impl GpuContext {
             })
             .await
             .map_err(|e| Error::RequestDevice(e.to_string()))?;
-        Ok(Self::from_device(device, queue, Some(&adapter.get_info())))
+        let ctx = Self::from_device(device, queue, Some(&adapter.get_info()));
+        let lost = ctx.inner.lost.clone();
+        ctx.inner.device.set_device_lost_callback(move |reason, message| {
+            *lost.lock().expect("lost flag") = Some(format!("{reason:?}: {message}"));
+        });
+        // Errors of our own work are caught by error scopes; anything else is logged rather
+        // than panicking inside a caller's program.
+        ctx.inner
+            .device
+            .on_uncaptured_error(std::sync::Arc::new(|e: wgpu::Error| log::error!("wgpu: {e}")));
+        Ok(ctx)
     }
 
     /// Wraps a device and queue that the caller already owns (for example the one its
@@ -169,6 +181,7 @@ impl GpuContext {
                 limits,
                 features,
                 pipelines,
+                lost: Default::default(),
             }),
         }
     }
@@ -203,6 +216,15 @@ impl GpuContext {
         self.inner
             .features
             .contains(wgpu::Features::TIMESTAMP_QUERY)
+    }
+
+    /// `Err(DeviceLost)` once the device is gone (known for devices this crate created; a
+    /// caller's device shows it through errors of the next submission instead).
+    pub fn check_lost(&self) -> Result<()> {
+        match self.inner.lost.lock().expect("lost flag").as_ref() {
+            Some(why) => Err(Error::DeviceLost(why.clone())),
+            None => Ok(()),
+        }
     }
 
     /// The per-device pipeline cache.

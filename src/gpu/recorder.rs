@@ -4,6 +4,8 @@ use std::collections::HashMap;
 
 use bytemuck::Pod;
 
+use crate::error::{Error, Result};
+
 use super::pipeline::{BindKind, Kernel};
 use super::profiler::Profiler;
 use super::GpuContext;
@@ -72,6 +74,10 @@ pub struct Recorder<'a> {
     pending: Vec<Pending>,
     params: Vec<u8>,
     stage: &'static str,
+    label: String,
+    /// Validation, out-of-memory and internal errors of this recording are caught here
+    /// rather than reaching the device's uncaptured-error handler (which panics by default).
+    scopes: Vec<wgpu::ErrorScopeGuard>,
 }
 
 struct Pending {
@@ -85,6 +91,14 @@ struct Pending {
 impl<'a> Recorder<'a> {
     /// Starts recording; `cache` keeps bind groups across recordings.
     pub fn new(gpu: &'a GpuContext, cache: &'a mut BindCache, label: &str) -> Self {
+        let scopes = [
+            wgpu::ErrorFilter::Internal,
+            wgpu::ErrorFilter::OutOfMemory,
+            wgpu::ErrorFilter::Validation,
+        ]
+        .into_iter()
+        .map(|f| gpu.device().push_error_scope(f))
+        .collect();
         let encoder = gpu
             .device()
             .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) });
@@ -95,6 +109,8 @@ impl<'a> Recorder<'a> {
             pending: Vec::new(),
             params: Vec::new(),
             stage: "other",
+            label: label.to_string(),
+            scopes,
         }
     }
 
@@ -233,8 +249,9 @@ impl<'a> Recorder<'a> {
         self.encoder.clear_buffer(buffer, 0, None);
     }
 
-    /// Finishes recording and submits; returns the submission index.
-    pub fn submit(mut self) -> wgpu::SubmissionIndex {
+    /// Finishes recording and submits; returns the submission index, or the first GPU error
+    /// the recording caused.
+    pub fn submit(mut self) -> Result<wgpu::SubmissionIndex> {
         self.flush_dispatches();
         if let Some(a) = self.cache.arena.as_mut() {
             // Parameters of this submission stay put until the next recording starts over.
@@ -244,12 +261,25 @@ impl<'a> Recorder<'a> {
             p.resolve(&mut self.encoder);
         }
         let index = self.gpu.queue().submit([self.encoder.finish()]);
+        let mut error = None;
+        while let Some(scope) = self.scopes.pop() {
+            if let Some(e) = pollster::block_on(scope.pop()) {
+                error.get_or_insert(e);
+            }
+        }
+        self.gpu.check_lost()?;
+        if let Some(e) = error {
+            return Err(Error::Gpu {
+                context: self.label.clone(),
+                message: e.to_string(),
+            });
+        }
         if let Some(p) = self.cache.profiler.as_mut() {
             // Profiling waits for each submission; timings are only read in benchmarks.
             if let Err(e) = p.collect(self.gpu) {
                 log::warn!("profiler: {e}");
             }
         }
-        index
+        Ok(index)
     }
 }

@@ -213,3 +213,52 @@ pub struct LayerTrace {
     /// σ(matchability) of each live point (empty after the last layer).
     pub matchability: [Vec<f32>; 2],
 }
+
+/// Features of one image read from a safetensors file holding `keypoints` (f32 `[N, 2]`,
+/// pixels x, y), `descriptors` (f32 `[N, D]`) and `image_size` (f32 `[2]`, width, height).
+#[derive(Clone, Debug, PartialEq)]
+pub struct FeatureSet {
+    /// Keypoints in pixels.
+    pub keypoints: Vec<[f32; 2]>,
+    /// Descriptors, row-major `[N, D]`.
+    pub descriptors: Vec<f32>,
+    /// D.
+    pub descriptor_dim: usize,
+    /// (width, height).
+    pub image_size: [f32; 2],
+}
+
+impl FeatureSet {
+    /// Reads a feature file.
+    pub fn open(path: impl AsRef<std::path::Path>) -> Result<Self> {
+        Self::from_tensors(&crate::TensorFile::open(path)?)
+    }
+
+    /// Checks and extracts the three tensors.
+    pub fn from_tensors(f: &crate::TensorFile) -> Result<Self> {
+        let bad = |what: String| Error::InvalidInput(format!("{}: {what}", f.name()));
+        let k = f.f32("keypoints")?;
+        let d = f.f32("descriptors")?;
+        let s = f.f32("image_size")?;
+        if k.shape.len() != 2 || k.shape[1] != 2 {
+            return Err(bad(format!("keypoints must be [N, 2], are {:?}", k.shape)));
+        }
+        if d.shape.len() != 2 || d.shape[0] != k.shape[0] {
+            return Err(bad(format!("descriptors must be [{}, D], are {:?}", k.shape[0], d.shape)));
+        }
+        if s.data.len() != 2 {
+            return Err(bad(format!("image_size must be [2], is {:?}", s.shape)));
+        }
+        Ok(Self {
+            keypoints: k.data.chunks_exact(2).map(|c| [c[0], c[1]]).collect(),
+            descriptor_dim: d.shape[1],
+            descriptors: d.data,
+            image_size: [s.data[0], s.data[1]],
+        })
+    }
+
+    /// A view for the matcher.
+    pub fn features(&self) -> Features<'_> {
+        Features::new(&self.keypoints, &self.descriptors, self.image_size)
+    }
+}

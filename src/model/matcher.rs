@@ -245,7 +245,7 @@ impl Matcher {
             rec.copy(f.keypoints, 0, &img.kpts, 0, f.count as u64 * pd * 4);
             rec.copy(f.descriptors, 0, &img.desc, 0, f.count as u64 * dim * 4);
         }
-        rec.submit();
+        rec.submit()?;
         let sizes = [f0.image_size, f1.image_size];
         let mut run = Run::new(Wait::Block);
         let out = pollster::block_on(self.forward(&mut ws, &mut binds, [m as u32, n as u32], sizes, &mut run));
@@ -344,7 +344,7 @@ impl Matcher {
         let mut stop = cfg.n_layers;
         let mut emptied = false;
 
-        self.encode_inputs(ws, binds, n, sizes);
+        self.encode_inputs(ws, binds, n, sizes)?;
         if let Some(t) = trace.as_deref_mut() {
             for i in 0..2 {
                 let (x, enc, _) = ws.img[i].live();
@@ -363,7 +363,7 @@ impl Matcher {
             }
             if n[0] == 0 || n[1] == 0 {
                 // Everything of one image was pruned: the official code stops here.
-                rec.submit();
+                rec.submit()?;
                 stop = layer + 1;
                 emptied = true;
                 break;
@@ -394,7 +394,7 @@ impl Matcher {
                 }
                 rec.copy(&ws.s.counts, 0, ws.counts_rb.staging(), 0, 16);
             }
-            rec.submit();
+            rec.submit()?;
             if let Some(t) = trace.as_deref_mut() {
                 t.layers.push(self.trace_layer(ws, n, decide.is_some())?);
             }
@@ -426,7 +426,7 @@ impl Matcher {
         binds: &mut BindCache,
         n: [u32; 2],
         sizes: [[f32; 2]; 2],
-    ) {
+    ) -> Result<()> {
         let k = &self.kernels;
         let prune_start = if self.config.pruning() {
             1
@@ -462,7 +462,8 @@ impl Matcher {
             );
             k.compact.init(&mut rec, n[i], ind, &img.prune, prune_start);
         }
-        rec.submit();
+        rec.submit()?;
+        Ok(())
     }
 
     /// Assignment at the exit layer, match filter, and the one readback of the results.
@@ -477,6 +478,7 @@ impl Matcher {
     ) -> Result<Matches> {
         let k = &self.kernels;
         let mut rec = Recorder::new(&self.gpu, binds, "assignment");
+        rec.stage("assignment");
         for (i, img) in ws.img.iter().enumerate() {
             k.filter
                 .init(&mut rec, counts[i], &img.matches, &img.scores);
@@ -495,7 +497,7 @@ impl Matcher {
                 off += len * 4;
             }
         }
-        rec.submit();
+        rec.submit()?;
         let raw: Vec<u32> = read(&self.gpu, &ws.out_rb, wait).await?;
         let (m, n) = (m as usize, n as usize);
         let seg = |start: usize, len: usize| &raw[start..start + len];
@@ -556,7 +558,7 @@ impl Matcher {
         self.layers[m.stop_layer - 1]
             .assignment
             .record(&self.kernels, &mut rec, ws, n, Some(&out));
-        rec.submit();
+        rec.submit()?;
         *slot = self.gpu.read(&out, 0, (rows * cols) as usize)?;
         Ok(m)
     }

@@ -8,5 +8,5 @@ mod units;
 mod workspace;
 
 pub use config::MatcherConfig;
-pub use features::{Features, GpuFeatures, LayerTrace, Matches, Trace};
+pub use features::{FeatureSet, Features, GpuFeatures, LayerTrace, Matches, Trace};
 pub use matcher::{Matcher, RunStats};
