@@ -94,8 +94,8 @@ fn median(mut v: Vec<Duration>) -> Duration {
 }
 
 /// The product kernel alone at the model's shapes: GFLOP/s of the crate's best matmul.
-fn sgemm_ceiling(gpu: &GpuContext, n: u32) -> Vec<(String, f64)> {
-    let k = LinearKernel::new(gpu).unwrap();
+fn sgemm_ceiling(gpu: &GpuContext, n: u32, tile: (u32, u32)) -> Vec<(String, f64)> {
+    let k = LinearKernel::with_tile(gpu, tile).unwrap();
     let shapes = [(n, 256u32, 256u32, "N×256·256×256"), (n, 512, 512, "N×512·512×512"), (n, 64, n, "N×64·64×N")];
     let mut out = Vec::new();
     for (rows, inner, cols, label) in shapes {
@@ -132,7 +132,7 @@ fn sgemm_ceiling(gpu: &GpuContext, n: u32) -> Vec<(String, f64)> {
             })
             .collect();
         let f = 2.0 * rows as f64 * inner as f64 * cols as f64;
-        out.push((format!("{label} (N={n})"), f / median(times).as_secs_f64() / 1e9));
+        out.push((format!("{label} (N={n}, tile {}x{})", tile.0, tile.1), f / median(times).as_secs_f64() / 1e9));
     }
     out
 }
@@ -215,7 +215,12 @@ fn main() {
         }
     }
     let n_ceiling = sizes.iter().copied().max().unwrap_or(2048).min(2048) as u32;
-    let ceiling = sgemm_ceiling(&gpu, n_ceiling);
+    let tiles: Vec<(u32, u32)> = std::env::var("LGW_BENCH_TILES")
+        .unwrap_or_else(|_| "4x4,8x8,16x8,16x16".into())
+        .split(',')
+        .filter_map(|t| t.split_once('x').and_then(|(a, b)| Some((a.parse().ok()?, b.parse().ok()?))))
+        .collect();
+    let ceiling: Vec<(String, f64)> = tiles.iter().flat_map(|&t| sgemm_ceiling(&gpu, n_ceiling, t)).collect();
     for (label, g) in &ceiling {
         println!("sgemm {label}: {g:.2} GFLOP/s");
     }

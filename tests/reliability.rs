@@ -282,3 +282,16 @@ fn mutated_files_never_panic() {
     let e = FeatureSet::from_tensors(&f).unwrap_err().to_string();
     assert!(e.contains("keypoints"), "{e}");
 }
+
+#[test]
+fn allocations_past_the_limit_are_errors() {
+    let g = gpu();
+    let too_big = g.limits().max_buffer_size.max(g.limits().max_storage_buffer_binding_size) + 4;
+    match g.storage("huge", too_big) {
+        Err(Error::TooLarge(msg)) => assert!(msg.contains("huge"), "{msg}"),
+        other => panic!("expected TooLarge, got {other:?}"),
+    }
+    // The device is still usable afterwards.
+    let b = g.upload("ok", &[1.0f32, 2.0]).unwrap();
+    assert_eq!(g.read::<f32>(&b, 0, 2).unwrap(), vec![1.0, 2.0]);
+}

@@ -35,10 +35,11 @@ struct Params {
 }
 
 /// Register tile (rows, columns) per invocation. Software rasterisers want many FMAs per
-/// load; real GPUs want few registers per thread so that many warps stay resident.
+/// load (on lavapipe, 16×16 ran at 7-10 GFLOP/s against 5-6 for 4×4 in `benches/matcher.rs`'s
+/// sgemm ceiling); real GPUs want few registers per thread so that many warps stay resident.
 pub fn tile_for(gpu: &GpuContext) -> (u32, u32) {
     if gpu.adapter().is_cpu() {
-        (8, 8)
+        (16, 16)
     } else {
         (4, 4)
     }
@@ -80,7 +81,11 @@ pub struct LinearKernel {
 impl LinearKernel {
     /// Compiles (or fetches from the cache) the variant for this adapter.
     pub fn new(gpu: &GpuContext) -> Result<Self> {
-        let tile = tile_for(gpu);
+        Self::with_tile(gpu, tile_for(gpu))
+    }
+
+    /// A specific register tile (rows, columns) per invocation, for tuning.
+    pub fn with_tile(gpu: &GpuContext, tile: (u32, u32)) -> Result<Self> {
         Ok(Self {
             kernel: gpu.pipelines().get(
                 &shader!("linear"),
