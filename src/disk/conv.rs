@@ -103,11 +103,13 @@ impl Conv {
         assert!(tile.channels % 4 == 0 && tile.channels as usize <= COUT_ALIGN);
         assert!(tile.cols % 4 == 0 && tile.cols <= super::act::TILE_X_MAX);
         assert!(tile.rows <= super::act::TILE_Y_MAX);
-        let kernel = gpu.pipelines().get(
-            &shader!("disk/conv"),
-            "main",
-            &[("TO", tile.channels), ("TY", tile.rows), ("TX", tile.cols)],
-        )?;
+        let entry = match (tile.channels, tile.rows, tile.cols) {
+            (8, 4, 8) => "conv_c8_r4",
+            (8, 8, 8) => "conv_c8_r8",
+            (16, 4, 8) => "conv_c16_r4",
+            _ => return Err(Error::InvalidInput(format!("no convolution kernel for tile {tile:?}"))),
+        };
+        let kernel = gpu.pipelines().get(&shader!("disk/conv"), entry, &[("TY", tile.rows)])?;
         Ok(Self { kernel, tile })
     }
 

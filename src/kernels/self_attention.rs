@@ -33,6 +33,11 @@ impl SelfAttention {
         } else {
             (2, 8)
         };
+        Self::with_tiles(gpu, tq, tk)
+    }
+
+    /// Specific tiles (queries per invocation, keys per online-softmax block), for tuning.
+    pub fn with_tiles(gpu: &GpuContext, tq: u32, tk: u32) -> Result<Self> {
         Ok(Self {
             kernel: gpu.pipelines().get(
                 &shader!("self_attention"),

@@ -16,11 +16,13 @@ pub struct MatcherConfig {
     /// Prune an image's points only while it has at least this many.
     ///
     /// Default 0 (always prune), which is what the official code does on the CPU. The official
-    /// code skips pruning below 1024 points on CUDA because there a gather costs about as much
-    /// as the attention it saves on small sets; here compaction is two small kernels per image
-    /// and the host reads back the counts for the exit test anyway, and on lavapipe pruning
-    /// paid off at every size measured (see the benchmarks). Always pruning also keeps results
-    /// identical to the official CPU run. Set 1025 for the official CUDA behaviour.
+    /// code skips pruning at or below 1024 points on CUDA because there a gather costs about as
+    /// much as the attention it saves on small sets. Here compaction is two small kernels per
+    /// image (under 1 % of GPU time) and the counts are read back for the exit test anyway.
+    /// Measured on lavapipe (median of 3, adaptive defaults), always pruning against the
+    /// CUDA rule (1025): 256 points 1.49 s vs 1.72 s, 512 points 2.19 s vs 2.21 s, 1024 points
+    /// (the easy real pair) 6.9 s vs 11.4 s. Always pruning also keeps results identical to the
+    /// official CPU run. Set 1025 for the official CUDA behaviour.
     pub prune_min_points: usize,
     /// Largest similarity block, in bytes, that cross-attention and the assignment hold at once.
     /// The M×N similarity is computed in chunks of image-0 rows of at most this size, so
