@@ -27,8 +27,19 @@ struct Case {
 }
 
 fn fixture_case(file: &str, source: &'static str) -> Case {
-    let f = TensorFile::open(format!("{}/tests/fixtures/{file}.safetensors", env!("CARGO_MANIFEST_DIR"))).unwrap();
-    let k = |n: &str| f.f32(n).unwrap().data.chunks(2).map(|c| [c[0], c[1]]).collect::<Vec<_>>();
+    let f = TensorFile::open(format!(
+        "{}/tests/fixtures/{file}.safetensors",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
+    let k = |n: &str| {
+        f.f32(n)
+            .unwrap()
+            .data
+            .chunks(2)
+            .map(|c| [c[0], c[1]])
+            .collect::<Vec<_>>()
+    };
     let s = |n: &str| {
         let t = f.f32(n).unwrap().data;
         [t[0], t[1]]
@@ -53,7 +64,11 @@ fn doubled(c: &Case) -> Case {
         size: c.size,
     };
     for i in 0..2 {
-        out.kpts[i] = c.kpts[i].iter().copied().chain(c.kpts[i].iter().map(|k| [k[0] + 1.5, k[1] + 1.5])).collect();
+        out.kpts[i] = c.kpts[i]
+            .iter()
+            .copied()
+            .chain(c.kpts[i].iter().map(|k| [k[0] + 1.5, k[1] + 1.5]))
+            .collect();
         let mut d2 = c.desc[i].clone();
         for (j, row) in d2.chunks_mut(128).enumerate() {
             for (k, v) in row.iter_mut().enumerate() {
@@ -96,11 +111,19 @@ fn median(mut v: Vec<Duration>) -> Duration {
 /// The product kernel alone at the model's shapes: GFLOP/s of the crate's best matmul.
 fn sgemm_ceiling(gpu: &GpuContext, n: u32, tile: (u32, u32)) -> Vec<(String, f64)> {
     let k = LinearKernel::with_tile(gpu, tile).unwrap();
-    let shapes = [(n, 256u32, 256u32, "N×256·256×256"), (n, 512, 512, "N×512·512×512"), (n, 64, n, "N×64·64×N")];
+    let shapes = [
+        (n, 256u32, 256u32, "N×256·256×256"),
+        (n, 512, 512, "N×512·512×512"),
+        (n, 64, n, "N×64·64×N"),
+    ];
     let mut out = Vec::new();
     for (rows, inner, cols, label) in shapes {
-        let x = gpu.upload("x", &vec![0.01f32; (rows * inner) as usize]).unwrap();
-        let w = gpu.upload("w", &vec![0.02f32; (cols * inner) as usize]).unwrap();
+        let x = gpu
+            .upload("x", &vec![0.01f32; (rows * inner) as usize])
+            .unwrap();
+        let w = gpu
+            .upload("w", &vec![0.02f32; (cols * inner) as usize])
+            .unwrap();
         let y = gpu.storage("y", rows as u64 * cols as u64 * 4).unwrap();
         let mut binds = BindCache::default();
         let run = |binds: &mut BindCache| {
@@ -121,7 +144,9 @@ fn sgemm_ceiling(gpu: &GpuContext, n: u32, tile: (u32, u32)) -> Vec<(String, f64
                 },
             );
             rec.submit().unwrap();
-            gpu.device().poll(wgpu::PollType::wait_indefinitely()).unwrap();
+            gpu.device()
+                .poll(wgpu::PollType::wait_indefinitely())
+                .unwrap();
         };
         run(&mut binds);
         let times: Vec<Duration> = (0..5)
@@ -132,7 +157,10 @@ fn sgemm_ceiling(gpu: &GpuContext, n: u32, tile: (u32, u32)) -> Vec<(String, f64
             })
             .collect();
         let f = 2.0 * rows as f64 * inner as f64 * cols as f64;
-        out.push((format!("{label} (N={n}, tile {}x{})", tile.0, tile.1), f / median(times).as_secs_f64() / 1e9));
+        out.push((
+            format!("{label} (N={n}, tile {}x{})", tile.0, tile.1),
+            f / median(times).as_secs_f64() / 1e9,
+        ));
     }
     out
 }
@@ -143,11 +171,24 @@ fn main() {
         .split(',')
         .filter_map(|s| s.trim().parse().ok())
         .collect();
-    let reps: usize = std::env::var("LGW_BENCH_REPS").ok().and_then(|s| s.parse().ok()).unwrap_or(3);
+    let reps: usize = std::env::var("LGW_BENCH_REPS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(3);
     let gpu = GpuContext::new().expect("no adapter: apt-get install mesa-vulkan-drivers");
-    let weights = Weights::from_file(format!("{}/weights/disk_lightglue.safetensors", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let weights = Weights::from_file(format!(
+        "{}/weights/disk_lightglue.safetensors",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap();
     let weight_bytes = weights.parameter_count() as u64 * 4;
-    println!("adapter: {} ({:?}, {:?}), driver {}", gpu.adapter().name, gpu.adapter().backend, gpu.adapter().device_type, gpu.adapter().driver);
+    println!(
+        "adapter: {} ({:?}, {:?}), driver {}",
+        gpu.adapter().name,
+        gpu.adapter().backend,
+        gpu.adapter().device_type,
+        gpu.adapter().driver
+    );
     let sacre = fixture_case("disk_sacre_2048", "real: sacre_coeur (difficult)");
     let mut cases = Vec::new();
     for &s in &sizes {
@@ -163,7 +204,10 @@ fn main() {
     for case in &cases {
         let f0 = Features::new(&case.kpts[0], &case.desc[0], case.size[0]);
         let f1 = Features::new(&case.kpts[1], &case.desc[1], case.size[1]);
-        for (mode, cfg) in [("off", MatcherConfig::full()), ("on", MatcherConfig::default())] {
+        for (mode, cfg) in [
+            ("off", MatcherConfig::full()),
+            ("on", MatcherConfig::default()),
+        ] {
             let matcher = Matcher::new(&gpu, &weights, cfg).unwrap();
             let (_, warm) = matcher.match_profiled(&f0, &f1, false).unwrap();
             let mut walls = Vec::new();
@@ -179,7 +223,11 @@ fn main() {
             }
             let (m, prof) = matcher.match_profiled(&f0, &f1, true).unwrap();
             let final_pts = *last.points.last().unwrap();
-            let fl = flops(&last.points, final_pts, [case.kpts[0].len(), case.kpts[1].len()]);
+            let fl = flops(
+                &last.points,
+                final_pts,
+                [case.kpts[0].len(), case.kpts[1].len()],
+            );
             let wall = median(walls);
             let wait = median(waits);
             let row = serde_json::json!({
@@ -190,11 +238,13 @@ fn main() {
                 "stop_layer": m.stop_layer, "matches": matches,
                 "points_per_layer": last.points,
                 "readback_wait_share": wait.as_secs_f64() / wall.as_secs_f64(),
+                "gpu_busy_ms": prof.gpu_ms.values().map(|v| v.0).sum::<f64>(),
+                "idle_share": 1.0 - prof.gpu_ms.values().map(|v| v.0).sum::<f64>() / (wall.as_secs_f64() * 1e3),
                 "gpu_ms": prof.gpu_ms.iter().map(|(k, v)| (k.to_string(), v.0)).collect::<std::collections::BTreeMap<_, _>>(),
                 "workspace_bytes": matcher.workspace_bytes(), "weight_bytes": weight_bytes,
             });
             println!(
-                "{:<24} {:>5}x{:<5} adaptive {:<3}: {:>9.1} ms  {:>7.1} GFLOP  {:>6.2} GFLOP/s  stop {}  {} matches  readback-wait {:>4.1} %  mem {:.1} MiB",
+                "{:<24} {:>5}x{:<5} adaptive {:<3}: {:>9.1} ms  {:>7.1} GFLOP  {:>6.2} GFLOP/s  stop {}  {} matches  waiting on readbacks {:>4.1} %  mem {:.1} MiB",
                 case.name,
                 case.kpts[0].len(),
                 case.kpts[1].len(),
@@ -208,8 +258,16 @@ fn main() {
                 (matcher.workspace_bytes() + weight_bytes) as f64 / (1 << 20) as f64
             );
             let total_gpu: f64 = prof.gpu_ms.values().map(|v| v.0).sum();
+            println!(
+                "      GPU busy {total_gpu:.1} ms of {:.1} ms wall: host, readback round trips and idle {:.1} %",
+                wall.as_secs_f64() * 1e3,
+                100.0 * (1.0 - total_gpu / (wall.as_secs_f64() * 1e3))
+            );
             for (stage, (ms, passes)) in &prof.gpu_ms {
-                println!("      {stage:<16} {ms:>9.1} ms GPU  {:>5.1} %  ({passes} passes)", 100.0 * ms / total_gpu.max(1e-9));
+                println!(
+                    "      {stage:<16} {ms:>9.1} ms GPU  {:>5.1} %  ({passes} passes)",
+                    100.0 * ms / total_gpu.max(1e-9)
+                );
             }
             rows.push(row);
         }
@@ -218,9 +276,15 @@ fn main() {
     let tiles: Vec<(u32, u32)> = std::env::var("LGW_BENCH_TILES")
         .unwrap_or_else(|_| "4x4,8x8,16x8,16x16".into())
         .split(',')
-        .filter_map(|t| t.split_once('x').and_then(|(a, b)| Some((a.parse().ok()?, b.parse().ok()?))))
+        .filter_map(|t| {
+            t.split_once('x')
+                .and_then(|(a, b)| Some((a.parse().ok()?, b.parse().ok()?)))
+        })
         .collect();
-    let ceiling: Vec<(String, f64)> = tiles.iter().flat_map(|&t| sgemm_ceiling(&gpu, n_ceiling, t)).collect();
+    let ceiling: Vec<(String, f64)> = tiles
+        .iter()
+        .flat_map(|&t| sgemm_ceiling(&gpu, n_ceiling, t))
+        .collect();
     for (label, g) in &ceiling {
         println!("sgemm {label}: {g:.2} GFLOP/s");
     }
@@ -231,6 +295,10 @@ fn main() {
     });
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/bench");
     std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(dir.join("matcher.json"), serde_json::to_string_pretty(&report).unwrap()).unwrap();
+    std::fs::write(
+        dir.join("matcher.json"),
+        serde_json::to_string_pretty(&report).unwrap(),
+    )
+    .unwrap();
     println!("wrote {}", dir.join("matcher.json").display());
 }

@@ -3,7 +3,15 @@
 
 /// `torch.nn.functional.conv2d(x, weight, bias, padding="same")` for odd square kernels:
 /// `x` `[cin][h][w]`, `weight` `[cout][cin][k][k]`, accumulated in f64.
-pub fn conv2d_same(x: &[f32], cin: usize, h: usize, w: usize, weight: &[f32], bias: &[f32], k: usize) -> Vec<f32> {
+pub fn conv2d_same(
+    x: &[f32],
+    cin: usize,
+    h: usize,
+    w: usize,
+    weight: &[f32],
+    bias: &[f32],
+    k: usize,
+) -> Vec<f32> {
     let cout = bias.len();
     assert_eq!(x.len(), cin * h * w);
     assert_eq!(weight.len(), cout * cin * k * k);
@@ -42,7 +50,14 @@ pub fn conv2d_same(x: &[f32], cin: usize, h: usize, w: usize, weight: &[f32], bi
 
 /// `torch.nn.InstanceNorm2d(c)` (no affine, biased variance, eps) then `torch.nn.PReLU(c)`,
 /// per channel of `x` `[c][h][w]`; statistics in f64.
-pub fn instance_norm_prelu(x: &[f32], c: usize, h: usize, w: usize, alpha: &[f32], eps: f32) -> Vec<f32> {
+pub fn instance_norm_prelu(
+    x: &[f32],
+    c: usize,
+    h: usize,
+    w: usize,
+    alpha: &[f32],
+    eps: f32,
+) -> Vec<f32> {
     assert_eq!(x.len(), c * h * w);
     assert_eq!(alpha.len(), c);
     let n = h * w;
@@ -50,7 +65,11 @@ pub fn instance_norm_prelu(x: &[f32], c: usize, h: usize, w: usize, alpha: &[f32
     for ch in 0..c {
         let plane = &x[ch * n..(ch + 1) * n];
         let mean = plane.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
-        let var = plane.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n as f64;
+        let var = plane
+            .iter()
+            .map(|&v| (v as f64 - mean).powi(2))
+            .sum::<f64>()
+            / n as f64;
         let rstd = 1.0 / (var + eps as f64).sqrt();
         for (o, &v) in out[ch * n..(ch + 1) * n].iter_mut().zip(plane) {
             let y = ((v as f64 - mean) * rstd) as f32;
@@ -89,7 +108,15 @@ pub fn linear_source(dst: usize, scale: f32, input: usize) -> (usize, usize, f32
 /// `torch.nn.functional.interpolate(x, size=(h1, w1), mode="bilinear", align_corners=False)`
 /// of `[c][h][w]`. `scale` overrides the per-axis source/destination ratios (y, x), as
 /// `scale_factor` does (the U-Net's ×2 upsampling passes 0.5).
-pub fn bilinear(x: &[f32], c: usize, h: usize, w: usize, h1: usize, w1: usize, scale: Option<(f32, f32)>) -> Vec<f32> {
+pub fn bilinear(
+    x: &[f32],
+    c: usize,
+    h: usize,
+    w: usize,
+    h1: usize,
+    w1: usize,
+    scale: Option<(f32, f32)>,
+) -> Vec<f32> {
     let (sy, sx) = scale.unwrap_or((h as f32 / h1 as f32, w as f32 / w1 as f32));
     let cols: Vec<_> = (0..w1).map(|x1| linear_source(x1, sx, w)).collect();
     let mut out = vec![0f32; c * h1 * w1];
@@ -99,7 +126,8 @@ pub fn bilinear(x: &[f32], c: usize, h: usize, w: usize, h1: usize, w1: usize, s
             let r0 = &x[(ch * h + y0) * w..][..w];
             let r1 = &x[(ch * h + y1s) * w..][..w];
             for (x1, &(x0, x1s, wx0, wx1)) in cols.iter().enumerate() {
-                out[(ch * h1 + y1) * w1 + x1] = hy0 * (wx0 * r0[x0] + wx1 * r0[x1s]) + hy1 * (wx0 * r1[x0] + wx1 * r1[x1s]);
+                out[(ch * h1 + y1) * w1 + x1] =
+                    hy0 * (wx0 * r0[x0] + wx1 * r0[x1s]) + hy1 * (wx0 * r1[x0] + wx1 * r1[x1s]);
             }
         }
     }
@@ -199,7 +227,14 @@ pub fn resize(x: &[f32], c: usize, h: usize, w: usize, h1: usize, w1: usize) -> 
         let (sx, kx) = antialias_sigma(fx);
         let ky = if h == 1 { 1 } else { ky };
         let kx = if w == 1 { 1 } else { kx };
-        blurred = blur(x, c, h, w, &gaussian_kernel1d(ky, sy), &gaussian_kernel1d(kx, sx));
+        blurred = blur(
+            x,
+            c,
+            h,
+            w,
+            &gaussian_kernel1d(ky, sy),
+            &gaussian_kernel1d(kx, sx),
+        );
         &blurred[..]
     } else {
         x
@@ -268,7 +303,12 @@ pub fn top_k(heat: &[f32], keep: &[bool], n: Option<usize>) -> Vec<usize> {
 /// `F.normalize(v, dim=-1)` of each `dim`-wide row: `v / max(‖v‖, 1e-12)`.
 pub fn l2_normalize_rows(v: &mut [f32], dim: usize) {
     for row in v.chunks_exact_mut(dim) {
-        let norm = row.iter().map(|&x| x as f64 * x as f64).sum::<f64>().sqrt().max(1e-12);
+        let norm = row
+            .iter()
+            .map(|&x| x as f64 * x as f64)
+            .sum::<f64>()
+            .sqrt()
+            .max(1e-12);
         row.iter_mut().for_each(|x| *x = (*x as f64 / norm) as f32);
     }
 }

@@ -81,7 +81,11 @@ impl Act {
         let max = (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
         let plane_bytes = geom.plane() as u64 * 4;
         let fit = (max / plane_bytes) as u32;
-        let per = if fit >= channels { channels } else { fit / 4 * 4 };
+        let per = if fit >= channels {
+            channels
+        } else {
+            fit / 4 * 4
+        };
         if per == 0 {
             return Err(Error::TooLarge(format!(
                 "{label}: a {}×{} channel plane ({plane_bytes} bytes) does not fit a storage binding of {max} bytes \
@@ -93,7 +97,10 @@ impl Act {
         let mut c0 = 0;
         while c0 < channels {
             let n = per.min(channels - c0);
-            let buffer = gpu.storage(&format!("{label}[{c0}..{}]", c0 + n), n as u64 * plane_bytes)?;
+            let buffer = gpu.storage(
+                &format!("{label}[{c0}..{}]", c0 + n),
+                n as u64 * plane_bytes,
+            )?;
             chunks.push(Chunk { buffer, c0, n });
             c0 += n;
         }
@@ -132,7 +139,11 @@ impl Act {
     pub fn download_padded(&self, gpu: &GpuContext) -> Result<Vec<f32>> {
         let mut out = Vec::new();
         for chunk in &self.chunks {
-            out.extend(gpu.read::<f32>(&chunk.buffer, 0, (chunk.n * self.geom.plane()) as usize)?);
+            out.extend(gpu.read::<f32>(
+                &chunk.buffer,
+                0,
+                (chunk.n * self.geom.plane()) as usize,
+            )?);
         }
         Ok(out)
     }

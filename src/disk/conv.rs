@@ -51,7 +51,10 @@ impl ConvWeights {
     /// Uploads a PyTorch `Conv2d` weight `[cout, cin, 5, 5]` and bias `[cout]`.
     pub fn new(gpu: &GpuContext, label: &str, weight: &Tensor, bias: &Tensor) -> Result<Self> {
         let [cout, cin, kh, kw] = weight.shape[..] else {
-            return Err(Error::InvalidInput(format!("{label}: conv weight {:?} is not 4-D", weight.shape)));
+            return Err(Error::InvalidInput(format!(
+                "{label}: conv weight {:?} is not 4-D",
+                weight.shape
+            )));
         };
         if kh != K || kw != K || bias.shape != [cout] {
             return Err(Error::InvalidInput(format!(
@@ -107,9 +110,15 @@ impl Conv {
             (8, 4, 8) => "conv_c8_r4",
             (8, 8, 8) => "conv_c8_r8",
             (16, 4, 8) => "conv_c16_r4",
-            _ => return Err(Error::InvalidInput(format!("no convolution kernel for tile {tile:?}"))),
+            _ => {
+                return Err(Error::InvalidInput(format!(
+                    "no convolution kernel for tile {tile:?}"
+                )))
+            }
         };
-        let kernel = gpu.pipelines().get(&shader!("disk/conv"), entry, &[("TY", tile.rows)])?;
+        let kernel = gpu
+            .pipelines()
+            .get(&shader!("disk/conv"), entry, &[("TY", tile.rows)])?;
         Ok(Self { kernel, tile })
     }
 
@@ -132,8 +141,14 @@ impl Conv {
     ) {
         let g = output.geom;
         let cin: u32 = inputs.iter().map(|a| a.channels).sum();
-        assert_eq!(cin, weights.cin, "{}: {} input channels for a conv taking {}", self.kernel.name, cin, weights.cin);
-        assert!(co_begin % 4 == 0 && co_end <= weights.cout && co_end - co_begin <= output.channels);
+        assert_eq!(
+            cin, weights.cin,
+            "{}: {} input channels for a conv taking {}",
+            self.kernel.name, cin, weights.cin
+        );
+        assert!(
+            co_begin % 4 == 0 && co_end <= weights.cout && co_end - co_begin <= output.channels
+        );
         let t = self.tile;
         let tiles_x = g.w.div_ceil(t.cols);
         let tiles = tiles_x * g.h.div_ceil(t.rows);
@@ -146,7 +161,11 @@ impl Conv {
             let mut first = true;
             let mut w_c0 = 0;
             for act in inputs {
-                assert_eq!(act.geom, g, "{}: inputs and output differ in geometry", self.kernel.name);
+                assert_eq!(
+                    act.geom, g,
+                    "{}: inputs and output differ in geometry",
+                    self.kernel.name
+                );
                 for chunk in &act.chunks {
                     let params = Params {
                         w: g.w,

@@ -143,14 +143,18 @@ impl GpuContext {
             .map_err(|e| Error::RequestDevice(e.to_string()))?;
         let ctx = Self::from_device(device, queue, Some(&adapter.get_info()));
         let lost = ctx.inner.lost.clone();
-        ctx.inner.device.set_device_lost_callback(move |reason, message| {
-            *lost.lock().expect("lost flag") = Some(format!("{reason:?}: {message}"));
-        });
+        ctx.inner
+            .device
+            .set_device_lost_callback(move |reason, message| {
+                *lost.lock().expect("lost flag") = Some(format!("{reason:?}: {message}"));
+            });
         // Errors of our own work are caught by error scopes; anything else is logged rather
         // than panicking inside a caller's program.
         ctx.inner
             .device
-            .on_uncaptured_error(std::sync::Arc::new(|e: wgpu::Error| log::error!("wgpu: {e}")));
+            .on_uncaptured_error(std::sync::Arc::new(|e: wgpu::Error| {
+                log::error!("wgpu: {e}")
+            }));
         Ok(ctx)
     }
 

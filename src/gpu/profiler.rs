@@ -50,7 +50,10 @@ impl Profiler {
     }
 
     /// Timestamp writes for the next pass, labelled `stage`; `None` once full.
-    pub(crate) fn next_pass(&mut self, stage: &'static str) -> Option<wgpu::ComputePassTimestampWrites<'_>> {
+    pub(crate) fn next_pass(
+        &mut self,
+        stage: &'static str,
+    ) -> Option<wgpu::ComputePassTimestampWrites<'_>> {
         if self.used + 2 > self.capacity {
             return None;
         }
@@ -67,7 +70,13 @@ impl Profiler {
     pub(crate) fn resolve(&self, enc: &mut wgpu::CommandEncoder) {
         if self.used > 0 {
             enc.resolve_query_set(&self.set, 0..self.used, &self.resolve, 0);
-            enc.copy_buffer_to_buffer(&self.resolve, 0, self.staging.staging(), 0, self.used as u64 * 8);
+            enc.copy_buffer_to_buffer(
+                &self.resolve,
+                0,
+                self.staging.staging(),
+                0,
+                self.used as u64 * 8,
+            );
         }
     }
 
@@ -89,7 +98,10 @@ impl Profiler {
 
     /// Milliseconds and pass count per stage since the last reset.
     pub fn totals_ms(&self) -> BTreeMap<&'static str, (f64, u32)> {
-        self.totals.iter().map(|(k, (ns, c))| (*k, (ns / 1e6, *c))).collect()
+        self.totals
+            .iter()
+            .map(|(k, (ns, c))| (*k, (ns / 1e6, *c)))
+            .collect()
     }
 
     /// Forgets the totals.

@@ -213,7 +213,11 @@ impl<'a> Recorder<'a> {
                     entries: &entries,
                 })
             });
-            let timestamp_writes = self.cache.profiler.as_mut().and_then(|pr| pr.next_pass(p.stage));
+            let timestamp_writes = self
+                .cache
+                .profiler
+                .as_mut()
+                .and_then(|pr| pr.next_pass(p.stage));
             let mut pass = self
                 .encoder
                 .begin_compute_pass(&wgpu::ComputePassDescriptor {

@@ -244,7 +244,10 @@ impl FeatureSet {
             return Err(bad(format!("keypoints must be [N, 2], are {:?}", k.shape)));
         }
         if d.shape.len() != 2 || d.shape[0] != k.shape[0] {
-            return Err(bad(format!("descriptors must be [{}, D], are {:?}", k.shape[0], d.shape)));
+            return Err(bad(format!(
+                "descriptors must be [{}, D], are {:?}",
+                k.shape[0], d.shape
+            )));
         }
         if s.data.len() != 2 {
             return Err(bad(format!("image_size must be [2], is {:?}", s.shape)));

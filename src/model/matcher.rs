@@ -174,7 +174,12 @@ impl Matcher {
 
     /// Matches and reports where the time went; with `gpu_timestamps`, also the GPU time per
     /// stage (each submission is then waited for, so the wall time is not representative).
-    pub fn match_profiled(&self, f0: &Features, f1: &Features, gpu_timestamps: bool) -> Result<(Matches, RunStats)> {
+    pub fn match_profiled(
+        &self,
+        f0: &Features,
+        f1: &Features,
+        gpu_timestamps: bool,
+    ) -> Result<(Matches, RunStats)> {
         let mut run = Run::new(Wait::Block);
         run.profile = gpu_timestamps;
         let m = pollster::block_on(self.run_cpu(f0, f1, &mut run))?;
@@ -248,7 +253,13 @@ impl Matcher {
         rec.submit()?;
         let sizes = [f0.image_size, f1.image_size];
         let mut run = Run::new(Wait::Block);
-        let out = pollster::block_on(self.forward(&mut ws, &mut binds, [m as u32, n as u32], sizes, &mut run));
+        let out = pollster::block_on(self.forward(
+            &mut ws,
+            &mut binds,
+            [m as u32, n as u32],
+            sizes,
+            &mut run,
+        ));
         ws.binds = binds;
         self.give_back(ws);
         out
@@ -289,7 +300,9 @@ impl Matcher {
         if run.profile {
             binds.profiler = Profiler::new(&self.gpu, 4096);
         }
-        let out = self.forward(&mut ws, &mut binds, [m as u32, n as u32], sizes, run).await;
+        let out = self
+            .forward(&mut ws, &mut binds, [m as u32, n as u32], sizes, run)
+            .await;
         if let Some(p) = binds.profiler.take() {
             run.stats.gpu_ms = p.totals_ms();
         }
@@ -380,19 +393,7 @@ impl Matcher {
                 .as_ref()
                 .filter(|_| cfg.early_exit() || cfg.pruning() || trace.is_some());
             if let Some(conf) = decide {
-                rec.clear(&ws.s.counts);
-                for i in 0..2 {
-                    let t = Thresholds {
-                        n: n[i],
-                        use_confidence: cfg.early_exit() as u32,
-                        lambda: confidence_threshold(layer, cfg.n_layers),
-                        keep_above: keep_threshold(cfg),
-                        counter: 0,
-                        _pad: [0; 3],
-                    };
-                    conf.record(&self.kernels, &mut rec, ws, i, t);
-                }
-                rec.copy(&ws.s.counts, 0, ws.counts_rb.staging(), 0, 16);
+                self.record_counts(conf, &mut rec, ws, layer, n);
             }
             rec.submit()?;
             if let Some(t) = trace.as_deref_mut() {
@@ -417,6 +418,32 @@ impl Matcher {
         self.finish(ws, binds, counts, stop, Some(n), wait)
             .await
             .and_then(|m| self.trace_scores(ws, binds, n, trace, m))
+    }
+
+    /// Confidence and matchability of the live points, and the (unconfident, kept) counts of
+    /// both images copied for the host to read.
+    fn record_counts(
+        &self,
+        conf: &TokenConfidence,
+        rec: &mut Recorder,
+        ws: &Workspace,
+        layer: usize,
+        n: [u32; 2],
+    ) {
+        let cfg = &self.config;
+        rec.clear(&ws.s.counts);
+        for i in 0..2 {
+            let t = Thresholds {
+                n: n[i],
+                use_confidence: cfg.early_exit() as u32,
+                lambda: confidence_threshold(layer, cfg.n_layers),
+                keep_above: keep_threshold(cfg),
+                counter: 0,
+                _pad: [0; 3],
+            };
+            conf.record(&self.kernels, rec, ws, i, t);
+        }
+        rec.copy(&ws.s.counts, 0, ws.counts_rb.staging(), 0, 16);
     }
 
     /// Input projection, positional encodings, index maps and counters.
