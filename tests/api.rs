@@ -188,7 +188,11 @@ fn eight_thousand_points() {
         kpts.push([kb[2 * src] + shift, kb[2 * src + 1] + shift]);
         let row = &base[src * 128..(src + 1) * 128];
         let noise = (i / 2048) as f32 * 0.03;
-        let mut r: Vec<f32> = row.iter().enumerate().map(|(k, v)| v + noise * (((k * 7 + i) % 13) as f32 / 13.0 - 0.5)).collect();
+        let mut r: Vec<f32> = row
+            .iter()
+            .enumerate()
+            .map(|(k, v)| v + noise * (((k * 7 + i) % 13) as f32 / 13.0 - 0.5))
+            .collect();
         let norm = r.iter().map(|v| v * v).sum::<f32>().sqrt();
         r.iter_mut().for_each(|v| *v /= norm);
         desc.extend(r);
@@ -198,7 +202,12 @@ fn eight_thousand_points() {
     for cfg in [MatcherConfig::full(), MatcherConfig::default()] {
         let m = Matcher::new(&g, &weights(), cfg.clone()).unwrap();
         let t = std::time::Instant::now();
-        let r = m.match_features(&Features::new(&kpts, &desc, size), &Features::new(&kpts1, &desc, size)).unwrap();
+        let r = m
+            .match_features(
+                &Features::new(&kpts, &desc, size),
+                &Features::new(&kpts1, &desc, size),
+            )
+            .unwrap();
         let correct = r.matches.iter().filter(|p| p[0] == p[1]).count();
         eprintln!(
             "8192 × 8192 (depth {}, width {}): {:.1} s, {} matches ({} to the same point), stop {}, workspace {} MiB",
@@ -210,6 +219,9 @@ fn eight_thousand_points() {
             r.stop_layer,
             m.workspace_bytes() >> 20
         );
-        assert!(correct > n / 2, "only {correct} of {n} points matched themselves");
+        assert!(
+            correct > n / 2,
+            "only {correct} of {n} points matched themselves"
+        );
     }
 }

@@ -5,7 +5,9 @@ mod common;
 use std::collections::HashMap;
 
 use common::{fixture, gpu, path};
-use lightglue_wgpu::{Error, FeatureSet, Features, GpuContext, Matcher, MatcherConfig, Matches, TensorFile, Weights};
+use lightglue_wgpu::{
+    Error, FeatureSet, Features, GpuContext, Matcher, MatcherConfig, Matches, TensorFile, Weights,
+};
 
 fn weights() -> Weights {
     Weights::from_file(path("weights/disk_lightglue.safetensors")).unwrap()
@@ -19,7 +21,14 @@ struct Pool {
 
 fn pool() -> Pool {
     let f = fixture("disk_synth_easy_256");
-    let k = |n: &str| f.f32(n).unwrap().data.chunks(2).map(|c| [c[0], c[1]]).collect::<Vec<_>>();
+    let k = |n: &str| {
+        f.f32(n)
+            .unwrap()
+            .data
+            .chunks(2)
+            .map(|c| [c[0], c[1]])
+            .collect::<Vec<_>>()
+    };
     let s = f.f32("size0").unwrap().data;
     Pool {
         kpts: [k("kpts0"), k("kpts1")],
@@ -64,7 +73,9 @@ fn four_threads_give_the_sequential_results() {
     let g = gpu();
     let m = Matcher::new(&g, &weights(), MatcherConfig::default()).unwrap();
     let p = pool();
-    let sizes: Vec<(usize, usize)> = (0..100).map(|i| (8 + (i * 37) % 57, 8 + (i * 53) % 61)).collect();
+    let sizes: Vec<(usize, usize)> = (0..100)
+        .map(|i| (8 + (i * 37) % 57, 8 + (i * 53) % 61))
+        .collect();
     let sequential: Vec<Matches> = sizes
         .iter()
         .map(|&(a, b)| {
@@ -87,7 +98,10 @@ fn four_threads_give_the_sequential_results() {
                 })
             })
             .collect();
-        handles.into_iter().flat_map(|h| h.join().unwrap()).collect()
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().unwrap())
+            .collect()
     });
     assert_eq!(parallel.len(), 100);
     for (i, r) in parallel {
@@ -130,13 +144,24 @@ fn soak(iterations: usize, max: u64) {
         let r = m.match_features(&f0, &f1).unwrap();
         assert_eq!((r.matches0.len(), r.matches1.len()), (a, b));
         peak = peak.max(m.workspace_bytes());
-        assert!(m.workspace_bytes() <= 2 * largest, "iteration {i}: {} live bytes", m.workspace_bytes());
+        assert!(
+            m.workspace_bytes() <= 2 * largest,
+            "iteration {i}: {} live bytes",
+            m.workspace_bytes()
+        );
         if i % 200 == 0 {
             let fresh = Matcher::new(&g, &w, MatcherConfig::default()).unwrap();
-            assert_eq!(fresh.match_features(&f0, &f1).unwrap(), r, "iteration {i} ({a} × {b})");
+            assert_eq!(
+                fresh.match_features(&f0, &f1).unwrap(),
+                r,
+                "iteration {i} ({a} × {b})"
+            );
         }
     }
-    eprintln!("soak: {iterations} matches up to {max} points, peak workspace {peak} bytes (bound {})", 2 * largest);
+    eprintln!(
+        "soak: {iterations} matches up to {max} points, peak workspace {peak} bytes (bound {})",
+        2 * largest
+    );
 }
 
 #[test]
@@ -167,7 +192,9 @@ fn counts_past_the_device_limit_are_refused_before_any_dispatch() {
     let desc = vec![0.088f32; n * 128];
     let small = pool();
     let (f1, _) = small.pair(10, 10);
-    let err = m.match_features(&Features::new(&kpts, &desc, [100.0, 100.0]), &f1).unwrap_err();
+    let err = m
+        .match_features(&Features::new(&kpts, &desc, [100.0, 100.0]), &f1)
+        .unwrap_err();
     match err {
         Error::TooLarge(msg) => assert!(msg.contains(&format!("at most {max}")), "{msg}"),
         other => panic!("expected TooLarge, got {other:?}"),
@@ -194,7 +221,10 @@ fn keypoints_outside_the_image_are_not_clamped() {
         for j in 0..32 {
             let theta = wr.data[2 * j] * x + wr.data[2 * j + 1] * y;
             let got = &trace.encoding[0][(i * 32 + j) * 2..(i * 32 + j) * 2 + 2];
-            assert!((got[0] - theta.cos()).abs() < 1e-4 && (got[1] - theta.sin()).abs() < 1e-4, "point {i} freq {j}: {got:?} vs θ = {theta}");
+            assert!(
+                (got[0] - theta.cos()).abs() < 1e-4 && (got[1] - theta.sin()).abs() < 1e-4,
+                "point {i} freq {j}: {got:?} vs θ = {theta}"
+            );
         }
     }
 }
@@ -204,12 +234,20 @@ fn identical_points_give_finite_results() {
     let g = gpu();
     let p = pool();
     let k = vec![p.kpts[0][0]; 20];
-    let d: Vec<f32> = (0..20).flat_map(|_| p.desc[0][..128].iter().copied()).collect();
+    let d: Vec<f32> = (0..20)
+        .flat_map(|_| p.desc[0][..128].iter().copied())
+        .collect();
     for cfg in [MatcherConfig::full(), MatcherConfig::default()] {
         let m = Matcher::new(&g, &weights(), cfg).unwrap();
         let f = Features::new(&k, &d, p.size);
         let r = m.match_features(&f, &f).unwrap();
-        assert!(r.scores0.iter().chain(&r.scores1).all(|s| s.is_finite() && (0.0..=1.0).contains(s)), "{r:?}");
+        assert!(
+            r.scores0
+                .iter()
+                .chain(&r.scores1)
+                .all(|s| s.is_finite() && (0.0..=1.0).contains(s)),
+            "{r:?}"
+        );
     }
 }
 
@@ -220,7 +258,9 @@ fn small_model() -> Vec<u8> {
     let keep: HashMap<String, safetensors::tensor::TensorView> = st
         .tensors()
         .into_iter()
-        .filter(|(n, _)| n.contains(".0.") || n.starts_with("input_proj") || n.starts_with("posenc"))
+        .filter(|(n, _)| {
+            n.contains(".0.") || n.starts_with("input_proj") || n.starts_with("posenc")
+        })
         .filter(|(n, _)| !n.starts_with("token_confidence"))
         .collect();
     safetensors::serialize(&keep, None).unwrap()
@@ -237,7 +277,11 @@ fn mutated_files_never_panic() {
     let mut rng = Rng(0xfeed_beef_0bad_cafe);
     let (mut ok, mut err) = (0, 0);
     for i in 0..400 {
-        let (src, limit) = if i % 2 == 0 { (&model, header) } else { (&feats, feats.len().min(4096)) };
+        let (src, limit) = if i % 2 == 0 {
+            (&model, header)
+        } else {
+            (&feats, feats.len().min(4096))
+        };
         let mut b = src.clone();
         match rng.below(4) {
             0 => b.truncate(rng.below(b.len() as u64) as usize),
@@ -286,7 +330,11 @@ fn mutated_files_never_panic() {
 #[test]
 fn allocations_past_the_limit_are_errors() {
     let g = gpu();
-    let too_big = g.limits().max_buffer_size.max(g.limits().max_storage_buffer_binding_size) + 4;
+    let too_big = g
+        .limits()
+        .max_buffer_size
+        .max(g.limits().max_storage_buffer_binding_size)
+        + 4;
     match g.storage("huge", too_big) {
         Err(Error::TooLarge(msg)) => assert!(msg.contains("huge"), "{msg}"),
         other => panic!("expected TooLarge, got {other:?}"),

@@ -15,7 +15,10 @@ fn disk_bytes() -> Vec<u8> {
 
 /// Rewrites a safetensors file through `edit(name, dtype, shape, bytes)`, which may rename,
 /// reshape or drop (None) each tensor.
-fn rewrite(bytes: &[u8], edit: impl Fn(&str, Dtype, Vec<usize>, Vec<u8>) -> Option<(String, Dtype, Vec<usize>, Vec<u8>)>) -> Vec<u8> {
+fn rewrite(
+    bytes: &[u8],
+    edit: impl Fn(&str, Dtype, Vec<usize>, Vec<u8>) -> Option<(String, Dtype, Vec<usize>, Vec<u8>)>,
+) -> Vec<u8> {
     let st = safetensors::SafeTensors::deserialize(bytes).unwrap();
     let owned: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = st
         .tensors()
@@ -31,7 +34,10 @@ fn rewrite(bytes: &[u8], edit: impl Fn(&str, Dtype, Vec<usize>, Vec<u8>) -> Opti
 
 #[test]
 fn committed_weights_load() {
-    for (file, params) in [("disk_lightglue", 11_884_625), ("aliked_lightglue", 11_884_625)] {
+    for (file, params) in [
+        ("disk_lightglue", 11_884_625),
+        ("aliked_lightglue", 11_884_625),
+    ] {
         let w = Weights::from_file(path(&format!("weights/{file}.safetensors"))).unwrap();
         assert_eq!(w.variant.input_dim, 128, "{file}");
         assert!(w.variant.has_input_proj);
@@ -41,10 +47,16 @@ fn committed_weights_load() {
         assert!(w.unused.is_empty(), "{file}: unused tensors {:?}", w.unused);
     }
     let disk = TensorFile::open(path("weights/disk_depth.safetensors")).unwrap();
-    let params: usize = disk.names().map(|n| disk.shape(n).unwrap().iter().product::<usize>()).sum();
+    let params: usize = disk
+        .names()
+        .map(|n| disk.shape(n).unwrap().iter().product::<usize>())
+        .sum();
     assert_eq!(disk.names().count(), 26);
     assert_eq!(params, 1_092_369);
-    assert_eq!(disk.shape("unet.path_up.3.conv.3.weight"), Some(&[129, 80, 5, 5][..]));
+    assert_eq!(
+        disk.shape("unet.path_up.3.conv.3.weight"),
+        Some(&[129, 80, 5, 5][..])
+    );
 }
 
 #[test]
@@ -63,7 +75,11 @@ fn truncated_file_is_a_parse_error() {
 #[test]
 fn renamed_tensor_is_reported_missing() {
     let b = rewrite(&disk_bytes(), |n, d, s, data| {
-        let n = if n == "cross_attn.4.to_v.weight" { "cross_attn.4.to_value.weight" } else { n };
+        let n = if n == "cross_attn.4.to_v.weight" {
+            "cross_attn.4.to_value.weight"
+        } else {
+            n
+        };
         Some((n.to_string(), d, s, data))
     });
     match Weights::from_bytes(&b) {
@@ -85,7 +101,11 @@ fn wrong_shape_and_dtype_are_reported() {
         }
     });
     match Weights::from_bytes(&b) {
-        Err(Error::BadTensor { name, found, expected }) => {
+        Err(Error::BadTensor {
+            name,
+            found,
+            expected,
+        }) => {
             assert_eq!(name, "self_attn.2.ffn.3.weight");
             assert_eq!(found, "F32 [512, 256]");
             assert_eq!(expected, "F32 [256, 512]");
@@ -123,7 +143,10 @@ fn extra_tensors_are_listed_and_nested_names_accepted() {
     });
     let mut with_extra = safetensors::SafeTensors::deserialize(&b).unwrap().tensors();
     let extra = vec![0u8; 4];
-    with_extra.push(("log_assignment.0.r".into(), TensorView::new(Dtype::F32, vec![1], &extra).unwrap()));
+    with_extra.push((
+        "log_assignment.0.r".into(),
+        TensorView::new(Dtype::F32, vec![1], &extra).unwrap(),
+    ));
     let map: HashMap<String, TensorView> = with_extra.into_iter().collect();
     let b = safetensors::serialize(&map, None).unwrap();
     let w = Weights::from_bytes(&b).unwrap();

@@ -101,7 +101,7 @@ pub(crate) struct Workspace {
     pub binds: BindCache,
     pub counts_rb: Readback,
     pub out_rb: Readback,
-    /// Bytes of GPU memory held.
+    /// Bytes of GPU memory held (sum of the buffers' sizes).
     pub bytes: u64,
 }
 
@@ -144,22 +144,36 @@ impl Workspace {
         };
         // matches (i32) + scores (f32) + prune (u32) per original point of both images.
         let out_bytes = 3 * 4 * (c0 + c1);
-        let per_image =
-            4 * (pos_dims as u64 + input_dim as u64 + 2 * d + 2 * 64 + 2 + 12 + 3 * d + d);
-        let bytes = per_image * (c0 + c1)
-            + 4 * cmax * (3 * d + 4 * d + 2 * d)
-            + sim_bytes
-            + 4 * c1 * 66 * 4
-            + 16;
-        Ok(Self {
+        let mut ws = Self {
             cap,
             img,
             s,
             binds: BindCache::default(),
             counts_rb: Readback::new(gpu, "counts", 16),
             out_rb: Readback::new(gpu, "outputs", out_bytes),
-            bytes: bytes + out_bytes + 16,
-        })
+            bytes: 0,
+        };
+        ws.bytes = ws.buffers().iter().map(|b| b.size()).sum::<u64>()
+            + ws.counts_rb.size()
+            + ws.out_rb.size();
+        Ok(ws)
+    }
+
+    /// Every storage buffer held.
+    fn buffers(&self) -> Vec<&wgpu::Buffer> {
+        let s = &self.s;
+        let mut v = vec![
+            &s.qkv, &s.q, &s.k, &s.v, &s.attn, &s.msg, &s.hidden, &s.sim, &s.col_stats, &s.col_acc,
+            &s.counts,
+        ];
+        for i in &self.img {
+            v.extend([
+                &i.kpts, &i.desc, &i.x[0], &i.x[1], &i.enc[0], &i.enc[1], &i.ind[0], &i.ind[1],
+                &i.keep, &i.pos, &i.prune, &i.conf, &i.matchability, &i.mproj, &i.z, &i.lse,
+                &i.sum, &i.best, &i.arg, &i.qk, &i.v, &i.cmsg, &i.matches, &i.scores,
+            ]);
+        }
+        v
     }
 
     /// Rows of image 0 per similarity chunk, for `heads` similarity matrices over `n` columns.
