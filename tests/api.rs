@@ -170,35 +170,30 @@ fn bad_inputs_are_errors() {
 
 /// 8192 points per image: the similarity runs in many chunks (8192 × 8192 × 4 heads would be
 /// 1 GiB in one piece) and everything stays within the default 128 MiB binding limit. The
-/// features are one set against a jittered copy of itself, so most points must match.
-/// Minutes on lavapipe: run with `cargo test --release --test api -- --ignored`.
+/// features are 8192 distinct random descriptors against themselves, translated by a few
+/// pixels, so every point must match itself (as it does at 512 points). Several minutes on
+/// lavapipe: `cargo test --release --test api -- --ignored`.
 #[test]
 #[ignore]
 fn eight_thousand_points() {
     let g = gpu();
     let n = 8192;
-    let f = fixture("disk_sacre_2048");
-    let base: Vec<f32> = f.f32("desc0").unwrap().data;
-    let kb: Vec<f32> = f.f32("kpts0").unwrap().data;
-    let mut kpts = Vec::new();
-    let mut desc = Vec::new();
-    for i in 0..n {
-        let src = i % 2048;
-        let shift = (i / 2048) as f32 * 2.5;
-        kpts.push([kb[2 * src] + shift, kb[2 * src + 1] + shift]);
-        let row = &base[src * 128..(src + 1) * 128];
-        let noise = (i / 2048) as f32 * 0.03;
-        let mut r: Vec<f32> = row
-            .iter()
-            .enumerate()
-            .map(|(k, v)| v + noise * (((k * 7 + i) % 13) as f32 / 13.0 - 0.5))
-            .collect();
-        let norm = r.iter().map(|v| v * v).sum::<f32>().sqrt();
-        r.iter_mut().for_each(|v| *v /= norm);
-        desc.extend(r);
+    let mut s = 12345u64;
+    let mut r = || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        (s >> 11) as f32 / (1u64 << 53) as f32
+    };
+    let size = [4000.0, 3000.0];
+    let kpts: Vec<[f32; 2]> = (0..n).map(|_| [r() * size[0], r() * size[1]]).collect();
+    let mut desc = Vec::with_capacity(n * 128);
+    for _ in 0..n {
+        let v: Vec<f32> = (0..128).map(|_| r() - 0.5).collect();
+        let norm = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+        desc.extend(v.iter().map(|x| x / norm));
     }
-    let kpts1: Vec<[f32; 2]> = kpts.iter().map(|k| [k[0] + 0.7, k[1] - 0.4]).collect();
-    let size = [1024.0, 731.0];
+    let kpts1: Vec<[f32; 2]> = kpts.iter().map(|k| [k[0] + 3.0, k[1] - 2.0]).collect();
     for cfg in [MatcherConfig::full(), MatcherConfig::default()] {
         let m = Matcher::new(&g, &weights(), cfg.clone()).unwrap();
         let t = std::time::Instant::now();
@@ -220,7 +215,7 @@ fn eight_thousand_points() {
             m.workspace_bytes() >> 20
         );
         assert!(
-            correct > n / 2,
+            correct > n * 9 / 10,
             "only {correct} of {n} points matched themselves"
         );
     }
