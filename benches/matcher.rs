@@ -209,10 +209,14 @@ fn main() {
             ("on", MatcherConfig::default()),
         ] {
             let matcher = Matcher::new(&gpu, &weights, cfg).unwrap();
-            let (_, warm) = matcher.match_profiled(&f0, &f1, false).unwrap();
+            // Warm up on a few points: lavapipe compiles each shader at its first dispatch,
+            // whatever the size; the full-size workspace is then allocated by the first
+            // repetition (milliseconds).
+            let s0 = Features::new(&case.kpts[0][..64], &case.desc[0][..64 * 128], case.size[0]);
+            let s1 = Features::new(&case.kpts[1][..64], &case.desc[1][..64 * 128], case.size[1]);
+            let (_, mut last) = matcher.match_profiled(&s0, &s1, false).unwrap();
             let mut walls = Vec::new();
             let mut waits = Vec::new();
-            let mut last = warm;
             let mut matches = 0;
             for _ in 0..reps {
                 let (m, st) = matcher.match_profiled(&f0, &f1, false).unwrap();
