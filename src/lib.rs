@@ -6,6 +6,7 @@
 //! - [`cpu`]: CPU references of the kernels, the oracles of the kernel tests.
 //! - [`Weights`]: the matcher's weights, checked tensor by tensor.
 //! - [`Matcher`]: weights in, matches out ([`model`] holds the paper's units and rules).
+//! - [`Disk`]: the DISK extractor (image in, keypoints and descriptors out, on the GPU).
 
 #![warn(missing_docs)]
 
@@ -18,6 +19,7 @@ pub mod model;
 mod tensors;
 mod weights;
 
+pub use disk::{Disk, DiskConfig, DiskWeights};
 pub use error::{Error, Result};
 pub use gpu::{ContextOptions, GpuContext};
 pub use model::{FeatureSet, Features, GpuFeatures, Matcher, MatcherConfig, Matches, Trace};

@@ -304,11 +304,10 @@ fn mutated_files_never_panic() {
         let outcome = if i % 2 == 0 {
             Weights::from_bytes(&b).map(|_| ())
         } else {
-            TensorFile::from_bytes(&b, "mutated").and_then(|f| {
+            TensorFile::from_bytes(&b, "mutated").map(|f| {
                 for name in ["kpts0", "desc0"] {
                     let _ = f.f32(name);
                 }
-                Ok(())
             })
         };
         match outcome {

@@ -33,8 +33,9 @@ pub fn conv2d_same(
                         }
                         let row = &plane[sy as usize * w..(sy as usize + 1) * w];
                         let a = &mut acc[y * w..(y + 1) * w];
-                        let (x0, x1) = ((-dx).max(0) as usize, (w as isize - dx.max(0)) as usize);
-                        for xx in x0..x1.min(w) {
+                        let x0 = (-dx).max(0) as usize;
+                        let x1 = (w as isize - dx.max(0)).max(0) as usize;
+                        for xx in x0..x1 {
                             a[xx] += wv * row[(xx as isize + dx) as usize] as f64;
                         }
                     }
@@ -242,9 +243,14 @@ pub fn resize(x: &[f32], c: usize, h: usize, w: usize, h1: usize, w1: usize) -> 
     bilinear(src, c, h, w, h1, w1, None)
 }
 
-/// kornia's `nms2d(heatmap, (k, k), mask_only=True) & (heatmap > threshold)` on `[h][w]`:
+/// kornia's `nms2d(heatmap, (k, k), mask_only=True) & (heatmap > threshold)` on `[h][w]`
+/// (with PyTorch's comparisons: a NaN is never greater):
 /// strict maxima of the `k × k` window (which reaches `(k−1)/2` before and `k/2` after), never
 /// within that distance of the border.
+#[allow(
+    clippy::neg_cmp_op_on_partial_ord,
+    reason = "NaN compares as PyTorch's `>` does"
+)]
 pub fn nms(heat: &[f32], h: usize, w: usize, k: usize, threshold: f32) -> Vec<bool> {
     let (before, after) = ((k - 1) / 2, k / 2);
     let mut keep = vec![false; h * w];

@@ -75,24 +75,41 @@ pub struct Act {
 
 impl Act {
     /// Zeroed planes for `channels` channels, as few buffers as the device's storage-binding
-    /// limit allows (chunks hold a multiple of 4 channels, except the last).
+    /// limit allows (chunks hold a multiple of 4 channels, except the last, unless fewer
+    /// than 4 planes fit a binding).
     pub fn new(gpu: &GpuContext, label: &str, geom: Geometry, channels: u32) -> Result<Self> {
         let limits = gpu.limits();
-        let max = (limits.max_storage_buffer_binding_size as u64).min(limits.max_buffer_size);
+        let max = limits
+            .max_storage_buffer_binding_size
+            .min(limits.max_buffer_size);
         let plane_bytes = geom.plane() as u64 * 4;
-        let fit = (max / plane_bytes) as u32;
+        let fit = (max / plane_bytes).min(u32::MAX as u64) as u32;
         let per = if fit >= channels {
             channels
-        } else {
+        } else if fit >= 4 {
             fit / 4 * 4
+        } else {
+            fit
         };
-        if per == 0 {
+        if per == 0 && channels > 0 {
             return Err(Error::TooLarge(format!(
                 "{label}: a {}×{} channel plane ({plane_bytes} bytes) does not fit a storage binding of {max} bytes \
                  (resize the image)",
                 geom.w, geom.h
             )));
         }
+        Self::with_chunks(gpu, label, geom, channels, per)
+    }
+
+    /// Zeroed planes in chunks of `per` channels (tests use small chunks).
+    pub fn with_chunks(
+        gpu: &GpuContext,
+        label: &str,
+        geom: Geometry,
+        channels: u32,
+        per: u32,
+    ) -> Result<Self> {
+        let plane_bytes = geom.plane() as u64 * 4;
         let mut chunks = Vec::new();
         let mut c0 = 0;
         while c0 < channels {

@@ -1,4 +1,6 @@
-//! `shaders/disk/conv.wgsl`: the U-Net's 5×5 "same" convolutions, dense over a plane.
+//! `shaders/disk/conv.wgsl`: the U-Net's 5×5 "same" convolutions: dense over a plane
+//! ([`Conv`]), for one output channel ([`ConvSingle`], the heatmap), or at a list of pixels
+//! ([`Describe`], the descriptors at the keypoints).
 
 use std::sync::Arc;
 
@@ -15,10 +17,12 @@ use super::act::Act;
 pub const K: usize = 5;
 /// Output channels are padded to a multiple of this in the weight layout (the widest tile).
 const COUT_ALIGN: usize = 16;
+/// Invocations per workgroup of every entry point.
+const WG: u32 = 64;
 
 /// Mirrors `Params` in `shaders/disk/conv.wgsl`.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 struct Params {
     w: u32,
     h: u32,
@@ -33,10 +37,12 @@ struct Params {
     co_end: u32,
     out_c0: u32,
     accumulate: u32,
-    _pad: [u32; 3],
+    out_row: u32,
+    co_lo: u32,
+    _pad: u32,
 }
 
-/// One convolution's weights on the GPU, `[cin][25][cout padded]` with bias.
+/// One convolution's weights on the GPU: `[cin][25][cout padded]` with bias.
 pub struct ConvWeights {
     weight: wgpu::Buffer,
     bias: wgpu::Buffer,
@@ -45,11 +51,20 @@ pub struct ConvWeights {
     /// Output channels.
     pub cout: u32,
     cout_padded: u32,
+    /// `[cin][28]` weights of one output channel, for [`ConvSingle`].
+    single: Option<(u32, wgpu::Buffer)>,
 }
 
 impl ConvWeights {
-    /// Uploads a PyTorch `Conv2d` weight `[cout, cin, 5, 5]` and bias `[cout]`.
-    pub fn new(gpu: &GpuContext, label: &str, weight: &Tensor, bias: &Tensor) -> Result<Self> {
+    /// Uploads a PyTorch `Conv2d` weight `[cout, cin, 5, 5]` and bias `[cout]`; `single`
+    /// names an output channel [`ConvSingle`] will compute alone.
+    pub fn new(
+        gpu: &GpuContext,
+        label: &str,
+        weight: &Tensor,
+        bias: &Tensor,
+        single: Option<u32>,
+    ) -> Result<Self> {
         let [cout, cin, kh, kw] = weight.shape[..] else {
             return Err(Error::InvalidInput(format!(
                 "{label}: conv weight {:?} is not 4-D",
@@ -73,25 +88,71 @@ impl ConvWeights {
         }
         let mut b = bias.data.clone();
         b.resize(cp, 0.0);
+        let single = match single {
+            Some(o) if o as usize >= cout => {
+                return Err(Error::InvalidInput(format!(
+                    "{label}: channel {o} of {cout}"
+                )));
+            }
+            Some(o) => {
+                let mut s = vec![0f32; cin * 28];
+                for c in 0..cin {
+                    s[c * 28..c * 28 + 25]
+                        .copy_from_slice(&weight.data[(o as usize * cin + c) * 25..][..25]);
+                }
+                Some((o, gpu.upload(&format!("{label}.weight[{o}]"), &s)?))
+            }
+            None => None,
+        };
         Ok(Self {
             weight: gpu.upload(&format!("{label}.weight"), &w)?,
             bias: gpu.upload(&format!("{label}.bias"), &b)?,
             cin: cin as u32,
             cout: cout as u32,
             cout_padded: cp as u32,
+            single,
         })
     }
 }
 
-/// Register tile of one invocation: output channels, rows, columns.
+/// Register tile of one invocation of [`Conv`]: output channels × rows (× 8 columns).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Tile {
-    /// Output channels (multiple of 4, at most 16).
+    /// Output channels (8).
     pub channels: u32,
-    /// Rows (at most [`super::act::TILE_Y_MAX`]).
+    /// Rows (4 or 8).
     pub rows: u32,
-    /// Columns (multiple of 4, at most [`super::act::TILE_X_MAX`]).
-    pub cols: u32,
+}
+
+impl Tile {
+    /// The tile for this adapter.
+    pub fn for_adapter(_gpu: &GpuContext) -> Self {
+        Self {
+            channels: 8,
+            rows: 8,
+        }
+    }
+}
+
+/// Columns of every tile.
+pub const TILE_COLS: u32 = 8;
+
+fn tiles(w: u32, h: u32, rows: u32) -> (u32, u32) {
+    let tiles_x = w.div_ceil(TILE_COLS);
+    (tiles_x, tiles_x * h.div_ceil(rows))
+}
+
+/// Calls `f(chunk, first weight row, first)` for every input chunk of a concatenation.
+fn for_each_input(inputs: &[&Act], mut f: impl FnMut(&super::act::Chunk, u32, bool)) {
+    let mut w_c0 = 0;
+    let mut first = true;
+    for act in inputs {
+        for chunk in &act.chunks {
+            f(chunk, w_c0 + chunk.c0, first);
+            first = false;
+        }
+        w_c0 += act.channels;
+    }
 }
 
 /// The compiled dense convolution.
@@ -103,13 +164,9 @@ pub struct Conv {
 impl Conv {
     /// Compiles the kernel for `tile`.
     pub fn new(gpu: &GpuContext, tile: Tile) -> Result<Self> {
-        assert!(tile.channels % 4 == 0 && tile.channels as usize <= COUT_ALIGN);
-        assert!(tile.cols % 4 == 0 && tile.cols <= super::act::TILE_X_MAX);
-        assert!(tile.rows <= super::act::TILE_Y_MAX);
-        let entry = match (tile.channels, tile.rows, tile.cols) {
-            (8, 4, 8) => "conv_c8_r4",
-            (8, 8, 8) => "conv_c8_r8",
-            (16, 4, 8) => "conv_c16_r4",
+        let entry = match (tile.channels, tile.rows) {
+            (8, 4) => "conv_c8_r4",
+            (8, 8) => "conv_c8_r8",
             _ => {
                 return Err(Error::InvalidInput(format!(
                     "no convolution kernel for tile {tile:?}"
@@ -127,9 +184,9 @@ impl Conv {
         self.tile
     }
 
-    /// Records `output[co_begin..co_end] = conv(concat(inputs))`: `inputs` are the conv's
-    /// input channels in order (a concatenation is a list), `output` holds channels
-    /// `co_begin..` of the conv's outputs. All share one geometry.
+    /// Records `output[co_begin..co_end] = conv(concat(inputs))` over the whole interior:
+    /// `inputs` are the conv's input channels in order (a concatenation is a list), `output`
+    /// holds channels `co_begin..` of the conv's outputs. All share one geometry.
     pub fn record(
         &self,
         rec: &mut Recorder,
@@ -149,50 +206,175 @@ impl Conv {
         assert!(
             co_begin % 4 == 0 && co_end <= weights.cout && co_end - co_begin <= output.channels
         );
+        assert!(
+            inputs.iter().all(|a| a.geom == g),
+            "{}: inputs and output differ in geometry",
+            self.kernel.name
+        );
         let t = self.tile;
-        let tiles_x = g.w.div_ceil(t.cols);
-        let tiles = tiles_x * g.h.div_ceil(t.rows);
+        let (tiles_x, tiles) = tiles(g.w, g.h, t.rows);
         for out in &output.chunks {
-            let co0 = co_begin + out.c0;
-            let co1 = (co0 + out.n).min(co_end);
-            if co0 >= co1 {
+            // The chunk's first channel; tiles start at a multiple of 4 below it.
+            let lo = co_begin + out.c0;
+            let co0 = lo / 4 * 4;
+            let co1 = (lo + out.n).min(co_end);
+            if lo >= co1 {
                 continue;
             }
-            let mut first = true;
-            let mut w_c0 = 0;
-            for act in inputs {
-                assert_eq!(
-                    act.geom, g,
-                    "{}: inputs and output differ in geometry",
-                    self.kernel.name
+            for_each_input(inputs, |chunk, w_c0, first| {
+                let params = Params {
+                    w: g.w,
+                    h: g.h,
+                    tiles_x,
+                    tiles,
+                    stride: g.stride,
+                    plane: g.plane(),
+                    cin: chunk.n,
+                    w_c0,
+                    cout4: weights.cout_padded / 4,
+                    co0,
+                    co_lo: lo,
+                    co_end: co1,
+                    out_c0: lo,
+                    accumulate: (!first) as u32,
+                    ..Default::default()
+                };
+                rec.dispatch(
+                    &self.kernel,
+                    &params,
+                    &[&chunk.buffer, &weights.weight, &weights.bias, &out.buffer],
+                    [tiles.div_ceil(WG), (co1 - co0).div_ceil(t.channels), 1],
                 );
-                for chunk in &act.chunks {
-                    let params = Params {
-                        w: g.w,
-                        h: g.h,
-                        tiles_x,
-                        tiles,
-                        stride: g.stride,
-                        plane: g.plane(),
-                        cin: chunk.n,
-                        w_c0: w_c0 + chunk.c0,
-                        cout4: weights.cout_padded / 4,
-                        co0,
-                        co_end: co1,
-                        out_c0: co_begin + out.c0,
-                        accumulate: (!first) as u32,
-                        _pad: [0; 3],
-                    };
-                    rec.dispatch(
-                        &self.kernel,
-                        &params,
-                        &[&chunk.buffer, &weights.weight, &weights.bias, &out.buffer],
-                        [tiles.div_ceil(64), (co1 - co0).div_ceil(t.channels), 1],
-                    );
-                    first = false;
-                }
-                w_c0 += act.channels;
-            }
+            });
         }
+    }
+}
+
+/// The convolution for one output channel over the top-left `w × h` of the planes.
+pub struct ConvSingle {
+    kernel: Arc<Kernel>,
+}
+
+impl ConvSingle {
+    /// Compiles the kernel.
+    pub fn new(gpu: &GpuContext) -> Result<Self> {
+        Ok(Self {
+            kernel: gpu
+                .pipelines()
+                .get(&shader!("disk/conv"), "conv_c1_r8", &[("TY", 8)])?,
+        })
+    }
+
+    /// Records `output[0] = conv(concat(inputs))[channel]` over the top-left `w × h` (the
+    /// image inside the padded planes), `channel` as chosen in [`ConvWeights::new`].
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        weights: &ConvWeights,
+        inputs: &[&Act],
+        output: &Act,
+        w: u32,
+        h: u32,
+    ) {
+        let g = output.geom;
+        let (channel, single) = weights
+            .single
+            .as_ref()
+            .expect("ConvWeights made without a single channel");
+        assert!(w <= g.w && h <= g.h);
+        let (tiles_x, tiles) = tiles(w, h, 8);
+        let out = &output.chunks[0];
+        for_each_input(inputs, |chunk, w_c0, first| {
+            let params = Params {
+                w,
+                h,
+                tiles_x,
+                tiles,
+                stride: g.stride,
+                plane: g.plane(),
+                cin: chunk.n,
+                w_c0,
+                co0: *channel,
+                co_lo: *channel,
+                co_end: channel + 1,
+                out_c0: *channel,
+                accumulate: (!first) as u32,
+                ..Default::default()
+            };
+            rec.dispatch(
+                &self.kernel,
+                &params,
+                &[&chunk.buffer, single, &weights.bias, &out.buffer],
+                [tiles.div_ceil(WG), 1, 1],
+            );
+        });
+    }
+}
+
+/// The convolution at a list of pixels: output channels `0..dim` at each kept keypoint.
+pub struct Describe {
+    kernel: Arc<Kernel>,
+}
+
+impl Describe {
+    /// Output channels per workgroup row.
+    const CHANNELS: u32 = 16;
+    /// Keypoints per invocation.
+    const POINTS: u32 = 8;
+
+    /// Compiles the kernel.
+    pub fn new(gpu: &GpuContext) -> Result<Self> {
+        Ok(Self {
+            kernel: gpu
+                .pipelines()
+                .get(&shader!("disk/conv"), "describe", &[])?,
+        })
+    }
+
+    /// Records `desc[i][0..dim] = conv(concat(inputs))[0..dim]` at pixel `index[i]` (a raster
+    /// index into a `w`-wide image) for `i < state[3]`, at most `cap` points.
+    #[allow(clippy::too_many_arguments)]
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        weights: &ConvWeights,
+        inputs: &[&Act],
+        w: u32,
+        dim: u32,
+        index: &wgpu::Buffer,
+        state: &wgpu::Buffer,
+        desc: &wgpu::Buffer,
+        cap: u32,
+    ) {
+        let g = inputs[0].geom;
+        assert!(dim % Self::CHANNELS == 0 && dim <= weights.cout);
+        for_each_input(inputs, |chunk, w_c0, first| {
+            let params = Params {
+                w,
+                stride: g.stride,
+                plane: g.plane(),
+                cin: chunk.n,
+                w_c0,
+                cout4: weights.cout_padded / 4,
+                co0: 0,
+                co_end: dim,
+                accumulate: (!first) as u32,
+                out_row: dim,
+                ..Default::default()
+            };
+            rec.dispatch(
+                &self.kernel,
+                &params,
+                &[
+                    &chunk.buffer,
+                    &weights.weight,
+                    &weights.bias,
+                    desc,
+                    index,
+                    state,
+                ],
+                [cap.div_ceil(WG * Self::POINTS), dim / Self::CHANNELS, 1],
+            );
+        });
     }
 }

@@ -163,14 +163,44 @@ impl Workspace {
     fn buffers(&self) -> Vec<&wgpu::Buffer> {
         let s = &self.s;
         let mut v = vec![
-            &s.qkv, &s.q, &s.k, &s.v, &s.attn, &s.msg, &s.hidden, &s.sim, &s.col_stats, &s.col_acc,
+            &s.qkv,
+            &s.q,
+            &s.k,
+            &s.v,
+            &s.attn,
+            &s.msg,
+            &s.hidden,
+            &s.sim,
+            &s.col_stats,
+            &s.col_acc,
             &s.counts,
         ];
         for i in &self.img {
             v.extend([
-                &i.kpts, &i.desc, &i.x[0], &i.x[1], &i.enc[0], &i.enc[1], &i.ind[0], &i.ind[1],
-                &i.keep, &i.pos, &i.prune, &i.conf, &i.matchability, &i.mproj, &i.z, &i.lse,
-                &i.sum, &i.best, &i.arg, &i.qk, &i.v, &i.cmsg, &i.matches, &i.scores,
+                &i.kpts,
+                &i.desc,
+                &i.x[0],
+                &i.x[1],
+                &i.enc[0],
+                &i.enc[1],
+                &i.ind[0],
+                &i.ind[1],
+                &i.keep,
+                &i.pos,
+                &i.prune,
+                &i.conf,
+                &i.matchability,
+                &i.mproj,
+                &i.z,
+                &i.lse,
+                &i.sum,
+                &i.best,
+                &i.arg,
+                &i.qk,
+                &i.v,
+                &i.cmsg,
+                &i.matches,
+                &i.scores,
             ]);
         }
         v

@@ -1,0 +1,247 @@
+//! `shaders/disk/detect.wgsl`: keypoints from the heatmap on the GPU (kornia's
+//! `heatmap_to_keypoints`): strict-maximum NMS above a threshold, a radix select of the
+//! k-th largest score, the kept maxima in raster order, and the descriptors' normalisation.
+
+use std::sync::Arc;
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::Result;
+use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::shader;
+
+use super::act::Act;
+
+/// Pixels per row segment of `count` / `emit` (`SEG` in the shader).
+const SEG: u32 = 64;
+/// `u32`s of the selection state.
+pub const STATE_LEN: usize = 8;
+/// Index of the kept count in the state.
+pub const STATE_COUNT: usize = 3;
+
+/// Mirrors `Params` in `shaders/disk/detect.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+struct Params {
+    w: u32,
+    h: u32,
+    stride: u32,
+    offset: u32,
+    before: u32,
+    after: u32,
+    threshold: f32,
+    max_k: u32,
+    shift: u32,
+    segs_x: u32,
+    n_segs: u32,
+    cand_cap: u32,
+    sx: f32,
+    sy: f32,
+    dim4: u32,
+    _pad: u32,
+}
+
+/// What the selection works on: the heatmap's size and the rules.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Selection {
+    /// Image (heatmap) size.
+    pub w: u32,
+    /// Image height.
+    pub h: u32,
+    /// NMS window side.
+    pub window: u32,
+    /// Scores must be strictly above this.
+    pub threshold: f32,
+    /// Keypoints kept at most.
+    pub max_k: u32,
+}
+
+impl Selection {
+    /// Most maxima the image can have: two strict maxima are never within `(k − 1) / 2` of
+    /// each other in both x and y (each would be in the other's window), so a block of
+    /// `(k + 1) / 2` pixels square holds at most one.
+    pub fn candidate_capacity(&self) -> u32 {
+        let b = self.window.max(1).div_ceil(2);
+        self.w.div_ceil(b) * self.h.div_ceil(b)
+    }
+
+    /// Slots of the output buffers.
+    pub fn keypoint_capacity(&self) -> u32 {
+        self.max_k.min(self.candidate_capacity()).max(1)
+    }
+
+    fn n_segs(&self) -> (u32, u32) {
+        let segs_x = self.w.div_ceil(SEG);
+        (segs_x, segs_x * self.h)
+    }
+}
+
+/// Scratch buffers of one image size.
+pub struct DetectBuffers {
+    keys: wgpu::Buffer,
+    cand: wgpu::Buffer,
+    hist: wgpu::Buffer,
+    /// The selection state; `[STATE_COUNT]` is the number of keypoints kept.
+    pub state: wgpu::Buffer,
+    seg: wgpu::Buffer,
+}
+
+impl DetectBuffers {
+    /// Buffers for `s`.
+    pub fn new(gpu: &GpuContext, s: &Selection) -> Result<Self> {
+        let (_, n_segs) = s.n_segs();
+        Ok(Self {
+            keys: gpu.storage("disk.keys", s.w as u64 * s.h as u64 * 4)?,
+            cand: gpu.storage("disk.candidates", s.candidate_capacity() as u64 * 4)?,
+            hist: gpu.storage("disk.histogram", 256 * 4)?,
+            state: gpu.storage("disk.state", STATE_LEN as u64 * 4)?,
+            seg: gpu.storage("disk.segments", n_segs as u64 * 8)?,
+        })
+    }
+}
+
+/// Where the keypoints go: raster indices, scores, descriptors, keypoints in the original
+/// image, `cap` slots each.
+pub struct Outputs<'a> {
+    /// `[cap]` u32 raster indices into the resized image.
+    pub index: &'a wgpu::Buffer,
+    /// `[cap]` f32 scores.
+    pub scores: &'a wgpu::Buffer,
+    /// `[cap, dim]` f32 descriptors (filled by [`super::conv::Describe`] between
+    /// [`Detect::select`] and [`Detect::finish`]).
+    pub descriptors: &'a wgpu::Buffer,
+    /// `[cap, 2]` f32 keypoints in original-image pixels.
+    pub keypoints: &'a wgpu::Buffer,
+    /// Descriptor width (a multiple of 4).
+    pub dim: u32,
+}
+
+/// The compiled kernels.
+pub struct Detect {
+    nms: Arc<Kernel>,
+    select: Arc<Kernel>,
+    hist: Arc<Kernel>,
+    count: Arc<Kernel>,
+    scan: Arc<Kernel>,
+    emit: Arc<Kernel>,
+    finish: Arc<Kernel>,
+}
+
+impl Detect {
+    /// Compiles the kernels.
+    pub fn new(gpu: &GpuContext) -> Result<Self> {
+        let get = |e| gpu.pipelines().get(&shader!("disk/detect"), e, &[]);
+        Ok(Self {
+            nms: get("nms")?,
+            select: get("select_byte")?,
+            hist: get("hist_byte")?,
+            count: get("count")?,
+            scan: get("scan")?,
+            emit: get("emit")?,
+            finish: get("finish")?,
+        })
+    }
+
+    fn params(s: &Selection, heat: &Act) -> Params {
+        let g = heat.geom;
+        let (segs_x, n_segs) = s.n_segs();
+        Params {
+            w: s.w,
+            h: s.h,
+            stride: g.stride,
+            offset: g.index(0, 0) as u32,
+            before: (s.window - 1) / 2,
+            after: s.window / 2,
+            threshold: s.threshold,
+            max_k: s.max_k,
+            segs_x,
+            n_segs,
+            cand_cap: s.candidate_capacity(),
+            ..Default::default()
+        }
+    }
+
+    /// Records the selection: `out.index` and `out.scores` of the kept maxima of `heat`
+    /// (channel 0) in raster order, their number in `bufs.state[STATE_COUNT]`.
+    pub fn select(
+        &self,
+        rec: &mut Recorder,
+        s: &Selection,
+        heat: &Act,
+        bufs: &DetectBuffers,
+        out: &Outputs,
+    ) {
+        let p = Self::params(s, heat);
+        let heat = &heat.chunks[0].buffer;
+        rec.clear(&bufs.hist);
+        rec.clear(&bufs.state);
+        rec.dispatch(
+            &self.nms,
+            &p,
+            &[heat, &bufs.keys, &bufs.cand, &bufs.hist, &bufs.state],
+            [s.w.div_ceil(8), s.h.div_ceil(8), 1],
+        );
+        for shift in [24u32, 16, 8, 0] {
+            if shift < 24 {
+                let ph = Params { shift, ..p };
+                rec.dispatch(
+                    &self.hist,
+                    &ph,
+                    &[&bufs.cand, &bufs.hist, &bufs.state],
+                    [p.cand_cap.div_ceil(64), 1, 1],
+                );
+            }
+            rec.dispatch(
+                &self.select,
+                &Params { shift, ..p },
+                &[&bufs.hist, &bufs.state],
+                [1, 1, 1],
+            );
+        }
+        rec.dispatch(
+            &self.count,
+            &p,
+            &[&bufs.keys, &bufs.state, &bufs.seg],
+            [p.n_segs.div_ceil(64), 1, 1],
+        );
+        rec.dispatch(&self.scan, &p, &[&bufs.state, &bufs.seg], [1, 1, 1]);
+        rec.dispatch(
+            &self.emit,
+            &p,
+            &[
+                heat,
+                &bufs.keys,
+                &bufs.state,
+                &bufs.seg,
+                out.index,
+                out.scores,
+            ],
+            [p.n_segs.div_ceil(64), 1, 1],
+        );
+    }
+
+    /// Records the last step: descriptors L2-normalised, keypoints mapped back to the
+    /// original image (`scale` = resized / original size per axis, as f32).
+    pub fn finish(
+        &self,
+        rec: &mut Recorder,
+        s: &Selection,
+        heat: &Act,
+        bufs: &DetectBuffers,
+        out: &Outputs,
+        scale: [f32; 2],
+    ) {
+        let p = Params {
+            sx: scale[0],
+            sy: scale[1],
+            dim4: out.dim / 4,
+            ..Self::params(s, heat)
+        };
+        rec.dispatch(
+            &self.finish,
+            &p,
+            &[&bufs.state, out.index, out.descriptors, out.keypoints],
+            [s.keypoint_capacity().div_ceil(64), 1, 1],
+        );
+    }
+}

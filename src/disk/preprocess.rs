@@ -1,0 +1,185 @@
+//! `shaders/disk/preprocess.wgsl`: LightGlue's DISK preprocessing on the GPU. RGB bytes
+//! become [0, 1] planes, resized so the long side has the configured length with
+//! `kornia.geometry.transform.resize(img, side, side="long", antialias=True)`, and land in
+//! the U-Net's zero-padded input.
+
+use std::sync::Arc;
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::cpu::disk::{antialias_sigma, gaussian_kernel1d};
+use crate::error::Result;
+use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::shader;
+
+use super::act::Act;
+
+/// Mirrors `Params` in `shaders/disk/preprocess.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+struct Params {
+    w: u32,
+    h: u32,
+    ow: u32,
+    oh: u32,
+    stride: u32,
+    offset: u32,
+    cw: u32,
+    ch: u32,
+    channel: u32,
+    taps: u32,
+    tap0: u32,
+    _pad0: u32,
+    sx: f32,
+    sy: f32,
+    _pad1: [u32; 2],
+}
+
+/// How an image is resampled: sizes and kornia's antialiasing taps.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Resampling {
+    /// Source size (w, h).
+    pub src: (u32, u32),
+    /// Resized size (w, h).
+    pub dst: (u32, u32),
+    /// Vertical then horizontal blur taps, when kornia blurs (an axis is downscaled).
+    pub blur: Option<(Vec<f32>, Vec<f32>)>,
+}
+
+impl Resampling {
+    /// The resampling of a `src` image to `dst`, as kornia's `resize(..., antialias=True)`.
+    pub fn new(src: (u32, u32), dst: (u32, u32)) -> Self {
+        let fx = src.0 as f64 / dst.0 as f64;
+        let fy = src.1 as f64 / dst.1 as f64;
+        let blur = (fx.max(fy) > 1.0).then(|| {
+            let (sy, ky) = antialias_sigma(fy);
+            let (sx, kx) = antialias_sigma(fx);
+            let ky = if src.1 == 1 { 1 } else { ky };
+            let kx = if src.0 == 1 { 1 } else { kx };
+            (gaussian_kernel1d(ky, sy), gaussian_kernel1d(kx, sx))
+        });
+        Self { src, dst, blur }
+    }
+
+    /// Whether the image is used as it is.
+    pub fn is_identity(&self) -> bool {
+        self.src == self.dst
+    }
+
+    /// The taps buffer's contents: vertical taps, then horizontal.
+    pub fn taps(&self) -> Vec<f32> {
+        match &self.blur {
+            Some((ky, kx)) => ky.iter().chain(kx).copied().collect(),
+            None => vec![0.0],
+        }
+    }
+}
+
+/// The compiled kernels.
+pub struct Preprocess {
+    unpack: Arc<Kernel>,
+    blur_x: Arc<Kernel>,
+    blur_y: Arc<Kernel>,
+    resize: Arc<Kernel>,
+}
+
+impl Preprocess {
+    /// Compiles the kernels.
+    pub fn new(gpu: &GpuContext) -> Result<Self> {
+        let get = |e| gpu.pipelines().get(&shader!("disk/preprocess"), e, &[]);
+        Ok(Self {
+            unpack: get("unpack")?,
+            blur_x: get("blur_x")?,
+            blur_y: get("blur_y")?,
+            resize: get("resize")?,
+        })
+    }
+
+    /// Records `image` (3 channels, the padded U-Net input) from packed RGB bytes `rgb`
+    /// resampled by `r`. `planes` are two scratch planes of `src` size (unused for an
+    /// identity), `taps` holds [`Resampling::taps`].
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        r: &Resampling,
+        rgb: &wgpu::Buffer,
+        planes: &[wgpu::Buffer; 2],
+        taps: &wgpu::Buffer,
+        image: &Act,
+    ) {
+        let g = image.geom;
+        let chunk = &image.chunks[0];
+        assert!(image.channels == 3 && chunk.n == 3);
+        let (w, h) = r.src;
+        let (ow, oh) = r.dst;
+        assert!(ow <= g.w && oh <= g.h);
+        let into_image = |c: u32| Params {
+            w,
+            h,
+            ow,
+            oh,
+            stride: g.stride,
+            offset: c * g.plane() + g.index(0, 0) as u32,
+            cw: g.w,
+            ch: g.h,
+            channel: c,
+            sx: w as f32 / ow as f32,
+            sy: h as f32 / oh as f32,
+            ..Default::default()
+        };
+        let groups = |x: u32, y: u32| [x.div_ceil(8), y.div_ceil(8), 1];
+        for c in 0..3 {
+            if r.is_identity() {
+                rec.dispatch(
+                    &self.unpack,
+                    &into_image(c),
+                    &[rgb, &chunk.buffer],
+                    groups(g.w, g.h),
+                );
+                continue;
+            }
+            let dense = Params {
+                w,
+                h,
+                ow: w,
+                oh: h,
+                stride: w,
+                cw: w,
+                ch: h,
+                channel: c,
+                ..Default::default()
+            };
+            rec.dispatch(&self.unpack, &dense, &[rgb, &planes[0]], groups(w, h));
+            if let Some((ky, kx)) = &r.blur {
+                let px = Params {
+                    taps: kx.len() as u32,
+                    tap0: ky.len() as u32,
+                    ..dense
+                };
+                rec.dispatch(
+                    &self.blur_x,
+                    &px,
+                    &[&planes[0], taps, &planes[1]],
+                    groups(w, h),
+                );
+                let py = Params {
+                    taps: ky.len() as u32,
+                    tap0: 0,
+                    ..dense
+                };
+                rec.dispatch(
+                    &self.blur_y,
+                    &py,
+                    &[&planes[1], taps, &planes[0]],
+                    groups(w, h),
+                );
+            }
+            rec.dispatch(
+                &self.resize,
+                &into_image(c),
+                &[&planes[0], &chunk.buffer],
+                groups(g.w, g.h),
+            );
+        }
+    }
+}
