@@ -17,7 +17,7 @@ pub const STORAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
     .union(wgpu::BufferUsages::COPY_SRC);
 
 /// Rounds a size up to the next of 2^k or 1.5·2^k, so buffers sized for one input can be
-/// reused for nearby sizes (at most 33 % waste).
+/// reused for nearby sizes (less than 50 % waste).
 pub fn size_class(n: u64) -> u64 {
     if n <= 4 {
         return 4;
@@ -248,7 +248,7 @@ mod tests {
         let mut last = 0;
         for n in 1..5000u64 {
             let c = size_class(n);
-            assert!(c >= n && c >= last && (c as f64) <= (n as f64 * 1.34).max(4.0));
+            assert!(c >= n && c >= last && (c as f64) < (n as f64 * 1.5).max(5.0), "{n} -> {c}");
             last = c;
         }
     }

@@ -38,7 +38,9 @@ pub struct CrossAttention {
 impl CrossAttention {
     /// Compiles (or fetches) the variant for this adapter.
     pub fn new(gpu: &GpuContext) -> Result<Self> {
-        let tq = if gpu.adapter().is_cpu() { 8 } else { 2 };
+        // One row per invocation, as in self_attention.rs (TQ > 1 broke on lavapipe for long
+        // rows).
+        let tq = 1;
         let consts = [("TQ", tq)];
         Ok(Self {
             rows: gpu

@@ -26,13 +26,11 @@ pub struct SelfAttention {
 impl SelfAttention {
     /// Compiles (or fetches) the variant for this adapter.
     pub fn new(gpu: &GpuContext) -> Result<Self> {
-        // Queries per invocation: each key/value load feeds TQ rows. Large on software
-        // Vulkan, where loads dominate; small on GPUs, where registers do.
-        let (tq, tk) = if gpu.adapter().is_cpu() {
-            (8, 8)
-        } else {
-            (2, 8)
-        };
+        // One query per invocation. Several (TQ > 1, reusing each key/value load) ran 1.5x
+        // faster on lavapipe but gave wrong results there beyond about 2,100 keys (only the
+        // first query row of each invocation came out right; see the note in
+        // docs/BENCHMARKS.md), so TQ stays 1 until that is understood.
+        let (tq, tk) = (1, 8);
         Self::with_tiles(gpu, tq, tk)
     }
 

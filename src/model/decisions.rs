@@ -30,8 +30,13 @@ pub fn should_prune(cfg: &MatcherConfig, layer: usize, points: u32) -> bool {
 }
 
 /// σ(matchability) must exceed this for a point to be kept (1 − width_confidence), as f32.
+///
+/// The official code subtracts in Python doubles (1 − 0.99 = 0.010000000000000009) and
+/// compares in f32 (0.01); going through the shortest decimal form of the f32 setting gives
+/// the same value rather than 1 − 0.99f32 = 0.0099999905.
 pub fn keep_threshold(cfg: &MatcherConfig) -> f32 {
-    (1.0 - cfg.width_confidence as f64) as f32
+    let w: f64 = cfg.width_confidence.to_string().parse().unwrap_or(cfg.width_confidence as f64);
+    (1.0 - w) as f32
 }
 
 #[cfg(test)]
@@ -72,6 +77,6 @@ mod tests {
         assert!(!should_prune(&cuda, 0, 1024));
         assert!(should_prune(&cuda, 0, 1025));
         assert!(!should_prune(&MatcherConfig::full(), 0, 5000));
-        assert_eq!(keep_threshold(&cfg), 0.01f64 as f32 + 0.0);
+        assert_eq!(keep_threshold(&cfg), 0.01f32);
     }
 }
