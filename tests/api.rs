@@ -3,41 +3,15 @@
 
 mod common;
 
-use common::{fixture, gpu, path};
+use common::{fixture, gpu, path, Pair};
 use lightglue_wgpu::{Features, GpuContext, GpuFeatures, Matcher, MatcherConfig, Weights};
 
 fn weights() -> Weights {
     Weights::from_file(path("weights/disk_lightglue.safetensors")).unwrap()
 }
 
-struct Pair {
-    kpts: [Vec<[f32; 2]>; 2],
-    desc: [Vec<f32>; 2],
-    size: [f32; 2],
-}
-
 fn pair() -> Pair {
-    let f = fixture("disk_synth_tiny_32");
-    let k = |n: &str| {
-        f.f32(n)
-            .unwrap()
-            .data
-            .chunks(2)
-            .map(|c| [c[0], c[1]])
-            .collect::<Vec<_>>()
-    };
-    let s = f.f32("size0").unwrap().data;
-    Pair {
-        kpts: [k("kpts0"), k("kpts1")],
-        desc: [f.f32("desc0").unwrap().data, f.f32("desc1").unwrap().data],
-        size: [s[0], s[1]],
-    }
-}
-
-impl Pair {
-    fn f(&self, i: usize) -> Features<'_> {
-        Features::new(&self.kpts[i], &self.desc[i], self.size)
-    }
+    Pair::load(&fixture("disk_synth_tiny_32"))
 }
 
 #[test]
@@ -45,8 +19,9 @@ fn async_and_gpu_inputs_give_the_blocking_result() {
     let g = gpu();
     let m = Matcher::new(&g, &weights(), MatcherConfig::default()).unwrap();
     let p = pair();
-    let blocking = m.match_features(&p.f(0), &p.f(1)).unwrap();
-    let asynchronous = pollster::block_on(m.match_features_async(&p.f(0), &p.f(1))).unwrap();
+    let blocking = m.match_features(&p.features(0), &p.features(1)).unwrap();
+    let asynchronous =
+        pollster::block_on(m.match_features_async(&p.features(0), &p.features(1))).unwrap();
     assert_eq!(blocking, asynchronous);
     let flat = |k: &[[f32; 2]]| k.iter().flatten().copied().collect::<Vec<f32>>();
     let kb: Vec<_> = (0..2)
@@ -57,7 +32,7 @@ fn async_and_gpu_inputs_give_the_blocking_result() {
         keypoints: &kb[i],
         descriptors: &db[i],
         count: p.kpts[i].len(),
-        image_size: p.size,
+        image_size: p.size[0],
     };
     let on_gpu = m.match_gpu_features(&gf(0), &gf(1)).unwrap();
     assert_eq!(blocking, on_gpu);
@@ -104,15 +79,15 @@ fn empty_and_single_point_inputs() {
     let m = Matcher::new(&g, &weights(), MatcherConfig::default()).unwrap();
     let p = pair();
     let none: Vec<[f32; 2]> = Vec::new();
-    let empty = Features::new(&none, &[], p.size);
-    let r = m.match_features(&empty, &p.f(1)).unwrap();
+    let empty = Features::new(&none, &[], p.size[0]);
+    let r = m.match_features(&empty, &p.features(1)).unwrap();
     assert!(r.matches.is_empty() && r.matches0.is_empty() && r.matches1.iter().all(|&v| v == -1));
     assert_eq!(r.matches1.len(), 32);
-    let r = m.match_features(&p.f(0), &empty).unwrap();
+    let r = m.match_features(&p.features(0), &empty).unwrap();
     assert!(r.matches.is_empty() && r.matches0.iter().all(|&v| v == -1));
     // One point against 32: at most one match, and it must be a mutual nearest neighbour.
-    let one = Features::new(&p.kpts[0][..1], &p.desc[0][..128], p.size);
-    let r = m.match_features(&one, &p.f(1)).unwrap();
+    let one = Features::new(&p.kpts[0][..1], &p.desc[0][..128], p.size[0]);
+    let r = m.match_features(&one, &p.features(1)).unwrap();
     assert_eq!(r.matches0.len(), 1);
     assert!(r.matches.len() <= 1);
     for cfg in [MatcherConfig::full(), MatcherConfig::default()] {
@@ -138,9 +113,14 @@ fn a_device_owned_by_the_caller() {
     let g = GpuContext::from_device(device, queue, Some(&adapter.get_info()));
     let m = Matcher::new(&g, &weights(), MatcherConfig::default()).unwrap();
     let p = pair();
-    let ours = m.match_features(&p.f(0), &p.f(1)).unwrap();
+    let ours = m.match_features(&p.features(0), &p.features(1)).unwrap();
     let reference = Matcher::new(&gpu(), &weights(), MatcherConfig::default()).unwrap();
-    assert_eq!(ours, reference.match_features(&p.f(0), &p.f(1)).unwrap());
+    assert_eq!(
+        ours,
+        reference
+            .match_features(&p.features(0), &p.features(1))
+            .unwrap()
+    );
 }
 
 #[test]
@@ -149,21 +129,21 @@ fn bad_inputs_are_errors() {
     let m = Matcher::new(&g, &weights(), MatcherConfig::default()).unwrap();
     let p = pair();
     let msg = |r: lightglue_wgpu::Result<lightglue_wgpu::Matches>| r.unwrap_err().to_string();
-    let short = Features::new(&p.kpts[0], &p.desc[0][..128 * 31], p.size);
-    assert!(msg(m.match_features(&short, &p.f(1))).contains("need 32 × 128"));
+    let short = Features::new(&p.kpts[0], &p.desc[0][..128 * 31], p.size[0]);
+    assert!(msg(m.match_features(&short, &p.features(1))).contains("need 32 × 128"));
     let mut d = p.desc[0].clone();
     d[5 * 128 + 7] = f32::NAN;
-    let nan = Features::new(&p.kpts[0], &d, p.size);
-    assert!(msg(m.match_features(&nan, &p.f(1))).contains("descriptors[5][7]"));
+    let nan = Features::new(&p.kpts[0], &d, p.size[0]);
+    assert!(msg(m.match_features(&nan, &p.features(1))).contains("descriptors[5][7]"));
     let mut k = p.kpts[1].clone();
     k[3][1] = f32::INFINITY;
-    let inf = Features::new(&k, &p.desc[1], p.size);
-    assert!(msg(m.match_features(&p.f(0), &inf)).contains("image1: keypoints[3]"));
+    let inf = Features::new(&k, &p.desc[1], p.size[0]);
+    assert!(msg(m.match_features(&p.features(0), &inf)).contains("image1: keypoints[3]"));
     let zero = Features::new(&p.kpts[0], &p.desc[0], [0.0, 10.0]);
-    assert!(msg(m.match_features(&zero, &p.f(1))).contains("image size"));
+    assert!(msg(m.match_features(&zero, &p.features(1))).contains("image size"));
     let wide: Vec<f32> = p.desc[0].iter().chain(&p.desc[0]).copied().collect();
-    let d256 = Features::new(&p.kpts[0], &wide, p.size);
-    assert!(msg(m.match_features(&d256, &p.f(1))).contains("32 × 256"));
+    let d256 = Features::new(&p.kpts[0], &wide, p.size[0]);
+    assert!(msg(m.match_features(&d256, &p.features(1))).contains("32 × 256"));
     let max = m.max_points();
     assert!(max >= 8192, "this device takes only {max} points");
 }

@@ -2,39 +2,11 @@
 
 mod common;
 
-use common::{fixture, gpu, max_abs_diff, path};
-use lightglue_wgpu::{Features, Matcher, MatcherConfig, Matches, TensorFile, Weights};
-
-struct Pair {
-    kpts: [Vec<[f32; 2]>; 2],
-    desc: [Vec<f32>; 2],
-    size: [[f32; 2]; 2],
-}
+use common::{fixture, gpu, max_abs_diff, path, Pair};
+use lightglue_wgpu::{Matcher, MatcherConfig, Matches, TensorFile, Weights};
 
 fn load_pair(f: &TensorFile) -> Pair {
-    let k = |n: &str| {
-        f.f32(n)
-            .unwrap()
-            .data
-            .chunks(2)
-            .map(|c| [c[0], c[1]])
-            .collect::<Vec<_>>()
-    };
-    let s = |n: &str| {
-        let t = f.f32(n).unwrap().data;
-        [t[0], t[1]]
-    };
-    Pair {
-        kpts: [k("kpts0"), k("kpts1")],
-        desc: [f.f32("desc0").unwrap().data, f.f32("desc1").unwrap().data],
-        size: [s("size0"), s("size1")],
-    }
-}
-
-impl Pair {
-    fn features(&self, i: usize) -> Features<'_> {
-        Features::new(&self.kpts[i], &self.desc[i], self.size[i])
-    }
+    Pair::load(f)
 }
 
 fn weights_for(f: &TensorFile) -> Weights {

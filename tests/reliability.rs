@@ -4,7 +4,7 @@ mod common;
 
 use std::collections::HashMap;
 
-use common::{fixture, gpu, path};
+use common::{fixture, gpu, path, Pair};
 use lightglue_wgpu::{
     Error, FeatureSet, Features, GpuContext, Matcher, MatcherConfig, Matches, TensorFile, Weights,
 };
@@ -13,37 +13,18 @@ fn weights() -> Weights {
     Weights::from_file(path("weights/disk_lightglue.safetensors")).unwrap()
 }
 
-struct Pool {
-    kpts: [Vec<[f32; 2]>; 2],
-    desc: [Vec<f32>; 2],
-    size: [f32; 2],
+fn pool() -> Pair {
+    Pair::load(&fixture("disk_synth_easy_256"))
 }
 
-fn pool() -> Pool {
-    let f = fixture("disk_synth_easy_256");
-    let k = |n: &str| {
-        f.f32(n)
-            .unwrap()
-            .data
-            .chunks(2)
-            .map(|c| [c[0], c[1]])
-            .collect::<Vec<_>>()
-    };
-    let s = f.f32("size0").unwrap().data;
-    Pool {
-        kpts: [k("kpts0"), k("kpts1")],
-        desc: [f.f32("desc0").unwrap().data, f.f32("desc1").unwrap().data],
-        size: [s[0], s[1]],
-    }
+trait Prefixes {
+    fn pair(&self, m: usize, n: usize) -> (Features<'_>, Features<'_>);
 }
 
-impl Pool {
+impl Prefixes for Pair {
     /// The first `m` points of image 0 and `n` of image 1.
     fn pair(&self, m: usize, n: usize) -> (Features<'_>, Features<'_>) {
-        (
-            Features::new(&self.kpts[0][..m], &self.desc[0][..m * 128], self.size),
-            Features::new(&self.kpts[1][..n], &self.desc[1][..n * 128], self.size),
-        )
+        (self.prefix(0, m), self.prefix(1, n))
     }
 }
 
@@ -210,14 +191,14 @@ fn keypoints_outside_the_image_are_not_clamped() {
     let mut k0 = p.kpts[0][..16].to_vec();
     k0[0] = [-300.0, 5000.0];
     k0[1] = [1e4, -1e4];
-    let f0 = Features::new(&k0, &p.desc[0][..16 * 128], p.size);
+    let f0 = Features::new(&k0, &p.desc[0][..16 * 128], p.size[0]);
     let (_, f1) = p.pair(16, 16);
     let (_, trace) = m.match_traced(&f0, &f1, false).unwrap();
     let wr = weights().posenc;
-    let scale = p.size[0].max(p.size[1]) / 2.0;
+    let scale = p.size[0][0].max(p.size[0][1]) / 2.0;
     for (i, k) in k0.iter().enumerate().take(2) {
-        let x = (k[0] - p.size[0] / 2.0) / scale;
-        let y = (k[1] - p.size[1] / 2.0) / scale;
+        let x = (k[0] - p.size[0][0] / 2.0) / scale;
+        let y = (k[1] - p.size[0][1] / 2.0) / scale;
         for j in 0..32 {
             let theta = wr.data[2 * j] * x + wr.data[2 * j + 1] * y;
             let got = &trace.encoding[0][(i * 32 + j) * 2..(i * 32 + j) * 2 + 2];
@@ -239,7 +220,7 @@ fn identical_points_give_finite_results() {
         .collect();
     for cfg in [MatcherConfig::full(), MatcherConfig::default()] {
         let m = Matcher::new(&g, &weights(), cfg).unwrap();
-        let f = Features::new(&k, &d, p.size);
+        let f = Features::new(&k, &d, p.size[0]);
         let r = m.match_features(&f, &f).unwrap();
         assert!(
             r.scores0

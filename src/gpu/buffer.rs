@@ -248,7 +248,10 @@ mod tests {
         let mut last = 0;
         for n in 1..5000u64 {
             let c = size_class(n);
-            assert!(c >= n && c >= last && (c as f64) < (n as f64 * 1.5).max(5.0), "{n} -> {c}");
+            assert!(
+                c >= n && c >= last && (c as f64) < (n as f64 * 1.5).max(5.0),
+                "{n} -> {c}"
+            );
             last = c;
         }
     }

@@ -114,7 +114,7 @@ impl GpuContext {
                     .find(|a| a.get_info().name.to_lowercase().contains(&name))
                     .ok_or_else(|| {
                         Error::NoAdapter(format!(
-                            "no adapter name contains {name:?}; found {names:?}"
+                            "none of the adapters {names:?} has {name:?} in its name"
                         ))
                     })?
             }

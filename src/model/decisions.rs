@@ -35,7 +35,11 @@ pub fn should_prune(cfg: &MatcherConfig, layer: usize, points: u32) -> bool {
 /// compares in f32 (0.01); going through the shortest decimal form of the f32 setting gives
 /// the same value rather than 1 − 0.99f32 = 0.0099999905.
 pub fn keep_threshold(cfg: &MatcherConfig) -> f32 {
-    let w: f64 = cfg.width_confidence.to_string().parse().unwrap_or(cfg.width_confidence as f64);
+    let w: f64 = cfg
+        .width_confidence
+        .to_string()
+        .parse()
+        .unwrap_or(cfg.width_confidence as f64);
     (1.0 - w) as f32
 }
 
