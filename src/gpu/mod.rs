@@ -15,8 +15,3 @@ pub use pipeline::{BindKind, Kernel, PipelineCache};
 pub use profiler::Profiler;
 pub use recorder::{BindCache, Recorder};
 pub use shader::{specialize, validate, ShaderSource};
-
-/// Workgroups needed to cover `n` items with `per_group` items each.
-pub fn groups_for(n: u32, per_group: u32) -> u32 {
-    n.div_ceil(per_group)
-}

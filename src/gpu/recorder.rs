@@ -59,13 +59,6 @@ pub struct BindCache {
     pub profiler: Option<Profiler>,
 }
 
-impl BindCache {
-    /// Drops every cached bind group (call when buffers are freed).
-    pub fn clear(&mut self) {
-        self.groups.clear();
-    }
-}
-
 /// Records dispatches into one command encoder.
 pub struct Recorder<'a> {
     gpu: &'a GpuContext,
