@@ -70,6 +70,16 @@ impl Selection {
         self.max_k.min(self.candidate_capacity()).max(1)
     }
 
+    /// Loop iterations of the selection's worst invocation: the segment scan reads runs of
+    /// n_segs / 256 twice, NMS visits its window, `select_byte` its 256 bins (Mesa 22.3.6's
+    /// counts, see `kernels::self_attention::loop_iterations`).
+    pub fn loop_iterations(&self) -> u64 {
+        let scan = 2 * self.n_segs().1.div_ceil(256) as u64 + 11;
+        let k = self.window as u64;
+        let nms = k * k + k + 1;
+        scan.max(nms).max(SEG as u64 + 1).max(259)
+    }
+
     fn n_segs(&self) -> (u32, u32) {
         let segs_x = self.w.div_ceil(SEG);
         (segs_x, segs_x * self.h)
@@ -243,5 +253,24 @@ impl Detect {
             &[&bufs.state, out.index, out.descriptors, out.keypoints],
             [s.keypoint_capacity().div_ceil(64), 1, 1],
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Selection;
+
+    #[test]
+    fn selection_loops_follow_the_segments() {
+        let s = |w, h, window| Selection {
+            w,
+            h,
+            window,
+            threshold: 0.0,
+            max_k: 2048,
+        };
+        assert_eq!(s(1024, 512, 5).loop_iterations(), 259);
+        assert_eq!(s(2048, 1024, 5).loop_iterations(), 2 * 128 + 11);
+        assert_eq!(s(64, 64, 31).loop_iterations(), 31 * 31 + 32);
     }
 }

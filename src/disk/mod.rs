@@ -480,6 +480,22 @@ impl Disk {
                 dst.0, dst.1
             )));
         }
+        let what = format!("a {}×{} image", dst.0, dst.1);
+        let padded = (dst.0.next_multiple_of(16), dst.1.next_multiple_of(16));
+        let sel = Selection {
+            w: dst.0,
+            h: dst.1,
+            window: config.nms_window,
+            threshold: 0.0,
+            max_k: 0,
+        };
+        self.gpu.check_loops(
+            "disk.unet",
+            &what,
+            unet::loop_iterations(padded.0, padded.1),
+        )?;
+        self.gpu
+            .check_loops("disk.detect", &what, sel.loop_iterations())?;
         Ok(dst)
     }
 

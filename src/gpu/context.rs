@@ -71,6 +71,8 @@ struct Inner {
     pipelines: PipelineCache,
     /// Why the device was lost, once it was (set by the lost callback of devices we create).
     lost: Arc<std::sync::Mutex<Option<String>>>,
+    /// The driver's loop budget, once probed (see `loop_budget.rs`).
+    loop_budget: std::sync::OnceLock<Option<u32>>,
 }
 
 impl std::fmt::Debug for GpuContext {
@@ -186,6 +188,7 @@ impl GpuContext {
                 features,
                 pipelines,
                 lost: Default::default(),
+                loop_budget: Default::default(),
             }),
         }
     }
@@ -229,6 +232,10 @@ impl GpuContext {
             Some(why) => Err(Error::DeviceLost(why.clone())),
             None => Ok(()),
         }
+    }
+
+    pub(super) fn loop_budget_cell(&self) -> &std::sync::OnceLock<Option<u32>> {
+        &self.inner.loop_budget
     }
 
     /// The per-device pipeline cache.

@@ -4,6 +4,7 @@
 
 mod buffer;
 mod context;
+mod loop_budget;
 mod pipeline;
 mod profiler;
 mod recorder;
@@ -11,6 +12,7 @@ mod shader;
 
 pub use buffer::{size_class, Readback, STORAGE};
 pub use context::{AdapterSummary, ContextOptions, GpuContext};
+pub use loop_budget::{measure_loops, probe_loops, LoopProbe, PROBE_ITERATIONS};
 pub use pipeline::{BindKind, Kernel, PipelineCache};
 pub use profiler::Profiler;
 pub use recorder::{BindCache, Recorder};

@@ -104,9 +104,25 @@ impl PipelineCache {
         consts: &[(&str, u32)],
     ) -> Result<Kernel> {
         let text = specialize(src, consts)?;
-        let (module, info) = validate(src.file, &text)?;
+        let name = if consts.is_empty() {
+            format!("{}:{entry}", src.file)
+        } else {
+            let c: Vec<String> = consts.iter().map(|(n, v)| format!("{n}={v}")).collect();
+            format!("{}:{entry}[{}]", src.file, c.join(","))
+        };
+        self.build_named(src.file, &name, &text, entry)
+    }
+
+    /// Compiles `entry` of WGSL `text` (attributed to `file` in errors) without caching it:
+    /// for generated variants of a shader, such as the loop meter's.
+    pub fn build(&self, file: &str, text: &str, entry: &str) -> Result<Kernel> {
+        self.build_named(file, &format!("{file}:{entry} (generated)"), text, entry)
+    }
+
+    fn build_named(&self, file: &str, name: &str, text: &str, entry: &str) -> Result<Kernel> {
+        let (module, info) = validate(file, text)?;
         let shader_error = |message: String| Error::Shader {
-            file: src.file.into(),
+            file: file.into(),
             line: 0,
             column: 0,
             message,
@@ -119,12 +135,6 @@ impl PipelineCache {
         let ep = &module.entry_points[ep_index];
         let bindings =
             reflect_bindings(&module, info.get_entry_point(ep_index)).map_err(shader_error)?;
-        let name = if consts.is_empty() {
-            format!("{}:{entry}", src.file)
-        } else {
-            let c: Vec<String> = consts.iter().map(|(n, v)| format!("{n}={v}")).collect();
-            format!("{}:{entry}[{}]", src.file, c.join(","))
-        };
         let entries: Vec<wgpu::BindGroupLayoutEntry> = bindings
             .iter()
             .map(|(binding, kind)| wgpu::BindGroupLayoutEntry {
@@ -151,26 +161,26 @@ impl PipelineCache {
         let layout = self
             .device
             .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some(&name),
+                label: Some(name),
                 entries: &entries,
             });
         let pipeline_layout = self
             .device
             .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                label: Some(&name),
+                label: Some(name),
                 bind_group_layouts: &[Some(&layout)],
                 immediate_size: 0,
             });
         let shader = self
             .device
             .create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some(&name),
-                source: wgpu::ShaderSource::Wgsl(text.into()),
+                label: Some(name),
+                source: wgpu::ShaderSource::Wgsl(text.to_string().into()),
             });
         let pipeline = self
             .device
             .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(&name),
+                label: Some(name),
                 layout: Some(&pipeline_layout),
                 module: &shader,
                 entry_point: Some(entry),
@@ -181,7 +191,7 @@ impl PipelineCache {
             return Err(shader_error(format!("wgpu rejected {name}: {e}")));
         }
         Ok(Kernel {
-            name,
+            name: name.to_string(),
             pipeline,
             layout,
             workgroup_size: ep.workgroup_size,

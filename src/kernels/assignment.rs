@@ -69,6 +69,17 @@ impl Assignment {
         })
     }
 
+    /// Loop iterations of the worst row-pass invocation over `n` columns (the log-sum-exp
+    /// pass reads its row twice; Mesa 22.3.6's count, see `self_attention::loop_iterations`).
+    pub fn row_loop_iterations(n: u32) -> u64 {
+        2 * n as u64 + 2
+    }
+
+    /// Loop iterations of the worst column-pass invocation over a chunk of `rows` rows.
+    pub fn col_loop_iterations(rows: u32) -> u64 {
+        2 * rows as u64 + 2
+    }
+
     /// Pass 1 over a chunk: row log-sum-exps, running column log-sum-exps.
     pub fn lse(&self, rec: &mut Recorder, c: &Chunk, b: &AssignmentBuffers) {
         rec.dispatch(
@@ -118,5 +129,16 @@ impl Assignment {
             &bufs,
             [(c.n + 1).div_ceil(64), c.rows + 1, 1],
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Assignment;
+
+    #[test]
+    fn loops_are_two_passes() {
+        assert_eq!(Assignment::row_loop_iterations(2048), 4098);
+        assert_eq!(Assignment::col_loop_iterations(1024), 2050);
     }
 }

@@ -47,6 +47,12 @@ impl Compact {
         })
     }
 
+    /// Loop iterations of the scan's worst invocation over `n` points: each of its 256
+    /// invocations reads a run of n / 256 twice (Mesa 22.3.6's count).
+    pub fn scan_loop_iterations(n: u32) -> u64 {
+        2 * n.div_ceil(256) as u64 + 11
+    }
+
     /// Packs the `n` points' survivors into `to`, in order.
     pub fn record(&self, rec: &mut Recorder, n: u32, b: &CompactBuffers) {
         let params = Params {
@@ -76,5 +82,17 @@ impl Compact {
             _pad: [0; 2],
         };
         rec.dispatch(&self.init, &params, &[ind, prune], [n.div_ceil(64), 1, 1]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Compact;
+
+    #[test]
+    fn scan_loops_follow_the_runs() {
+        assert_eq!(Compact::scan_loop_iterations(16_384), 139);
+        assert_eq!(Compact::scan_loop_iterations(32_768), 267);
+        assert_eq!(Compact::scan_loop_iterations(0), 11);
     }
 }

@@ -53,6 +53,17 @@ impl CrossAttention {
         })
     }
 
+    /// Loop iterations of one `rows` invocation over `n` columns: two passes over the row
+    /// (Mesa 22.3.6's count; see `self_attention::loop_iterations`).
+    pub fn rows_loop_iterations(n: u32) -> u64 {
+        2 * n as u64 + 4
+    }
+
+    /// Loop iterations of one `cols` invocation over a chunk of `rows` rows.
+    pub fn cols_loop_iterations(rows: u32) -> u64 {
+        2 * rows as u64 + 4
+    }
+
     /// Image 0 ← 1 for the chunk's rows: `m0 = softmax_j(S) v1`.
     pub fn rows(
         &self,
@@ -80,5 +91,18 @@ impl CrossAttention {
     ) {
         let groups = [c.n.div_ceil(self.tq * 64), HEADS as u32, 1];
         rec.dispatch(&self.cols, c, &[sim, v0, m1, col_stats, col_acc], groups);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::CrossAttention;
+
+    #[test]
+    fn loops_are_two_passes() {
+        assert_eq!(CrossAttention::rows_loop_iterations(1024), 2052);
+        assert_eq!(CrossAttention::cols_loop_iterations(2048), 4100);
+        assert!(CrossAttention::rows_loop_iterations(32_765) <= 65_535);
+        assert!(CrossAttention::rows_loop_iterations(32_766) > 65_535);
     }
 }

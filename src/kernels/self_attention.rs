@@ -21,6 +21,7 @@ struct Params {
 pub struct SelfAttention {
     kernel: Arc<Kernel>,
     tq: u32,
+    tk: u32,
 }
 
 impl SelfAttention {
@@ -43,7 +44,18 @@ impl SelfAttention {
                 &[("TQ", tq), ("TK", tk)],
             )?,
             tq,
+            tk,
         })
+    }
+
+    /// (queries per invocation, keys per block).
+    pub fn tiles(&self) -> (u32, u32) {
+        (self.tq, self.tk)
+    }
+
+    /// Loop iterations of one invocation over `n` keys (see [`loop_iterations`]).
+    pub fn loop_iterations(&self, n: u32) -> u64 {
+        loop_iterations(self.tq, self.tk, n)
     }
 
     /// `out = softmax(q kᵀ / √64) v` per head; all `[n, 256]`.
@@ -63,5 +75,48 @@ impl SelfAttention {
         };
         let groups = [n.div_ceil(self.tq * 64), HEADS as u32, 1];
         rec.dispatch(&self.kernel, &params, &[q, k, v, out], groups);
+    }
+}
+
+/// Loop iterations one invocation takes over `n` keys with `tq` queries per invocation and
+/// blocks of `tk` keys, as Mesa 22.3.6's lavapipe counts them against its loop budget
+/// (`gpu::measure_loops`; `tests/lavapipe.rs` measures them again). Tiles that were not
+/// measured get an upper bound that counts every loop of the shader as if none were unrolled.
+pub fn loop_iterations(tq: u32, tk: u32, n: u32) -> u64 {
+    let (tq, tk, blocks) = (tq as u64, tk as u64, n.div_ceil(tk.max(1)) as u64);
+    let (per_block, fixed) = match (tq, tk) {
+        (1, 8) => (19, 5),
+        (4, 8) => (202, 16),
+        (8, 8) => (238, 24),
+        _ => {
+            let d4 = 16;
+            let per_block = 1
+                + tk * (1 + d4 + tq * (1 + d4))
+                + tq * (1 + 2 * tk + d4)
+                + tk * (1 + d4 * (1 + tq));
+            (per_block, tq * (1 + d4) + tq * (1 + d4) + 1)
+        }
+    };
+    per_block * blocks + fixed
+}
+
+#[cfg(test)]
+mod tests {
+    use super::loop_iterations;
+
+    #[test]
+    fn loops_grow_with_key_blocks() {
+        assert_eq!(loop_iterations(1, 8, 2048), 19 * 256 + 5);
+        assert_eq!(loop_iterations(1, 8, 2049), 19 * 257 + 5);
+        assert_eq!(loop_iterations(8, 8, 1024), 238 * 128 + 24);
+        // The budget of Mesa 22.3.6 runs out after 27,584 keys with one query per invocation,
+        // and at 2,200 with eight (the "wrong beyond ~2,100 keys" of the first round).
+        assert!(loop_iterations(1, 8, 27_584) <= 65_535);
+        assert!(loop_iterations(1, 8, 27_585) > 65_535);
+        assert!(loop_iterations(8, 8, 2_200) <= 65_535);
+        assert!(loop_iterations(8, 8, 2_208) > 65_535);
+        // Unmeasured tiles are bounded from above by the measured ones' structure.
+        assert!(loop_iterations(2, 8, 1024) > loop_iterations(1, 8, 1024));
+        assert_eq!(loop_iterations(1, 8, 0), 5);
     }
 }

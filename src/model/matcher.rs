@@ -16,7 +16,8 @@ use super::config::MatcherConfig;
 use super::decisions::{confidence_threshold, keep_threshold, should_exit, should_prune};
 use super::features::{Features, GpuFeatures, LayerTrace, Matches, Trace};
 use super::units::{
-    record_prune, AssignmentHead, CrossAttentionUnit, Kernels, SelfAttentionUnit, TokenConfidence,
+    loop_demands, record_prune, AssignmentHead, CrossAttentionUnit, Kernels, SelfAttentionUnit,
+    TokenConfidence,
 };
 use super::workspace::Workspace;
 
@@ -271,6 +272,12 @@ impl Matcher {
             return Err(Error::TooLarge(format!(
                 "{m} × {n} points; this device's storage-binding limit allows at most {max} points per image"
             )));
+        }
+        if self.gpu.loop_budget()?.is_some() {
+            let tiles = self.kernels.self_attention.tiles();
+            for d in loop_demands(tiles, [m as u32, n as u32]) {
+                self.gpu.check_loops(d.kernel, &d.what, d.iterations)?;
+            }
         }
         Ok(())
     }

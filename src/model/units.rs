@@ -53,6 +53,69 @@ impl Kernels {
     }
 }
 
+/// A kernel whose loops grow with the points of a call, and the iterations its worst
+/// invocation takes (what a driver's loop budget must cover).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub(crate) struct LoopDemand {
+    pub kernel: &'static str,
+    pub what: String,
+    pub iterations: u64,
+}
+
+/// The loop demands of a forward over `n` points per image, with self-attention `tiles`.
+/// The column passes loop over a similarity chunk's rows, which [`chunk_row_cap`] bounds.
+pub(crate) fn loop_demands(tiles: (u32, u32), n: [u32; 2]) -> Vec<LoopDemand> {
+    let demand = |kernel, what: String, iterations| LoopDemand {
+        kernel,
+        what,
+        iterations,
+    };
+    let mut v = Vec::new();
+    for (i, &count) in n.iter().enumerate() {
+        v.push(demand(
+            "self_attention",
+            format!("{count} points of image {i}"),
+            crate::kernels::self_attention::loop_iterations(tiles.0, tiles.1, count),
+        ));
+        v.push(demand(
+            "compact.scan",
+            format!("pruning {count} points of image {i}"),
+            Compact::scan_loop_iterations(count),
+        ));
+    }
+    let cols = format!("rows of {} columns (image 1's points)", n[1]);
+    v.push(demand(
+        "cross_attention.rows",
+        cols.clone(),
+        CrossAttention::rows_loop_iterations(n[1]),
+    ));
+    v.push(demand(
+        "assignment.row_lse_pass",
+        cols,
+        Assignment::row_loop_iterations(n[1]),
+    ));
+    v
+}
+
+/// The most rows a similarity chunk may have so that the column passes stay within a loop
+/// budget (`u32::MAX` without one).
+pub(crate) fn chunk_row_cap(budget: Option<u32>) -> u32 {
+    let Some(b) = budget else { return u32::MAX };
+    let fits = |f: fn(u32) -> u64| {
+        let (mut lo, mut hi) = (1u32, b);
+        while lo < hi {
+            let mid = lo + (hi - lo).div_ceil(2);
+            if f(mid) <= b as u64 {
+                lo = mid;
+            } else {
+                hi = mid - 1;
+            }
+        }
+        lo
+    };
+    fits(CrossAttention::cols_loop_iterations).min(fits(Assignment::col_loop_iterations))
+}
+
 fn linear(gpu: &GpuContext, label: &str, w: &(Tensor, Tensor)) -> Result<Linear> {
     Linear::new(gpu, label, &w.0, Some(&w.1), 1.0)
 }
@@ -447,4 +510,34 @@ pub(crate) fn record_prune(k: &Kernels, rec: &mut Recorder, img: &ImageBuffers, 
         prune: &img.prune,
     };
     k.compact.record(rec, n, &bufs);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn loop_demands_follow_the_points() {
+        let d = loop_demands((1, 8), [1000, 3000]);
+        let get = |k: &str| {
+            d.iter()
+                .filter(|x| x.kernel == k)
+                .map(|x| x.iterations)
+                .max()
+        };
+        assert_eq!(get("self_attention"), Some(19 * 375 + 5));
+        assert_eq!(get("cross_attention.rows"), Some(6004));
+        assert_eq!(get("assignment.row_lse_pass"), Some(6002));
+        assert_eq!(get("compact.scan"), Some(2 * 12 + 11));
+    }
+
+    #[test]
+    fn chunk_rows_stay_within_the_budget() {
+        assert_eq!(chunk_row_cap(None), u32::MAX);
+        let cap = chunk_row_cap(Some(65_535));
+        assert_eq!(cap, 32_765);
+        assert!(CrossAttention::cols_loop_iterations(cap) <= 65_535);
+        assert!(Assignment::col_loop_iterations(cap) <= 65_535);
+        assert!(CrossAttention::cols_loop_iterations(cap + 1) > 65_535);
+    }
 }

@@ -88,6 +88,8 @@ pub(crate) struct Scratch {
     pub hidden: wgpu::Buffer,
     pub sim: wgpu::Buffer,
     pub sim_bytes: u64,
+    /// Most rows per similarity chunk (the driver's loop budget bounds the column passes).
+    pub row_cap: u32,
     pub col_stats: wgpu::Buffer,
     pub col_acc: wgpu::Buffer,
     pub counts: wgpu::Buffer,
@@ -138,6 +140,7 @@ impl Workspace {
             hidden: f("hidden", cmax * 2 * d)?,
             sim: gpu.storage("sim", sim_bytes)?,
             sim_bytes,
+            row_cap: super::units::chunk_row_cap(gpu.loop_budget()?),
             col_stats: f("col_stats", 4 * c1 * 2)?,
             col_acc: f("col_acc", 4 * c1 * 64)?,
             counts: f("counts", 4)?,
@@ -208,6 +211,7 @@ impl Workspace {
 
     /// Rows of image 0 per similarity chunk, for `heads` similarity matrices over `n` columns.
     pub fn chunk_rows(&self, heads: u64, n: u32) -> u32 {
-        (self.s.sim_bytes / (4 * heads * n.max(1) as u64)).max(1) as u32
+        let rows = (self.s.sim_bytes / (4 * heads * n.max(1) as u64)).max(1);
+        rows.min(self.s.row_cap as u64) as u32
     }
 }

@@ -13,10 +13,11 @@ pub fn gpu() -> GpuContext {
     GPU.get_or_init(|| match GpuContext::new() {
         Ok(g) => {
             eprintln!(
-                "adapter: {} ({:?}, {:?})",
+                "adapter: {} ({:?}, {:?}), driver: {}",
                 g.adapter().name,
                 g.adapter().backend,
-                g.adapter().device_type
+                g.adapter().device_type,
+                g.adapter().driver
             );
             g
         }
@@ -31,6 +32,11 @@ pub fn gpu() -> GpuContext {
 /// Path under the crate root.
 pub fn path(rel: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
+}
+
+/// The DISK LightGlue weights.
+pub fn disk_lightglue() -> lightglue_wgpu::Weights {
+    lightglue_wgpu::Weights::from_file(path("weights/disk_lightglue.safetensors")).unwrap()
 }
 
 /// A committed fixture, `tests/fixtures/<name>.safetensors`.

@@ -1,0 +1,275 @@
+//! The driver's loop budget (Mesa lavapipe 22.x silently ends loops after 65,535 iterations
+//! per invocation) and the guard that keeps kernels under it.
+
+mod common;
+
+use lightglue_wgpu::gpu::{measure_loops, probe_loops};
+
+/// The budget this run expects: none (Mesa 25, what CI installs), unless
+/// `LIGHTGLUE_EXPECT_LOOP_BUDGET` names one (CI's run on the unpacked Mesa 22.3.6).
+fn expected_budget() -> Option<u32> {
+    std::env::var("LIGHTGLUE_EXPECT_LOOP_BUDGET")
+        .ok()
+        .map(|v| v.parse().expect("LIGHTGLUE_EXPECT_LOOP_BUDGET is a number"))
+}
+
+#[test]
+fn loop_budget() {
+    let gpu = common::gpu();
+    let full = probe_loops(&gpu, 1_000_000, 0).unwrap();
+    let shared = probe_loops(&gpu, 65_000, 1_000).unwrap();
+    eprintln!(
+        "driver: {} ({}); a loop of 10^6 took {}; loops of 65,000 then 1,000 took {} and {}",
+        gpu.adapter().name,
+        gpu.adapter().driver,
+        full.first,
+        shared.first,
+        shared.second
+    );
+    match expected_budget() {
+        None => {
+            assert_eq!(full.first, 1_000_000, "this driver cuts loops short");
+            assert_eq!((shared.first, shared.second), (65_000, 1_000));
+            assert_eq!(gpu.loop_budget().unwrap(), None);
+        }
+        Some(b) => {
+            assert_eq!(full.first, b);
+            assert_eq!(shared.first, 65_000);
+            assert!(
+                65_000 + shared.second <= b,
+                "the budget is shared by all loops"
+            );
+            assert_eq!(gpu.loop_budget().unwrap(), Some(b));
+        }
+    }
+}
+
+/// The budget of the driver under test; these tests are for one that has it.
+fn budget() -> u32 {
+    let gpu = common::gpu();
+    gpu.loop_budget().unwrap().unwrap_or_else(|| {
+        panic!(
+            "{} ({}) has no loop budget; run this test on Mesa 22.3.6 as .ci/run does \
+             (VK_DRIVER_FILES pointing at its lvp_icd json)",
+            gpu.adapter().name,
+            gpu.adapter().driver
+        )
+    })
+}
+
+/// One kernel's modelled and measured loop iterations at one size.
+struct Case {
+    kernel: &'static str,
+    size: String,
+    model: u64,
+    measured: u32,
+}
+
+fn measure(
+    entry: &str,
+    src: lightglue_wgpu::gpu::ShaderSource,
+    consts: &[(&str, u32)],
+    params: &[u32],
+    mib: u64,
+) -> u32 {
+    measure_loops(
+        &common::gpu(),
+        &src,
+        entry,
+        consts,
+        params,
+        mib << 20,
+        [1, 1, 1],
+    )
+    .unwrap()
+}
+
+/// The loop models of the kernels whose loops grow with the input are the driver's own
+/// counts: measured by running each kernel with a loop meter after it, at small sizes and at
+/// the largest the guard lets through.
+#[test]
+#[ignore = "needs a driver with a loop budget: CI runs it on the unpacked Mesa 22.3.6"]
+fn loop_models_are_the_measured_counts() {
+    use lightglue_wgpu::kernels::{
+        assignment::Assignment, compact::Compact, cross_attention::CrossAttention,
+    };
+    use lightglue_wgpu::shader;
+    let b = budget() as u64;
+    let f = |x: f32| x.to_bits();
+    let sa = |n: u32| lightglue_wgpu::kernels::self_attention::loop_iterations(1, 8, n);
+    let largest =
+        |model: &dyn Fn(u32) -> u64| (1..=b as u32).rev().find(|&n| model(n) <= b).unwrap();
+    let (sa_max, rows_max) = (
+        largest(&sa),
+        largest(&|n| CrossAttention::rows_loop_iterations(n)),
+    );
+    let mut cases = Vec::new();
+    for n in [1000u32, 2048, sa_max] {
+        cases.push(Case {
+            kernel: "self_attention (TQ 1)",
+            size: format!("n={n}"),
+            model: sa(n),
+            measured: measure(
+                "main",
+                shader!("self_attention"),
+                &[("TQ", 1), ("TK", 8)],
+                &[n, f(0.125)],
+                ((n as u64 * 1024) >> 20) + 1,
+            ),
+        });
+    }
+    for n in [1000u32, rows_max] {
+        let mib = ((4 * 64 * n as u64 * 4) >> 20) + 1;
+        cases.push(Case {
+            kernel: "cross_attention.rows",
+            size: format!("n={n}"),
+            model: CrossAttention::rows_loop_iterations(n),
+            measured: measure(
+                "rows",
+                shader!("cross_attention"),
+                &[("TQ", 1)],
+                &[64, n, 0, 1, 1],
+                mib,
+            ),
+        });
+        cases.push(Case {
+            kernel: "cross_attention.cols",
+            size: format!("rows={n}"),
+            model: CrossAttention::cols_loop_iterations(n),
+            measured: measure(
+                "cols",
+                shader!("cross_attention"),
+                &[("TQ", 1)],
+                &[n, 64, 0, 0, 0],
+                mib,
+            ),
+        });
+        cases.push(Case {
+            kernel: "assignment.row_lse_pass",
+            size: format!("n={n}"),
+            model: Assignment::row_loop_iterations(n),
+            measured: measure(
+                "row_lse_pass",
+                shader!("assignment"),
+                &[],
+                &[64, n, 0, 64, 1, 1],
+                mib,
+            ),
+        });
+        cases.push(Case {
+            kernel: "assignment.col_lse_pass",
+            size: format!("rows={n}"),
+            model: Assignment::col_loop_iterations(n),
+            measured: measure(
+                "col_lse_pass",
+                shader!("assignment"),
+                &[],
+                &[n, 64, 0, n, 0, 1],
+                mib,
+            ),
+        });
+    }
+    for n in [4096u32, 65_536] {
+        cases.push(Case {
+            kernel: "compact.scan",
+            size: format!("n={n}"),
+            model: Compact::scan_loop_iterations(n),
+            measured: measure("scan", shader!("compact"), &[], &[n, 1], 1),
+        });
+    }
+    for (w, h) in [(1024u32, 768u32), (4096, 4096)] {
+        let stride = (w + 4).next_multiple_of(4);
+        let plane = stride * (h + 4);
+        cases.push(Case {
+            kernel: "disk.unet (stats)",
+            size: format!("{w}x{h}"),
+            model: lightglue_wgpu::disk::unet::loop_iterations(w, h),
+            measured: measure(
+                "stats",
+                shader!("disk/unet"),
+                &[],
+                &[w, h, stride, plane, w, h, stride, plane, 0, 0, 0, f(1e-5)],
+                ((plane as u64 * 4) >> 20) + 1,
+            ),
+        });
+    }
+    eprintln!(
+        "{:<26} {:>12} {:>8} {:>8}",
+        "kernel", "size", "model", "measured"
+    );
+    for c in &cases {
+        eprintln!(
+            "{:<26} {:>12} {:>8} {:>8}",
+            c.kernel, c.size, c.model, c.measured
+        );
+    }
+    for c in &cases {
+        assert!(
+            c.measured as u64 <= b,
+            "{} at {}: the meter ran out",
+            c.kernel,
+            c.size
+        );
+        assert!(
+            c.measured as u64 <= c.model,
+            "{} at {}: measured {} above the model's {}",
+            c.kernel,
+            c.size,
+            c.measured,
+            c.model
+        );
+        assert!(
+            c.model - c.measured as u64 <= 8,
+            "{} at {}: the model ({}) is far above the driver's count ({})",
+            c.kernel,
+            c.size,
+            c.model,
+            c.measured
+        );
+    }
+    eprintln!("largest sizes within the budget of {b}: self-attention {sa_max} keys, rows {rows_max} columns");
+}
+
+/// Inputs whose kernels would outrun the budget are refused with a message naming the
+/// driver's limit, before any GPU work; inputs within it go through.
+#[test]
+#[ignore = "needs a driver with a loop budget: CI runs it on the unpacked Mesa 22.3.6"]
+fn guard_refuses_what_the_budget_cannot_hold() {
+    use lightglue_wgpu::{Disk, DiskConfig, Error, Features, Matcher, MatcherConfig};
+    let b = budget();
+    let gpu = common::gpu();
+    let matcher = Matcher::new(&gpu, &common::disk_lightglue(), MatcherConfig::default()).unwrap();
+    let too_many = 27_600;
+    let kpts: Vec<[f32; 2]> = (0..too_many)
+        .map(|i| [(i % 640) as f32, (i / 640) as f32])
+        .collect();
+    let desc = common::random(too_many * 128, 7);
+    let few = Features::new(&kpts[..16], &desc[..16 * 128], [640.0, 480.0]);
+    let many = Features::new(&kpts, &desc, [640.0, 480.0]);
+    let err = matcher.match_features(&many, &few).unwrap_err();
+    let msg = err.to_string();
+    eprintln!("{msg}");
+    assert!(matches!(err, Error::TooLarge(_)), "{err:?}");
+    assert!(
+        msg.contains("self_attention") && msg.contains(&b.to_string()),
+        "{msg}"
+    );
+    // Few points against many: image 1's self-attention and the row passes overflow.
+    assert!(matches!(
+        matcher.match_features(&few, &many),
+        Err(Error::TooLarge(_))
+    ));
+    // Within the budget the call goes through.
+    matcher.match_features(&few, &few).unwrap();
+
+    let disk = Disk::from_file(&gpu, common::path("weights/disk_depth.safetensors")).unwrap();
+    let side = 8192u32;
+    let rgb = vec![0u8; (side * side * 3) as usize];
+    let config = DiskConfig {
+        resize: None,
+        ..DiskConfig::default()
+    };
+    let err = disk.extract_rgb8(&rgb, side, side, &config).unwrap_err();
+    eprintln!("{err}");
+    assert!(matches!(err, Error::TooLarge(_)) && err.to_string().contains("disk.unet"));
+}
