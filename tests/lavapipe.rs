@@ -273,3 +273,52 @@ fn guard_refuses_what_the_budget_cannot_hold() {
     eprintln!("{err}");
     assert!(matches!(err, Error::TooLarge(_)) && err.to_string().contains("disk.unet"));
 }
+
+/// Several queries per invocation (what CPU adapters without a loop budget use) give what one
+/// query per invocation gives, at 4096 keys; drivers with a budget keep one.
+#[test]
+fn attention_tiles_agree_at_4096_points() {
+    use lightglue_wgpu::gpu::{BindCache, Recorder};
+    use lightglue_wgpu::kernels::self_attention::SelfAttention;
+    let gpu = common::gpu();
+    let n = 4096u32;
+    let len = n as usize * 256;
+    let q = gpu.upload("q", &common::random(len, 1)).unwrap();
+    let k = gpu.upload("k", &common::random(len, 2)).unwrap();
+    let v = gpu.upload("v", &common::random(len, 3)).unwrap();
+    let run = |sa: &SelfAttention| {
+        let out = gpu.storage("out", len as u64 * 4).unwrap();
+        let mut binds = BindCache::default();
+        let mut rec = Recorder::new(&gpu, &mut binds, "attention");
+        sa.record(&mut rec, &q, &k, &v, &out, n);
+        rec.submit().unwrap();
+        gpu.read::<f32>(&out, 0, len).unwrap()
+    };
+    let chosen = SelfAttention::new(&gpu).unwrap();
+    if gpu.loop_budget().unwrap().is_some() {
+        assert_eq!(
+            chosen.tiles(),
+            (1, 8),
+            "a driver with a loop budget keeps TQ = 1"
+        );
+        return;
+    }
+    let expected = if gpu.adapter().is_cpu() {
+        (4, 8)
+    } else {
+        (1, 8)
+    };
+    assert_eq!(
+        chosen.tiles(),
+        expected,
+        "CPU adapters without a budget take TQ = 4"
+    );
+    let one = run(&SelfAttention::with_tiles(&gpu, 1, 8).unwrap());
+    let variants = [(4, 8), (8, 8)];
+    for (tq, tk) in variants {
+        let got = run(&SelfAttention::with_tiles(&gpu, tq, tk).unwrap());
+        let (d, i) = common::max_abs_diff(&got, &one);
+        eprintln!("TQ={tq}: max |Δ| {d:e} against TQ=1");
+        assert!(d < 1e-5, "TQ={tq} differs by {d} at row {}", i / 256);
+    }
+}

@@ -27,12 +27,16 @@ pub struct SelfAttention {
 impl SelfAttention {
     /// Compiles (or fetches) the variant for this adapter.
     pub fn new(gpu: &GpuContext) -> Result<Self> {
-        // One query per invocation. Several (TQ > 1, reusing each key/value load) ran 1.5x
-        // faster on lavapipe but gave wrong results there beyond about 2,100 keys (only the
-        // first query row of each invocation came out right; see the note in
-        // docs/BENCHMARKS.md), so TQ stays 1 until that is understood.
-        let (tq, tk) = (1, 8);
-        Self::with_tiles(gpu, tq, tk)
+        // Four queries per invocation reuse each key and value load: 1.1-1.4x faster on
+        // lavapipe (benches/attention.rs), which likes many FMAs per load. Drivers with a loop
+        // budget run out of it at 1/9 of the keys that way (loop_iterations), and GPUs want
+        // their own kernel, so everywhere else one query per invocation.
+        let tq = if gpu.adapter().is_cpu() && gpu.loop_budget()?.is_none() {
+            4
+        } else {
+            1
+        };
+        Self::with_tiles(gpu, tq, 8)
     }
 
     /// Specific tiles (queries per invocation, keys per online-softmax block), for tuning.
