@@ -18,7 +18,7 @@ fn main() {
         .unwrap_or(3);
     let gpu = GpuContext::new().expect("no adapter: apt-get install mesa-vulkan-drivers");
     let root = env!("CARGO_MANIFEST_DIR");
-    let disk = Disk::from_file(&gpu, format!("{root}/weights/disk_depth.safetensors")).unwrap();
+    let disk = Disk::depth(&gpu).unwrap();
     let photo = image::open(format!("{root}/assets/sacre_coeur1.jpg")).unwrap();
     println!(
         "adapter: {} ({:?}), driver {}",

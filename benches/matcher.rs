@@ -176,11 +176,7 @@ fn main() {
         .and_then(|s| s.parse().ok())
         .unwrap_or(3);
     let gpu = GpuContext::new().expect("no adapter: apt-get install mesa-vulkan-drivers");
-    let weights = Weights::from_file(format!(
-        "{}/weights/disk_lightglue.safetensors",
-        env!("CARGO_MANIFEST_DIR")
-    ))
-    .unwrap();
+    let weights = Weights::disk().unwrap();
     let weight_bytes = weights.parameter_count() as u64 * 4;
     println!(
         "adapter: {} ({:?}, {:?}), driver {}",

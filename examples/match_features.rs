@@ -24,9 +24,10 @@ struct Args {
     /// Where to write the JSON result.
     #[arg(long, default_value = "matches.json")]
     output: PathBuf,
-    /// LightGlue weights (safetensors).
-    #[arg(long, default_value = "weights/disk_lightglue.safetensors")]
-    weights: PathBuf,
+    /// LightGlue weights (safetensors; default: the released DISK LightGlue from the weights
+    /// cache, filled by tools/fetch_weights.sh or downloaded on first use).
+    #[arg(long)]
+    weights: Option<PathBuf>,
     /// Early-exit confidence α; negative disables early exit.
     #[arg(long, default_value_t = 0.95, allow_negative_numbers = true)]
     depth_confidence: f32,
@@ -67,7 +68,11 @@ fn run(args: Args) -> Result<(), String> {
     let t0 = Instant::now();
     let a = FeatureSet::open(&args.features0).map_err(|e| e.to_string())?;
     let b = FeatureSet::open(&args.features1).map_err(|e| e.to_string())?;
-    let weights = Weights::from_file(&args.weights).map_err(|e| e.to_string())?;
+    let weights = match &args.weights {
+        Some(p) => Weights::from_file(p),
+        None => Weights::disk(),
+    }
+    .map_err(|e| e.to_string())?;
     let t_load = t0.elapsed();
     let gpu = GpuContext::new().map_err(|e| e.to_string())?;
     let cfg = MatcherConfig {

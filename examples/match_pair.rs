@@ -16,6 +16,7 @@ use std::time::Instant;
 
 use clap::Parser;
 use lightglue_wgpu::disk::{Disk, DiskConfig, GpuKeypoints};
+use lightglue_wgpu::pretrained::Pretrained;
 use lightglue_wgpu::{GpuContext, Matcher, MatcherConfig, Matches, Weights};
 use serde_json::json;
 
@@ -57,8 +58,8 @@ struct Args {
     /// Write no picture.
     #[arg(long)]
     no_viz: bool,
-    /// Folder with disk_depth.safetensors and disk_lightglue.safetensors (default:
-    /// ./weights, else the crate's weights/).
+    /// Folder with disk_depth.safetensors and disk_lightglue.safetensors (default: the
+    /// weights cache, filled by tools/fetch_weights.sh or downloaded on first use).
     #[arg(long)]
     weights_dir: Option<PathBuf>,
 }
@@ -205,11 +206,11 @@ fn check_jpeg(b: &[u8]) -> Res<()> {
     }
 }
 
-fn weights_dir(arg: &Option<PathBuf>) -> PathBuf {
-    match arg {
-        Some(d) => d.clone(),
-        None if Path::new("weights/disk_depth.safetensors").exists() => PathBuf::from("weights"),
-        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("weights"),
+/// The released file `p`: in `--weights-dir` when given, else from the weights cache.
+fn weights_file(dir: &Option<PathBuf>, p: Pretrained) -> Res<PathBuf> {
+    match dir {
+        Some(d) => Ok(d.join(p.cache_name())),
+        None => p.path().map_err(|e| e.to_string()),
     }
 }
 
@@ -231,12 +232,11 @@ fn run(args: &Args) -> Res<()> {
     let t_load = ms(t);
 
     let t = Instant::now();
-    let dir = weights_dir(&args.weights_dir);
+    let disk_file = weights_file(&args.weights_dir, Pretrained::DiskDepth)?;
+    let matcher_file = weights_file(&args.weights_dir, Pretrained::DiskLightGlue)?;
     let gpu = GpuContext::new().map_err(|e| e.to_string())?;
-    let disk =
-        Disk::from_file(&gpu, dir.join("disk_depth.safetensors")).map_err(|e| e.to_string())?;
-    let weights =
-        Weights::from_file(dir.join("disk_lightglue.safetensors")).map_err(|e| e.to_string())?;
+    let disk = Disk::from_file(&gpu, disk_file).map_err(|e| e.to_string())?;
+    let weights = Weights::from_file(matcher_file).map_err(|e| e.to_string())?;
     let config = MatcherConfig {
         depth_confidence: args.depth_confidence,
         width_confidence: args.width_confidence,

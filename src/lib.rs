@@ -7,15 +7,19 @@
 //! - [`Weights`]: the matcher's weights, checked tensor by tensor.
 //! - [`Matcher`]: weights in, matches out ([`model`] holds the paper's units and rules).
 //! - [`Disk`]: the DISK extractor (image in, keypoints and descriptors out, on the GPU).
+//! - [`pretrained`]: the authors' released weights, cached, downloaded and converted.
 
 #![warn(missing_docs)]
 
+mod convert;
 pub mod cpu;
 pub mod disk;
 mod error;
 pub mod gpu;
 pub mod kernels;
 pub mod model;
+pub mod pretrained;
+mod pth;
 mod tensors;
 mod weights;
 

@@ -3,11 +3,11 @@
 
 mod common;
 
-use common::{fixture, gpu, path, Pair};
+use common::{fixture, gpu, Pair};
 use lightglue_wgpu::{Features, GpuContext, GpuFeatures, Matcher, MatcherConfig, Weights};
 
 fn weights() -> Weights {
-    Weights::from_file(path("weights/disk_lightglue.safetensors")).unwrap()
+    common::disk_lightglue()
 }
 
 fn pair() -> Pair {

@@ -17,12 +17,15 @@ use lightglue_wgpu::disk::detect::{Detect, DetectBuffers, Outputs, Selection, ST
 use lightglue_wgpu::disk::preprocess::{Preprocess, Resampling};
 use lightglue_wgpu::disk::{Disk, DiskConfig, Keypoints, DESC_DIM};
 use lightglue_wgpu::gpu::{BindCache, Recorder};
+use lightglue_wgpu::pretrained::Pretrained;
 use lightglue_wgpu::{Error, GpuContext, Tensor};
 
 /// The extractor with the depth weights, built once for all tests.
 fn disk() -> &'static Disk {
     static DISK: OnceLock<Disk> = OnceLock::new();
-    DISK.get_or_init(|| Disk::from_file(&gpu(), path("weights/disk_depth.safetensors")).unwrap())
+    DISK.get_or_init(|| {
+        Disk::from_file(&gpu(), common::weights_path(Pretrained::DiskDepth)).unwrap()
+    })
 }
 
 /// Records with `f`, submits and waits.
@@ -570,8 +573,17 @@ fn compare(ours: &Keypoints, scores: &[f32], kpts: &[[f32; 2]], desc: &[f32]) ->
     }
 }
 
+/// A fixture's image as RGB bytes: raw `image` [H, W, 3], or lossless `image_png`.
 fn load_image(name: &str) -> (Vec<u8>, u32, u32, lightglue_wgpu::TensorFile) {
     let f = fixture(name);
+    if f.contains("image_png") {
+        let png = f.u8("image_png").unwrap().1;
+        let img = image::load_from_memory_with_format(&png, image::ImageFormat::Png)
+            .unwrap()
+            .to_rgb8();
+        let (w, h) = img.dimensions();
+        return (img.into_raw(), w, h, f);
+    }
     let (shape, img) = f.u8("image").unwrap();
     (img, shape[1] as u32, shape[0] as u32, f)
 }
@@ -601,14 +613,24 @@ fn small_image_map_matches_kornia() {
     let (e, at) = max_abs_diff(&dense.data[DESC_DIM * n..], &heat);
     eprintln!("heatmap: max |error| {e:.2e} at {at} (max |logit| {scale:.1})");
     assert!(e < 2e-3 * scale.max(1.0), "heatmap: {e} at {at}");
+    // The fixture keeps every `step`-th pixel of the descriptor map (tools/slim.py).
+    let step: usize = f
+        .metadata("descriptors_map_step")
+        .map_or(1, |s| s.parse().unwrap());
+    let (sw, sh) = ((w as usize).div_ceil(step), (h as usize).div_ceil(step));
+    assert_eq!(desc.len(), DESC_DIM * sw * sh);
+    let sampled: Vec<f32> = (0..DESC_DIM)
+        .flat_map(|c| (0..sh).flat_map(move |y| (0..sw).map(move |x| (c, y * step, x * step))))
+        .map(|(c, y, x)| dense.data[(c * h as usize + y) * w as usize + x])
+        .collect();
     let mut worst = (0f32, 0usize);
-    for (i, (&g, &r)) in dense.data[..DESC_DIM * n].iter().zip(&desc).enumerate() {
+    for (i, (&g, &r)) in sampled.iter().zip(&desc).enumerate() {
         let excess = (g - r).abs() - r.abs() * 2f32.powi(-11);
         if excess > worst.0 {
             worst = (excess, i);
         }
     }
-    let (e, at) = max_abs_diff(&dense.data[..DESC_DIM * n], &desc);
+    let (e, at) = max_abs_diff(&sampled, &desc);
     eprintln!(
         "descriptor map: max |error| {e:.2e} at {at}, beyond f16 rounding {:.2e}",
         worst.0
@@ -731,7 +753,7 @@ fn dsc_image_matches_lightglue() {
 /// a result's buffers are its own (the next extraction does not overwrite them).
 #[test]
 fn gpu_keypoints_feed_the_matcher() {
-    use lightglue_wgpu::{Matcher, MatcherConfig, Weights};
+    use lightglue_wgpu::{Matcher, MatcherConfig};
     let (img, w, h, _) = load_image("disk_extract_small");
     // The second view: the crop shifted by 24 pixels.
     let (w1, dx) = (w - 24, 24usize);
@@ -756,7 +778,7 @@ fn gpu_keypoints_feed_the_matcher() {
     );
     let b_cpu = b.download(d.gpu()).unwrap();
     assert_eq!((a.count, b.count), (a_now.len(), b_cpu.len()));
-    let weights = Weights::from_file(path("weights/disk_lightglue.safetensors")).unwrap();
+    let weights = common::disk_lightglue();
     let matcher = Matcher::new(d.gpu(), &weights, MatcherConfig::default()).unwrap();
     let on_gpu = matcher
         .match_gpu_features(&a.features(), &b.features())

@@ -4,6 +4,7 @@
 mod common;
 
 use lightglue_wgpu::gpu::{measure_loops, probe_loops};
+use lightglue_wgpu::pretrained::Pretrained;
 
 /// The budget this run expects: none (Mesa 25, what CI installs), unless
 /// `LIGHTGLUE_EXPECT_LOOP_BUDGET` names one (CI's run on the unpacked Mesa 22.3.6).
@@ -262,7 +263,7 @@ fn guard_refuses_what_the_budget_cannot_hold() {
     // Within the budget the call goes through.
     matcher.match_features(&few, &few).unwrap();
 
-    let disk = Disk::from_file(&gpu, common::path("weights/disk_depth.safetensors")).unwrap();
+    let disk = Disk::from_file(&gpu, common::weights_path(Pretrained::DiskDepth)).unwrap();
     let side = 8192u32;
     let rgb = vec![0u8; (side * side * 3) as usize];
     let config = DiskConfig {

@@ -2,11 +2,11 @@
 
 mod common;
 
-use common::{fixture, gpu, max_abs_diff, path, random};
+use common::{fixture, gpu, max_abs_diff, random};
 use lightglue_wgpu::gpu::{BindCache, Recorder};
 use lightglue_wgpu::kernels::linear::{Linear, LinearKernel};
 use lightglue_wgpu::kernels::MatView;
-use lightglue_wgpu::{cpu, Tensor, Weights};
+use lightglue_wgpu::{cpu, Tensor};
 
 fn run_linear(rows: usize, inp: usize, out: usize, accumulate: bool, window: bool) {
     let g = gpu();
@@ -76,7 +76,7 @@ fn linear_matches_reference_on_odd_shapes() {
 #[test]
 fn input_proj_matches_official() {
     let g = gpu();
-    let weights = Weights::from_file(path("weights/disk_lightglue.safetensors")).unwrap();
+    let weights = common::disk_lightglue();
     let (w, b) = weights
         .input_proj
         .as_ref()
@@ -101,7 +101,8 @@ fn input_proj_matches_official() {
     );
     rec.submit().unwrap();
     let got: Vec<f32> = g.read(&yg, 0, rows * 256).unwrap();
-    let (err, at) = max_abs_diff(&got, &want.data);
+    // The fixture keeps the projection of its first points (tools/slim.py).
+    let (err, at) = max_abs_diff(&got[..want.data.len()], &want.data);
     // f32 dot products of length 128 over unit-norm descriptors: rounding is ~1e-6; the
     // reference itself is f32 with a different summation order.
     assert!(err < 2e-5, "input_proj max abs error {err} at {at}");

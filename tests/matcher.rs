@@ -2,7 +2,7 @@
 
 mod common;
 
-use common::{fixture, gpu, max_abs_diff, path, Pair};
+use common::{fixture, gpu, max_abs_diff, Pair};
 use lightglue_wgpu::{Matcher, MatcherConfig, Matches, TensorFile, Weights};
 
 fn load_pair(f: &TensorFile) -> Pair {
@@ -10,11 +10,10 @@ fn load_pair(f: &TensorFile) -> Pair {
 }
 
 fn weights_for(f: &TensorFile) -> Weights {
-    let name = match f.metadata("features") {
-        Some("aliked") => "weights/aliked_lightglue.safetensors",
-        _ => "weights/disk_lightglue.safetensors",
-    };
-    Weights::from_file(path(name)).unwrap()
+    match f.metadata("features") {
+        Some("aliked") => common::aliked_lightglue(),
+        _ => common::disk_lightglue(),
+    }
 }
 
 fn ints(f: &TensorFile, name: &str) -> Vec<i32> {
@@ -34,9 +33,15 @@ fn check_layers(name: &str) {
     let (m, trace) = matcher
         .match_traced(&pair.features(0), &pair.features(1), true)
         .unwrap();
+    // Pairs of more than a few dozen points keep the per-layer records of their first points
+    // only (tools/slim.py): compare those.
+    let head = |got: &[f32], want: &[f32]| -> Vec<f32> {
+        assert!(want.len() <= got.len() && got.len().is_multiple_of(want.len().max(1)));
+        got[..want.len()].to_vec()
+    };
     for i in 0..2 {
         let want = f.f32(&format!("full.input{i}")).unwrap().data;
-        let (e, at) = max_abs_diff(&trace.input[i], &want);
+        let (e, at) = max_abs_diff(&head(&trace.input[i], &want), &want);
         assert!(e < 2e-5, "{name}: input_proj image {i}: {e} at {at}");
         // Official encoding [2, n, 64]: cos then sin, each frequency repeated for its pair.
         let enc = f.f32(&format!("full.enc{i}")).unwrap();
@@ -62,7 +67,7 @@ fn check_layers(name: &str) {
         let mut layer_worst = 0f32;
         for i in 0..2 {
             let want = f.f32(&format!("full.layer{l}.desc{i}")).unwrap().data;
-            let (e, at) = max_abs_diff(&lt.states[i], &want);
+            let (e, at) = max_abs_diff(&head(&lt.states[i], &want), &want);
             let tol = 1e-4 * (1 + l) as f32;
             assert!(
                 e < tol,
@@ -73,13 +78,13 @@ fn check_layers(name: &str) {
             if l + 1 < trace.layers.len() {
                 // σ(w·x + b): the state error above, through |w| and σ' <= 1/4.
                 let tol = 1e-5 * (1 + l) as f32;
-                let (e, at) = max_abs_diff(&lt.matchability[i], &want);
+                let (e, at) = max_abs_diff(&head(&lt.matchability[i], &want), &want);
                 assert!(
                     e < tol,
                     "{name}: layer {l} image {i} matchability: {e} at {at}"
                 );
                 let want = f.f32(&format!("full.layer{l}.conf{i}")).unwrap().data;
-                let (e, at) = max_abs_diff(&lt.confidence[i], &want);
+                let (e, at) = max_abs_diff(&head(&lt.confidence[i], &want), &want);
                 assert!(
                     e < tol,
                     "{name}: layer {l} image {i} confidence: {e} at {at}"

@@ -5,12 +5,13 @@ mod common;
 use std::collections::HashMap;
 
 use common::{fixture, gpu, path, Pair};
+use lightglue_wgpu::pretrained::Pretrained;
 use lightglue_wgpu::{
     Error, FeatureSet, Features, GpuContext, Matcher, MatcherConfig, Matches, TensorFile, Weights,
 };
 
 fn weights() -> Weights {
-    Weights::from_file(path("weights/disk_lightglue.safetensors")).unwrap()
+    common::disk_lightglue()
 }
 
 fn pool() -> Pair {
@@ -234,7 +235,7 @@ fn identical_points_give_finite_results() {
 
 /// A one-layer model file (small enough to mutate many times).
 fn small_model() -> Vec<u8> {
-    let bytes = std::fs::read(path("weights/disk_lightglue.safetensors")).unwrap();
+    let bytes = std::fs::read(common::weights_path(Pretrained::DiskLightGlue)).unwrap();
     let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
     let keep: HashMap<String, safetensors::tensor::TensorView> = st
         .tensors()

@@ -4,13 +4,14 @@ mod common;
 
 use std::collections::HashMap;
 
-use common::path;
+use common::weights_path;
+use lightglue_wgpu::pretrained::Pretrained;
 use lightglue_wgpu::{Error, TensorFile, Weights};
 use safetensors::tensor::TensorView;
 use safetensors::Dtype;
 
 fn disk_bytes() -> Vec<u8> {
-    std::fs::read(path("weights/disk_lightglue.safetensors")).unwrap()
+    std::fs::read(weights_path(Pretrained::DiskLightGlue)).unwrap()
 }
 
 /// Rewrites a safetensors file through `edit(name, dtype, shape, bytes)`, which may rename,
@@ -33,20 +34,24 @@ fn rewrite(
 }
 
 #[test]
-fn committed_weights_load() {
+fn released_weights_load() {
     for (file, params) in [
-        ("disk_lightglue", 11_884_625),
-        ("aliked_lightglue", 11_884_625),
+        (Pretrained::DiskLightGlue, 11_884_625),
+        (Pretrained::AlikedLightGlue, 11_884_625),
     ] {
-        let w = Weights::from_file(path(&format!("weights/{file}.safetensors"))).unwrap();
-        assert_eq!(w.variant.input_dim, 128, "{file}");
+        let w = Weights::from_file(weights_path(file)).unwrap();
+        assert_eq!(w.variant.input_dim, 128, "{file:?}");
         assert!(w.variant.has_input_proj);
         assert_eq!(w.variant.pos_dims, 2);
         assert_eq!(w.variant.n_layers, 9);
-        assert_eq!(w.parameter_count(), params, "{file}");
-        assert!(w.unused.is_empty(), "{file}: unused tensors {:?}", w.unused);
+        assert_eq!(w.parameter_count(), params, "{file:?}");
+        assert!(
+            w.unused.is_empty(),
+            "{file:?}: unused tensors {:?}",
+            w.unused
+        );
     }
-    let disk = TensorFile::open(path("weights/disk_depth.safetensors")).unwrap();
+    let disk = TensorFile::open(weights_path(Pretrained::DiskDepth)).unwrap();
     let params: usize = disk
         .names()
         .map(|n| disk.shape(n).unwrap().iter().product::<usize>())

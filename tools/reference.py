@@ -31,7 +31,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import torch  # noqa: E402
 
-from stio import save  # noqa: E402
+from stio import save as _save_unslimmed
+from slim import slim  # noqa: E402
 
 
 def _no_network(*args, **kwargs):
@@ -354,6 +355,13 @@ def matcher_fixture(name: str, features: str, feats0: dict, feats1: dict, pair: 
     save(out, path, meta)
     info["bytes"] = path.stat().st_size
     return info
+
+
+def save(out: dict, path: Path, meta: dict) -> None:
+    """Writes what the tests read of a fixture (tools/slim.py decides)."""
+    arrays = {k: (v.detach().cpu().numpy() if isinstance(v, torch.Tensor) else v) for k, v in out.items()}
+    arrays, meta = slim(path.name.removesuffix(".safetensors"), arrays, meta)
+    _save_unslimmed(arrays, path, meta)
 
 
 # --------------------------------------------------------------------------------------------

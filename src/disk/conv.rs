@@ -204,7 +204,9 @@ impl Conv {
             self.kernel.name, cin, weights.cin
         );
         assert!(
-            co_begin % 4 == 0 && co_end <= weights.cout && co_end - co_begin <= output.channels
+            co_begin.is_multiple_of(4)
+                && co_end <= weights.cout
+                && co_end - co_begin <= output.channels
         );
         assert!(
             inputs.iter().all(|a| a.geom == g),
@@ -347,7 +349,7 @@ impl Describe {
         cap: u32,
     ) {
         let g = inputs[0].geom;
-        assert!(dim % Self::CHANNELS == 0 && dim <= weights.cout);
+        assert!(dim.is_multiple_of(Self::CHANNELS) && dim <= weights.cout);
         for_each_input(inputs, |chunk, w_c0, first| {
             let params = Params {
                 w,

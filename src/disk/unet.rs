@@ -155,7 +155,7 @@ pub struct UnetActs {
 impl UnetActs {
     /// Activations for a `w × h` input (multiples of 16).
     pub fn new(gpu: &GpuContext, w: u32, h: u32, head: Head) -> Result<Self> {
-        assert!(w % 16 == 0 && h % 16 == 0 && w > 0 && h > 0);
+        assert!(w.is_multiple_of(16) && h.is_multiple_of(16) && w > 0 && h > 0);
         let mut geoms = vec![Geometry::new(w, h)];
         for i in 1..5 {
             geoms.push(geoms[i - 1].half());

@@ -201,7 +201,7 @@ impl Linear {
                 weight.shape
             )));
         };
-        if len % 4 != 0 || start + len > inp {
+        if !len.is_multiple_of(4) || start + len > inp {
             return Err(Error::InvalidInput(format!(
                 "{label}: columns {start}..{} of {inp}",
                 start + len

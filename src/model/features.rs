@@ -43,7 +43,7 @@ impl<'a> Features<'a> {
     pub(crate) fn validate(&self, name: &str, dim: usize, pos_dims: usize) -> Result<()> {
         let n = self.keypoints.len();
         if self.descriptors.len() != n * dim {
-            let got = if n > 0 && self.descriptors.len() % n == 0 {
+            let got = if n > 0 && self.descriptors.len().is_multiple_of(n) {
                 format!(
                     "{} values ({n} × {})",
                     self.descriptors.len(),

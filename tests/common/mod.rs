@@ -4,7 +4,8 @@
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
-use lightglue_wgpu::{GpuContext, TensorFile};
+use lightglue_wgpu::pretrained::Pretrained;
+use lightglue_wgpu::{GpuContext, TensorFile, Weights};
 
 /// The test GPU. Fails (never skips) when wgpu finds none: the tests are meant to run on
 /// lavapipe on machines without a GPU.
@@ -34,9 +35,21 @@ pub fn path(rel: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
 }
 
+/// The cached file of released weights. Fails, never skips, when the cache is empty: the
+/// message names `tools/fetch_weights.sh` and the download.
+pub fn weights_path(p: Pretrained) -> PathBuf {
+    p.path()
+        .unwrap_or_else(|e| panic!("the tests need the released weights: {e}"))
+}
+
 /// The DISK LightGlue weights.
-pub fn disk_lightglue() -> lightglue_wgpu::Weights {
-    lightglue_wgpu::Weights::from_file(path("weights/disk_lightglue.safetensors")).unwrap()
+pub fn disk_lightglue() -> Weights {
+    Weights::from_file(weights_path(Pretrained::DiskLightGlue)).unwrap()
+}
+
+/// The ALIKED LightGlue weights.
+pub fn aliked_lightglue() -> Weights {
+    Weights::from_file(weights_path(Pretrained::AlikedLightGlue)).unwrap()
 }
 
 /// A committed fixture, `tests/fixtures/<name>.safetensors`.
