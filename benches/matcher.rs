@@ -26,12 +26,16 @@ struct Case {
     size: [[f32; 2]; 2],
 }
 
+/// The crate root: as cargo sets it when it runs the bench, else where it was built
+/// (tools/gpu_run.sh runs the binary on another machine and sets it).
+fn root() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(Into::into)
+        .unwrap_or_else(|| env!("CARGO_MANIFEST_DIR").into())
+}
+
 fn fixture_case(file: &str, source: &'static str) -> Case {
-    let f = TensorFile::open(format!(
-        "{}/tests/fixtures/{file}.safetensors",
-        env!("CARGO_MANIFEST_DIR")
-    ))
-    .unwrap();
+    let f = TensorFile::open(root().join(format!("tests/fixtures/{file}.safetensors"))).unwrap();
     let k = |n: &str| {
         f.f32(n)
             .unwrap()
@@ -293,7 +297,7 @@ fn main() {
         "driver": gpu.adapter().driver, "cases": rows,
         "sgemm_gflops": ceiling.iter().map(|(l, g)| serde_json::json!({"shape": l, "gflops": g})).collect::<Vec<_>>(),
     });
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/bench");
+    let dir = root().join("target/bench");
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(
         dir.join("matcher.json"),

@@ -8,6 +8,21 @@
 //! - [`Matcher`]: weights in, matches out ([`model`] holds the paper's units and rules).
 //! - [`Disk`]: the DISK extractor (image in, keypoints and descriptors out, on the GPU).
 //! - [`pretrained`]: the authors' released weights, cached, downloaded and converted.
+//!
+//! ```no_run
+//! use lightglue_wgpu::{Disk, DiskConfig, GpuContext, Matcher, MatcherConfig, Weights};
+//!
+//! let gpu = GpuContext::new()?;
+//! // The released weights, from the cache or downloaded once (cargo feature `download`).
+//! let disk = Disk::depth(&gpu)?;
+//! let matcher = Matcher::new(&gpu, &Weights::disk()?, MatcherConfig::default())?;
+//! let config = DiskConfig::default();
+//! let k0 = disk.extract(&image::open("a.jpg").unwrap(), &config)?;
+//! let k1 = disk.extract(&image::open("b.jpg").unwrap(), &config)?;
+//! let m = matcher.match_features(&k0.features(), &k1.features())?;
+//! println!("{} matches", m.matches.len());
+//! # Ok::<(), lightglue_wgpu::Error>(())
+//! ```
 
 #![warn(missing_docs)]
 

@@ -25,23 +25,4 @@ threads=${LP_NUM_THREADS:-$(nproc)}
 LGW_BENCH_SIZES=$sizes LGW_BENCH_REPS=$repeats cargo bench --bench matcher
 "$PYTHON" tools/bench_reference.py --sizes "$sizes" --repeats "$repeats" --threads "$threads" --device "$device"
 
-"$PYTHON" - <<'PY'
-import json
-ours = json.load(open("target/bench/matcher.json"))
-ref = json.load(open("target/bench/reference.json"))
-print()
-print(f"ours: {ours['adapter']} ({ours['backend']}, {ours['driver']})")
-print(f"theirs: PyTorch {ref['torch']} on {ref['device']} ({ref['cpu']}), {ref['threads']} threads")
-print()
-print("| case | points | adaptive | ours ms | ours GFLOP/s | stop (ours/theirs) | matches (ours/theirs) | theirs | theirs ms | ours/theirs |")
-print("|---|---|---|---|---|---|---|---|---|---|")
-for o in ours["cases"]:
-    for r in ref["cases"]:
-        if r["case"] == o["case"] and r["adaptive"] == o["adaptive"]:
-            print(f"| {o['case']} | {o['points'][0]}×{o['points'][1]} | {o['adaptive']} | {o['median_ms']:.0f} | "
-                  f"{o['gflops']:.2f} | {o['stop_layer']}/{r['stop_layer']} | {o['matches']}/{r['matches']} | "
-                  f"{r['variant']} | {r['median_ms']:.0f} | {o['median_ms'] / r['median_ms']:.2f} |")
-print()
-for s in ours["sgemm_gflops"]:
-    print(f"sgemm ceiling {s['shape']}: {s['gflops']:.2f} GFLOP/s")
-PY
+"$PYTHON" tools/bench_table.py target/bench/matcher.json target/bench/reference.json

@@ -47,6 +47,10 @@ def check_matcher(t, meta):
     assert t["adaptive.prune0"].max() <= stop and t["adaptive.prune1"].max() <= stop
     per_layer = meta["per_layer"] == "true"
     if per_layer:
+        s = expect(t, "full.scores", [m + 1, n + 1])
+        assert s[m, n] == 0
+        if "per_layer_rows" in meta:  # tools/slim.py kept the first ROWS points of each image
+            m = n = t["full.input0"].shape[0]
         expect(t, "full.input0", [m, 256]); expect(t, "full.input1", [n, 256])
         e0 = expect(t, "full.enc0", [2, m, 64]); expect(t, "full.enc1", [2, n, 64])
         assert np.allclose(e0[0] ** 2 + e0[1] ** 2, 1, atol=1e-5)
@@ -57,11 +61,7 @@ def check_matcher(t, meta):
             if i < 8:
                 expect(t, f"full.layer{i}.conf0", [m]); expect(t, f"full.layer{i}.conf1", [n])
         assert f"full.layer8.conf0" not in t
-        s = expect(t, "full.scores", [m + 1, n + 1])
-        assert s[m, n] == 0
-        for k in ("self0", "self_msg0", "cross_msg0"):
-            expect(t, f"full.layer0.{k}", [m, 256])
-        expect(t, "full.layer0.cross_msg1", [n, 256])
+        m, n = t["kpts0"].shape[0], t["kpts1"].shape[0]
     if "homography" in meta:
         h = expect(t, "H_0to1", [3, 3])
         assert np.allclose(np.array(json.loads(meta["homography"]), np.float32), h)

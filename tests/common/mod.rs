@@ -30,9 +30,13 @@ pub fn gpu() -> GpuContext {
     .clone()
 }
 
-/// Path under the crate root.
+/// Path under the crate root: `CARGO_MANIFEST_DIR` as cargo sets it when it runs the tests,
+/// else where they were built (a test binary run elsewhere, as tools/gpu_run.sh does, sets it).
 pub fn path(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")))
+        .join(rel)
 }
 
 /// The cached file of released weights. Fails, never skips, when the cache is empty: the
