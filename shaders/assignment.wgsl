@@ -33,12 +33,8 @@ struct Params {
 @group(0) @binding(10) var<storage, read_write> arg1: array<u32>;    // [N]
 @group(0) @binding(11) var<storage, read_write> scores: array<f32>;  // [M+1, N+1]
 
-const NEG: f32 = -1e30;
-
-// logσ(x) = min(x, 0) - log(1 + e^-|x|), as torch's logsigmoid.
-fn log_sigmoid(x: f32) -> f32 {
-    return min(x, 0.0) - log(1.0 + exp(-abs(x)));
-}
+#import shared/constants
+#import shared/math
 
 @compute @workgroup_size(64)
 fn row_lse_pass(@builtin(global_invocation_id) gid: vec3<u32>) {

@@ -22,32 +22,20 @@ struct Params {
 @group(0) @binding(9) var<storage, read_write> ind_out: array<u32>;
 @group(0) @binding(10) var<storage, read_write> prune: array<u32>;    // [original n]
 
-const WG: u32 = 256u;
-var<workgroup> partial: array<u32, WG>;
+#import shared/scan
 
 // One workgroup: each invocation sums a contiguous run, the runs are scanned in workgroup
 // memory, then each run writes its exclusive offsets.
 @compute @workgroup_size(256)
 fn scan(@builtin(local_invocation_index) lid: u32) {
-    let run = (p.n + WG - 1u) / WG;
+    let run = (p.n + SCAN_WG - 1u) / SCAN_WG;
     let start = lid * run;
     let end = min(start + run, p.n);
     var total = 0u;
     for (var i = start; i < end; i++) {
         total += keep[i];
     }
-    partial[lid] = total;
-    workgroupBarrier();
-    for (var off = 1u; off < WG; off *= 2u) {
-        var v = 0u;
-        if (lid >= off) {
-            v = partial[lid - off];
-        }
-        workgroupBarrier();
-        partial[lid] += v;
-        workgroupBarrier();
-    }
-    var acc = partial[lid] - total;
+    var acc = workgroup_scan(lid, vec2<u32>(total, 0u)).x;
     for (var i = start; i < end; i++) {
         pos[i] = acc;
         acc += keep[i];

@@ -29,9 +29,7 @@ struct Params {
 @group(0) @binding(7) var<storage, read_write> keep: array<u32>;     // [n]
 @group(0) @binding(8) var<storage, read_write> counts: array<atomic<u32>>;
 
-fn sigmoid(v: f32) -> f32 {
-    return 1.0 / (1.0 + exp(-v));
-}
+#import shared/math
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {

@@ -29,9 +29,7 @@ struct Params {
 @group(0) @binding(5) var<storage, read_write> col_acc: array<vec4<f32>>;    // [4, N, 16]
 
 const TQ: u32 = 4u;
-const D4: u32 = 16u;
-const ROW4: u32 = 64u;
-const NEG: f32 = -1e30;
+#import shared/constants
 
 // Image 0 <- 1: v_src = v1, msg = m0. Invocation: TQ rows of the chunk, one head.
 @compute @workgroup_size(64)

@@ -10,7 +10,7 @@ struct Params {
     n_self: u32,    // surviving points of this image
     n_orig: u32,    // original points of this image (init)
     threshold: f32,
-    _pad: u32,
+    side: u32,      // 0: image 0's points, 1: image 1's
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -31,36 +31,21 @@ fn init(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
+// Image `side`'s point k: its partner is arg_self[k]; the score is image 0's row max at the
+// pair's image-0 point (k itself for side 0, the partner for side 1), as official.
 @compute @workgroup_size(64)
-fn filter0(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
-    if (i >= p.n_self) {
+fn filter_side(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let k = gid.x;
+    if (k >= p.n_self) {
         return;
     }
-    let j = arg_self[i];
-    let mutual = arg_other[j] == i;
+    let other = arg_self[k];
+    let mutual = arg_other[other] == k;
     var s = 0.0;
     if (mutual) {
-        s = exp(max0[i]);
+        s = exp(max0[select(other, k, p.side == 0u)]);
     }
-    let o = ind_self[i];
+    let o = ind_self[k];
     mscores[o] = s;
-    matches[o] = select(-1, i32(ind_other[j]), mutual && s > p.threshold);
-}
-
-@compute @workgroup_size(64)
-fn filter1(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let j = gid.x;
-    if (j >= p.n_self) {
-        return;
-    }
-    let i = arg_self[j];
-    let mutual = arg_other[i] == j;
-    var s = 0.0;
-    if (mutual) {
-        s = exp(max0[i]);
-    }
-    let o = ind_self[j];
-    mscores[o] = s;
-    matches[o] = select(-1, i32(ind_other[i]), mutual && s > p.threshold);
+    matches[o] = select(-1, i32(ind_other[other]), mutual && s > p.threshold);
 }

@@ -20,9 +20,7 @@ struct Params {
 
 const TQ: u32 = 4u;
 const TK: u32 = 8u;
-const D4: u32 = 16u;    // head width / 4
-const ROW4: u32 = 64u;  // state width / 4
-const NEG: f32 = -1e30;
+#import shared/constants
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {

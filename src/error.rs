@@ -39,6 +39,16 @@ pub enum Error {
         /// What wgpu said.
         message: String,
     },
+    /// A dispatch's buffers or parameters do not fit the shader's reflected interface.
+    #[error("dispatch of {kernel}: binding `{binding}`: {message}")]
+    Binding {
+        /// The kernel, `file:entry[specialisation]`.
+        kernel: String,
+        /// The WGSL binding's name.
+        binding: String,
+        /// What does not fit.
+        message: String,
+    },
     /// The GPU device was lost; a new context and matcher must be created.
     #[error("GPU device lost: {0}")]
     DeviceLost(String),

@@ -171,39 +171,27 @@ fn count(@builtin(global_invocation_id) gid: vec3<u32>) {
     seg[2u * s + 1u] = tied;
 }
 
-const WG: u32 = 256u;
-var<workgroup> part: array<vec2<u32>, WG>;
+#import shared/scan
 
 // Exclusive scan of the segments' (kept, tied) counts, one workgroup.
 @compute @workgroup_size(256, 1, 1)
 fn scan(@builtin(local_invocation_id) lid: vec3<u32>) {
-    let per = (p.n_segs + WG - 1u) / WG;
+    let per = (p.n_segs + SCAN_WG - 1u) / SCAN_WG;
     let s0 = min(lid.x * per, p.n_segs);
     let s1 = min(s0 + per, p.n_segs);
     var own = vec2<u32>(0u);
     for (var s = s0; s < s1; s++) {
         own += vec2<u32>(seg[2u * s], seg[2u * s + 1u]);
     }
-    part[lid.x] = own;
-    workgroupBarrier();
-    for (var d = 1u; d < WG; d *= 2u) {
-        var add = vec2<u32>(0u);
-        if (lid.x >= d) {
-            add = part[lid.x - d];
-        }
-        workgroupBarrier();
-        part[lid.x] += add;
-        workgroupBarrier();
-    }
-    var run = part[lid.x] - own;
+    var run = workgroup_scan(lid.x, own);
     for (var s = s0; s < s1; s++) {
         let c = vec2<u32>(seg[2u * s], seg[2u * s + 1u]);
         seg[2u * s] = run.x;
         seg[2u * s + 1u] = run.y;
         run += c;
     }
-    if (lid.x == WG - 1u) {
-        let total = part[WG - 1u];
+    if (lid.x == SCAN_WG - 1u) {
+        let total = scan_part[SCAN_WG - 1u];
         atomicStore(&state[3], total.x + min(total.y, atomicLoad(&state[2])));
     }
 }

@@ -19,7 +19,7 @@ struct Params {
     channel: u32, // RGB channel (unpack)
     taps: u32,    // blur taps (odd)
     tap0: u32,    // first tap in the taps buffer
-    _pad0: u32,
+    axis: u32,    // blur: 0 horizontal, 1 vertical
     sx: f32,      // source / destination width ratio, as PyTorch's f32 scale
     sy: f32,
     _pad1: u32,
@@ -67,34 +67,20 @@ fn reflect(i: i32, n: u32) -> u32 {
     return u32(j);
 }
 
-// Horizontal pass of the blur over a dense w × h plane.
+// One pass of the separable blur over a dense w × h plane, along `axis`.
 @compute @workgroup_size(8, 8, 1)
-fn blur_x(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn blur(@builtin(global_invocation_id) gid: vec3<u32>) {
     let x = gid.x;
     let y = gid.y;
     if (x >= p.w || y >= p.h) {
         return;
     }
     let r = i32(p.taps / 2u);
+    let step = select(vec2<i32>(1, 0), vec2<i32>(0, 1), p.axis == 1u);
     var s = 0.0;
     for (var k = 0u; k < p.taps; k++) {
-        s += taps[p.tap0 + k] * src[y * p.w + reflect(i32(x) + i32(k) - r, p.w)];
-    }
-    dst[y * p.w + x] = s;
-}
-
-// Vertical pass.
-@compute @workgroup_size(8, 8, 1)
-fn blur_y(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let x = gid.x;
-    let y = gid.y;
-    if (x >= p.w || y >= p.h) {
-        return;
-    }
-    let r = i32(p.taps / 2u);
-    var s = 0.0;
-    for (var k = 0u; k < p.taps; k++) {
-        s += taps[p.tap0 + k] * src[reflect(i32(y) + i32(k) - r, p.h) * p.w + x];
+        let at = vec2<i32>(i32(x), i32(y)) + step * (i32(k) - r);
+        s += taps[p.tap0 + k] * src[reflect(at.y, p.h) * p.w + reflect(at.x, p.w)];
     }
     dst[y * p.w + x] = s;
 }

@@ -7,7 +7,7 @@ use std::sync::Arc;
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
-use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
 use crate::shader;
 
 use super::act::{Act, Chunk};
@@ -59,7 +59,7 @@ fn overlaps(src: &Act, dst: &Act, mut f: impl FnMut(&Chunk, &Chunk, u32, u32, u3
 impl Blocks {
     /// Compiles the kernels.
     pub fn new(gpu: &GpuContext) -> Result<Self> {
-        let get = |e| gpu.pipelines().get(&shader!("disk/unet"), e, &[]);
+        let get = |e| gpu.pipelines().get::<Params>(&shader!("disk/unet"), e, &[]);
         Ok(Self {
             pool: get("pool")?,
             upsample: get("upsample")?,
@@ -94,8 +94,8 @@ impl Blocks {
             rec.dispatch(
                 kernel,
                 &params,
-                &[&sc.buffer, &dc.buffer],
-                [grid.0.div_ceil(8), grid.1.div_ceil(8), n],
+                &[read("src", &sc.buffer), write("dst", &dc.buffer)],
+                kernel.groups([grid.0, grid.1, n]),
             );
         });
     }
@@ -136,17 +136,24 @@ impl Blocks {
                 eps: EPS,
                 ..Default::default()
             };
+            // One workgroup per channel.
             rec.dispatch(
                 &self.stats,
                 &params,
-                &[moments, &chunk.buffer],
+                &[write("moments", moments), read("dst4", &chunk.buffer)],
                 [1, 1, chunk.n],
             );
+            // An invocation normalises one vec4 column of 8 rows.
+            let cols4 = (g.w + 2).div_ceil(4);
             rec.dispatch(
                 &self.normalize,
                 &params,
-                &[alpha, moments, &chunk.buffer],
-                [(g.w + 2).div_ceil(4).div_ceil(8), g.h.div_ceil(64), chunk.n],
+                &[
+                    read("alpha", alpha),
+                    read("moments", moments),
+                    write("dst4", &chunk.buffer),
+                ],
+                self.normalize.groups([cols4, g.h.div_ceil(8), chunk.n]),
             );
         }
     }

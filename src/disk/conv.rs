@@ -7,7 +7,7 @@ use std::sync::Arc;
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::{Error, Result};
-use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
 use crate::shader;
 use crate::tensors::Tensor;
 
@@ -17,8 +17,6 @@ use super::act::Act;
 pub const K: usize = 5;
 /// Output channels are padded to a multiple of this in the weight layout (the widest tile).
 const COUT_ALIGN: usize = 16;
-/// Invocations per workgroup of every entry point.
-const WG: u32 = 64;
 
 /// Mirrors `Params` in `shaders/disk/conv.wgsl`.
 #[repr(C)]
@@ -173,9 +171,9 @@ impl Conv {
                 )))
             }
         };
-        let kernel = gpu
-            .pipelines()
-            .get(&shader!("disk/conv"), entry, &[("TY", tile.rows)])?;
+        let kernel =
+            gpu.pipelines()
+                .get::<Params>(&shader!("disk/conv"), entry, &[("TY", tile.rows)])?;
         Ok(Self { kernel, tile })
     }
 
@@ -244,8 +242,15 @@ impl Conv {
                 rec.dispatch(
                     &self.kernel,
                     &params,
-                    &[&chunk.buffer, &weights.weight, &weights.bias, &out.buffer],
-                    [tiles.div_ceil(WG), (co1 - co0).div_ceil(t.channels), 1],
+                    &[
+                        read("inp", &chunk.buffer),
+                        read("wts", &weights.weight),
+                        read("bias", &weights.bias),
+                        write("out", &out.buffer),
+                    ],
+                    // An invocation owns one tile of `t.channels` output channels.
+                    self.kernel
+                        .groups([tiles, (co1 - co0).div_ceil(t.channels), 1]),
                 );
             });
         }
@@ -261,9 +266,11 @@ impl ConvSingle {
     /// Compiles the kernel.
     pub fn new(gpu: &GpuContext) -> Result<Self> {
         Ok(Self {
-            kernel: gpu
-                .pipelines()
-                .get(&shader!("disk/conv"), "conv_c1_r8", &[("TY", 8)])?,
+            kernel: gpu.pipelines().get::<Params>(
+                &shader!("disk/conv"),
+                "conv_c1_r8",
+                &[("TY", 8)],
+            )?,
         })
     }
 
@@ -306,8 +313,13 @@ impl ConvSingle {
             rec.dispatch(
                 &self.kernel,
                 &params,
-                &[&chunk.buffer, single, &weights.bias, &out.buffer],
-                [tiles.div_ceil(WG), 1, 1],
+                &[
+                    read("inp", &chunk.buffer),
+                    read("wts", single),
+                    read("bias", &weights.bias),
+                    write("out", &out.buffer),
+                ],
+                self.kernel.groups([tiles, 1, 1]),
             );
         });
     }
@@ -329,7 +341,7 @@ impl Describe {
         Ok(Self {
             kernel: gpu
                 .pipelines()
-                .get(&shader!("disk/conv"), "describe", &[])?,
+                .get::<Params>(&shader!("disk/conv"), "describe", &[])?,
         })
     }
 
@@ -368,14 +380,16 @@ impl Describe {
                 &self.kernel,
                 &params,
                 &[
-                    &chunk.buffer,
-                    &weights.weight,
-                    &weights.bias,
-                    desc,
-                    index,
-                    state,
+                    read("inp", &chunk.buffer),
+                    read("wts", &weights.weight),
+                    read("bias", &weights.bias),
+                    write("out", desc),
+                    read("index", index),
+                    read("state", state),
                 ],
-                [cap.div_ceil(WG * Self::POINTS), dim / Self::CHANNELS, 1],
+                // An invocation owns POINTS keypoints and CHANNELS output channels.
+                self.kernel
+                    .groups([cap.div_ceil(Self::POINTS), dim / Self::CHANNELS, 1]),
             );
         });
     }

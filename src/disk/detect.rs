@@ -7,7 +7,7 @@ use std::sync::Arc;
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
-use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
 use crate::shader;
 
 use super::act::Act;
@@ -140,7 +140,10 @@ pub struct Detect {
 impl Detect {
     /// Compiles the kernels.
     pub fn new(gpu: &GpuContext) -> Result<Self> {
-        let get = |e| gpu.pipelines().get(&shader!("disk/detect"), e, &[]);
+        let get = |e| {
+            gpu.pipelines()
+                .get::<Params>(&shader!("disk/detect"), e, &[])
+        };
         Ok(Self {
             nms: get("nms")?,
             select: get("select_byte")?,
@@ -188,8 +191,14 @@ impl Detect {
         rec.dispatch(
             &self.nms,
             &p,
-            &[heat, &bufs.keys, &bufs.cand, &bufs.hist, &bufs.state],
-            [s.w.div_ceil(8), s.h.div_ceil(8), 1],
+            &[
+                read("heat", heat),
+                write("keys", &bufs.keys),
+                write("cand", &bufs.cand),
+                write("hist", &bufs.hist),
+                write("state", &bufs.state),
+            ],
+            self.nms.groups([s.w, s.h, 1]),
         );
         for shift in [24u32, 16, 8, 0] {
             if shift < 24 {
@@ -197,36 +206,51 @@ impl Detect {
                 rec.dispatch(
                     &self.hist,
                     &ph,
-                    &[&bufs.cand, &bufs.hist, &bufs.state],
-                    [p.cand_cap.div_ceil(64), 1, 1],
+                    &[
+                        read("cand", &bufs.cand),
+                        write("hist", &bufs.hist),
+                        read("state", &bufs.state),
+                    ],
+                    self.hist.groups([p.cand_cap, 1, 1]),
                 );
             }
+            // A single invocation walks the histogram.
             rec.dispatch(
                 &self.select,
                 &Params { shift, ..p },
-                &[&bufs.hist, &bufs.state],
+                &[write("hist", &bufs.hist), write("state", &bufs.state)],
                 [1, 1, 1],
             );
         }
         rec.dispatch(
             &self.count,
             &p,
-            &[&bufs.keys, &bufs.state, &bufs.seg],
-            [p.n_segs.div_ceil(64), 1, 1],
+            &[
+                read("keys", &bufs.keys),
+                read("state", &bufs.state),
+                write("seg", &bufs.seg),
+            ],
+            self.count.groups([p.n_segs, 1, 1]),
         );
-        rec.dispatch(&self.scan, &p, &[&bufs.state, &bufs.seg], [1, 1, 1]);
+        // One workgroup scans every segment.
+        rec.dispatch(
+            &self.scan,
+            &p,
+            &[write("state", &bufs.state), write("seg", &bufs.seg)],
+            [1, 1, 1],
+        );
         rec.dispatch(
             &self.emit,
             &p,
             &[
-                heat,
-                &bufs.keys,
-                &bufs.state,
-                &bufs.seg,
-                out.index,
-                out.scores,
+                read("heat", heat),
+                read("keys", &bufs.keys),
+                read("state", &bufs.state),
+                read("seg", &bufs.seg),
+                write("index", out.index),
+                write("scores", out.scores),
             ],
-            [p.n_segs.div_ceil(64), 1, 1],
+            self.emit.groups([p.n_segs, 1, 1]),
         );
     }
 
@@ -250,8 +274,13 @@ impl Detect {
         rec.dispatch(
             &self.finish,
             &p,
-            &[&bufs.state, out.index, out.descriptors, out.keypoints],
-            [s.keypoint_capacity().div_ceil(64), 1, 1],
+            &[
+                read("state", &bufs.state),
+                read("index", out.index),
+                write("desc", out.descriptors),
+                write("kpts", out.keypoints),
+            ],
+            self.finish.groups([s.keypoint_capacity(), 1, 1]),
         );
     }
 }

@@ -9,7 +9,7 @@ use bytemuck::{Pod, Zeroable};
 
 use crate::cpu::disk::{antialias_sigma, gaussian_kernel1d};
 use crate::error::Result;
-use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
 use crate::shader;
 
 use super::act::Act;
@@ -29,7 +29,7 @@ struct Params {
     channel: u32,
     taps: u32,
     tap0: u32,
-    _pad0: u32,
+    axis: u32,
     sx: f32,
     sy: f32,
     _pad1: [u32; 2],
@@ -78,19 +78,20 @@ impl Resampling {
 /// The compiled kernels.
 pub struct Preprocess {
     unpack: Arc<Kernel>,
-    blur_x: Arc<Kernel>,
-    blur_y: Arc<Kernel>,
+    blur: Arc<Kernel>,
     resize: Arc<Kernel>,
 }
 
 impl Preprocess {
     /// Compiles the kernels.
     pub fn new(gpu: &GpuContext) -> Result<Self> {
-        let get = |e| gpu.pipelines().get(&shader!("disk/preprocess"), e, &[]);
+        let get = |e| {
+            gpu.pipelines()
+                .get::<Params>(&shader!("disk/preprocess"), e, &[])
+        };
         Ok(Self {
             unpack: get("unpack")?,
-            blur_x: get("blur_x")?,
-            blur_y: get("blur_y")?,
+            blur: get("blur")?,
             resize: get("resize")?,
         })
     }
@@ -127,13 +128,14 @@ impl Preprocess {
             sy: h as f32 / oh as f32,
             ..Default::default()
         };
-        let groups = |x: u32, y: u32| [x.div_ceil(8), y.div_ceil(8), 1];
+        // One invocation per pixel (all entry points have the same workgroup size).
+        let groups = |x: u32, y: u32| self.unpack.groups([x, y, 1]);
         for c in 0..3 {
             if r.is_identity() {
                 rec.dispatch(
                     &self.unpack,
                     &into_image(c),
-                    &[rgb, &chunk.buffer],
+                    &[read("rgb", rgb), write("dst", &chunk.buffer)],
                     groups(g.w, g.h),
                 );
                 continue;
@@ -149,35 +151,38 @@ impl Preprocess {
                 channel: c,
                 ..Default::default()
             };
-            rec.dispatch(&self.unpack, &dense, &[rgb, &planes[0]], groups(w, h));
+            rec.dispatch(
+                &self.unpack,
+                &dense,
+                &[read("rgb", rgb), write("dst", &planes[0])],
+                groups(w, h),
+            );
             if let Some((ky, kx)) = &r.blur {
-                let px = Params {
-                    taps: kx.len() as u32,
-                    tap0: ky.len() as u32,
-                    ..dense
-                };
-                rec.dispatch(
-                    &self.blur_x,
-                    &px,
-                    &[&planes[0], taps, &planes[1]],
-                    groups(w, h),
-                );
-                let py = Params {
-                    taps: ky.len() as u32,
-                    tap0: 0,
-                    ..dense
-                };
-                rec.dispatch(
-                    &self.blur_y,
-                    &py,
-                    &[&planes[1], taps, &planes[0]],
-                    groups(w, h),
-                );
+                // Horizontal then vertical; ky's taps come first in the taps buffer.
+                let passes = [(0, kx.len(), ky.len(), 0, 1), (1, ky.len(), 0, 1, 0)];
+                for (axis, n, tap0, from, to) in passes {
+                    let pass = Params {
+                        taps: n as u32,
+                        tap0: tap0 as u32,
+                        axis,
+                        ..dense
+                    };
+                    rec.dispatch(
+                        &self.blur,
+                        &pass,
+                        &[
+                            read("src", &planes[from]),
+                            read("taps", taps),
+                            write("dst", &planes[to]),
+                        ],
+                        groups(w, h),
+                    );
+                }
             }
             rec.dispatch(
                 &self.resize,
                 &into_image(c),
-                &[&planes[0], &chunk.buffer],
+                &[read("src", &planes[0]), write("dst", &chunk.buffer)],
                 groups(g.w, g.h),
             );
         }

@@ -10,7 +10,7 @@ use crate::error::{Error, Result};
 use crate::shader;
 
 use super::pipeline::Kernel;
-use super::recorder::{BindCache, Recorder};
+use super::recorder::{Bind, BindCache, Recorder};
 use super::shader::ShaderSource;
 use super::GpuContext;
 
@@ -31,12 +31,13 @@ pub struct LoopProbe {
 pub fn probe_loops(gpu: &GpuContext, first: u32, second: u32) -> Result<LoopProbe> {
     let kernel = gpu
         .pipelines()
-        .get(&shader!("gpu/loop_budget"), "main", &[])?;
+        .get::<[u32; 4]>(&shader!("gpu/loop_budget"), "main", &[])?;
     let bound = gpu.upload("loop probe bound", &[first, second])?;
     let count = gpu.storage("loop probe count", 8)?;
     let mut binds = BindCache::default();
     let mut rec = Recorder::new(gpu, &mut binds, "loop probe");
-    rec.dispatch(&kernel, &[1u32, 0, 0, 0], &[&bound, &count], [1, 1, 1]);
+    let binds = [super::read("bound", &bound), super::write("count", &count)];
+    rec.dispatch(&kernel, &[1u32, 0, 0, 0], &binds, [1, 1, 1]);
     rec.submit()?;
     let got: Vec<u32> = gpu.read(&count, 0, 2)?;
     Ok(LoopProbe {
@@ -120,20 +121,35 @@ pub fn measure_loops(
         message: format!("cannot find entry point `{entry}` to measure"),
     })?;
     let kernel: Arc<Kernel> = Arc::new(gpu.pipelines().build(src.file, &text, entry)?);
-    let n_storage = kernel.bindings.len() - 2;
-    let buffers: Vec<wgpu::Buffer> = (0..n_storage)
-        .map(|i| gpu.storage(&format!("measure {i}"), buffer_bytes))
+    let storage = &kernel.bindings[1..];
+    let buffers: Vec<wgpu::Buffer> = storage
+        .iter()
+        .map(|b| match b.name.as_str() {
+            "loop_meter" => gpu.upload("loop meter", &[u32::MAX, u32::MAX]),
+            name => gpu.storage(name, buffer_bytes),
+        })
         .collect::<Result<_>>()?;
-    let meter = gpu.upload("loop meter", &[u32::MAX, u32::MAX])?;
-    let mut refs: Vec<&wgpu::Buffer> = buffers.iter().collect();
-    refs.push(&meter);
-    let mut block = [0u32; 64];
-    block[..params.len()].copy_from_slice(params);
-    let mut binds = BindCache::default();
-    let mut rec = Recorder::new(gpu, &mut binds, "measure loops");
-    rec.dispatch(&kernel, &block, &refs, groups);
+    let binds: Vec<Bind> = storage
+        .iter()
+        .zip(&buffers)
+        .map(|(b, buf)| match b.writes {
+            true => super::write(&b.name, buf),
+            false => super::read(&b.name, buf),
+        })
+        .collect();
+    let mut block = vec![0u8; kernel.params_size as usize];
+    let given: &[u8] = bytemuck::cast_slice(params);
+    let n = given.len().min(block.len());
+    block[..n].copy_from_slice(&given[..n]);
+    let mut cache = BindCache::default();
+    let mut rec = Recorder::new(gpu, &mut cache, "measure loops");
+    rec.dispatch_bytes(&kernel, &block, &binds, groups);
     rec.submit()?;
-    let remainder: Vec<u32> = gpu.read(&meter, 1, 1)?;
+    let meter = &buffers[storage
+        .iter()
+        .position(|b| b.name == "loop_meter")
+        .expect("meter")];
+    let remainder: Vec<u32> = gpu.read(meter, 1, 1)?;
     Ok(budget.saturating_sub(remainder[0]))
 }
 

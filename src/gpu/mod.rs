@@ -3,6 +3,7 @@
 //! Nothing here knows about LightGlue; the model code composes these pieces.
 
 mod buffer;
+mod compose;
 mod context;
 mod loop_budget;
 mod pipeline;
@@ -13,7 +14,7 @@ mod shader;
 pub use buffer::{size_class, Readback, STORAGE};
 pub use context::{AdapterSummary, ContextOptions, GpuContext};
 pub use loop_budget::{measure_loops, probe_loops, LoopProbe, PROBE_ITERATIONS};
-pub use pipeline::{BindKind, Kernel, PipelineCache};
+pub use pipeline::{BindKind, Binding, Kernel, PipelineCache};
 pub use profiler::Profiler;
-pub use recorder::{BindCache, Recorder};
+pub use recorder::{read, write, Access, Bind, BindCache, Recorder};
 pub use shader::{specialize, validate, ShaderSource};

@@ -18,12 +18,26 @@ pub enum BindKind {
     ReadWrite,
 }
 
+/// One binding of an entry point, as naga reflects it from the WGSL.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Binding {
+    /// `@binding(n)`.
+    pub index: u32,
+    /// The WGSL variable's name: what a dispatch names its buffer by.
+    pub name: String,
+    /// Uniform, read-only or read-write storage, as declared (what the layout binds).
+    pub kind: BindKind,
+    /// Whether this entry point writes it (a dispatch must bind it with `gpu::write`).
+    pub writes: bool,
+}
+
 /// A compiled compute kernel with its reflected interface.
 ///
 /// Binding convention (every shader follows it): `@group(0) @binding(0)` is the uniform
 /// parameter block; bindings 1.. are storage buffers, inputs first, outputs last. A file with
 /// several entry points declares the union of their bindings; each entry point's layout holds
-/// the bindings it uses, and dispatches pass buffers for those, in binding order.
+/// the bindings it uses, and dispatches name a buffer for each of those (`gpu::read`,
+/// `gpu::write`), checked against this reflection.
 #[derive(Debug)]
 pub struct Kernel {
     /// `file:entry[CONST=value,...]`, also the wgpu label.
@@ -34,8 +48,18 @@ pub struct Kernel {
     pub layout: wgpu::BindGroupLayout,
     /// `@workgroup_size` of the entry point.
     pub workgroup_size: [u32; 3],
-    /// Binding numbers and kinds used by the entry point, in binding order.
-    pub bindings: Vec<(u32, BindKind)>,
+    /// Bindings used by the entry point, in binding order; the first is the uniform block.
+    pub bindings: Vec<Binding>,
+    /// Size in bytes of the uniform block's WGSL struct.
+    pub params_size: u32,
+}
+
+impl Kernel {
+    /// Workgroups that cover `invocations` along each axis with this entry point's
+    /// `@workgroup_size`.
+    pub fn groups(&self, invocations: [u32; 3]) -> [u32; 3] {
+        std::array::from_fn(|i| invocations[i].div_ceil(self.workgroup_size[i]))
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
@@ -70,7 +94,33 @@ impl PipelineCache {
     }
 
     /// The kernel for `entry` in `src` with `consts` specialised, compiling it on first use.
-    pub fn get(
+    /// `P` is the Rust mirror of the shader's uniform block: its size must be the WGSL
+    /// struct's, or this fails naming both.
+    pub fn get<P: bytemuck::Pod>(
+        &self,
+        src: &ShaderSource,
+        entry: &'static str,
+        consts: &[(&str, u32)],
+    ) -> Result<Arc<Kernel>> {
+        let kernel = self.get_untyped(src, entry, consts)?;
+        let size = std::mem::size_of::<P>();
+        if size != kernel.params_size as usize {
+            return Err(Error::Shader {
+                file: src.file.into(),
+                line: 0,
+                column: 0,
+                message: format!(
+                    "{}: the uniform block is {} bytes in WGSL, but its Rust mirror `{}` is {size}",
+                    kernel.name,
+                    kernel.params_size,
+                    std::any::type_name::<P>()
+                ),
+            });
+        }
+        Ok(kernel)
+    }
+
+    fn get_untyped(
         &self,
         src: &ShaderSource,
         entry: &'static str,
@@ -133,14 +183,14 @@ impl PipelineCache {
             .position(|e| e.name == entry)
             .ok_or_else(|| shader_error(format!("no entry point `{entry}`")))?;
         let ep = &module.entry_points[ep_index];
-        let bindings =
+        let (bindings, params_size) =
             reflect_bindings(&module, info.get_entry_point(ep_index)).map_err(shader_error)?;
         let entries: Vec<wgpu::BindGroupLayoutEntry> = bindings
             .iter()
-            .map(|(binding, kind)| wgpu::BindGroupLayoutEntry {
-                binding: *binding,
+            .map(|b| wgpu::BindGroupLayoutEntry {
+                binding: b.index,
                 visibility: wgpu::ShaderStages::COMPUTE,
-                ty: match kind {
+                ty: match b.kind {
                     BindKind::Uniform => wgpu::BindingType::Buffer {
                         ty: wgpu::BufferBindingType::Uniform,
                         has_dynamic_offset: true,
@@ -148,7 +198,7 @@ impl PipelineCache {
                     },
                     BindKind::ReadOnly | BindKind::ReadWrite => wgpu::BindingType::Buffer {
                         ty: wgpu::BufferBindingType::Storage {
-                            read_only: *kind == BindKind::ReadOnly,
+                            read_only: b.kind == BindKind::ReadOnly,
                         },
                         has_dynamic_offset: false,
                         min_binding_size: None,
@@ -196,16 +246,19 @@ impl PipelineCache {
             layout,
             workgroup_size: ep.workgroup_size,
             bindings,
+            params_size,
         })
     }
 }
 
-/// Bindings of group 0 that the entry point uses, in binding order.
+/// Bindings of group 0 that the entry point uses, in binding order, and the size of its
+/// uniform block.
 fn reflect_bindings(
     module: &naga::Module,
     usage: &naga::valid::FunctionInfo,
-) -> std::result::Result<Vec<(u32, BindKind)>, String> {
-    let mut found: Vec<(u32, BindKind)> = Vec::new();
+) -> std::result::Result<(Vec<Binding>, u32), String> {
+    let mut found: Vec<Binding> = Vec::new();
+    let mut params_size = 0;
     for (handle, var) in module.global_variables.iter() {
         let Some(binding) = &var.binding else {
             continue;
@@ -217,7 +270,10 @@ fn reflect_bindings(
             return Err(format!("binding group {} unsupported", binding.group));
         }
         let kind = match var.space {
-            naga::AddressSpace::Uniform => BindKind::Uniform,
+            naga::AddressSpace::Uniform => {
+                params_size = module.types[var.ty].inner.size(module.to_ctx());
+                BindKind::Uniform
+            }
             naga::AddressSpace::Storage { access } => {
                 if access.contains(naga::StorageAccess::STORE) {
                     BindKind::ReadWrite
@@ -227,13 +283,18 @@ fn reflect_bindings(
             }
             other => return Err(format!("binding {} in {other:?}", binding.binding)),
         };
-        found.push((binding.binding, kind));
+        found.push(Binding {
+            index: binding.binding,
+            name: var.name.clone().unwrap_or_default(),
+            kind,
+            writes: usage[handle].contains(naga::valid::GlobalUse::WRITE),
+        });
     }
-    found.sort_by_key(|(b, _)| *b);
-    if found.first().map(|(b, k)| (*b, *k)) != Some((0, BindKind::Uniform)) {
+    found.sort_by_key(|b| b.index);
+    if found.first().map(|b| (b.index, b.kind)) != Some((0, BindKind::Uniform)) {
         return Err(
             "binding 0 must be the uniform parameter block, used by every entry point".into(),
         );
     }
-    Ok(found)
+    Ok((found, params_size))
 }

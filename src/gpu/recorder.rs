@@ -6,7 +6,7 @@ use bytemuck::Pod;
 
 use crate::error::{Error, Result};
 
-use super::pipeline::{BindKind, Kernel};
+use super::pipeline::Kernel;
 use super::profiler::Profiler;
 use super::GpuContext;
 
@@ -59,6 +59,99 @@ pub struct BindCache {
     pub profiler: Option<Profiler>,
 }
 
+/// How a dispatch uses a buffer: it must be how the shader declares the binding
+/// (`var<storage, read>` or `var<storage, read_write>`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Access {
+    /// `var<storage, read>`.
+    Read,
+    /// `var<storage, read_write>`.
+    Write,
+}
+
+/// A buffer for the shader binding of that name (see [`read`] and [`write`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Bind<'a> {
+    name: &'a str,
+    access: Access,
+    buffer: &'a wgpu::Buffer,
+}
+
+/// `buffer` for the read-only binding `name`.
+pub fn read<'a>(name: &'a str, buffer: &'a wgpu::Buffer) -> Bind<'a> {
+    Bind {
+        name,
+        access: Access::Read,
+        buffer,
+    }
+}
+
+/// `buffer` for the read-write binding `name`.
+pub fn write<'a>(name: &'a str, buffer: &'a wgpu::Buffer) -> Bind<'a> {
+    Bind {
+        name,
+        access: Access::Write,
+        buffer,
+    }
+}
+
+/// The buffers of `binds` in the order of `kernel`'s bindings, or what does not fit the
+/// shader's interface: a binding without a buffer or with two, a name the entry point does
+/// not use, a buffer read where the shader writes (or the reverse), a parameter block of the
+/// wrong size.
+fn arrange(
+    kernel: &Kernel,
+    params_size: usize,
+    binds: &[Bind],
+) -> std::result::Result<Vec<wgpu::Buffer>, (String, String)> {
+    if params_size != kernel.params_size as usize {
+        return Err((
+            kernel.bindings[0].name.clone(),
+            format!(
+                "the uniform block is {} bytes in WGSL, {params_size} in Rust",
+                kernel.params_size
+            ),
+        ));
+    }
+    if let Some(b) = binds
+        .iter()
+        .find(|b| !kernel.bindings[1..].iter().any(|k| k.name == b.name))
+    {
+        return Err((
+            b.name.to_string(),
+            "no such binding is used by this entry point".into(),
+        ));
+    }
+    let mut out = Vec::with_capacity(binds.len());
+    for k in &kernel.bindings[1..] {
+        let mut named = binds.iter().filter(|b| b.name == k.name);
+        let (Some(b), None) = (named.next(), named.next()) else {
+            let n = binds.iter().filter(|b| b.name == k.name).count();
+            return Err((k.name.clone(), format!("{n} buffers given, one expected")));
+        };
+        let wanted = if k.writes {
+            Access::Write
+        } else {
+            Access::Read
+        };
+        if b.access != wanted {
+            return Err((
+                k.name.clone(),
+                format!(
+                    "the entry point {} it, the dispatch binds it with `{}`",
+                    if k.writes { "writes" } else { "only reads" },
+                    match b.access {
+                        Access::Read => "read",
+                        Access::Write => "write",
+                    }
+                ),
+            ));
+        }
+        out.push(b.buffer.clone());
+    }
+    Ok(out)
+}
+
 /// Records dispatches into one command encoder.
 pub struct Recorder<'a> {
     gpu: &'a GpuContext,
@@ -71,6 +164,8 @@ pub struct Recorder<'a> {
     /// Validation, out-of-memory and internal errors of this recording are caught here
     /// rather than reaching the device's uncaptured-error handler (which panics by default).
     scopes: Vec<wgpu::ErrorScopeGuard>,
+    /// The first dispatch that did not fit its kernel's interface; `submit` returns it.
+    error: Option<Error>,
 }
 
 struct Pending {
@@ -104,6 +199,7 @@ impl<'a> Recorder<'a> {
             stage: "other",
             label: label.to_string(),
             scopes,
+            error: None,
         }
     }
 
@@ -112,46 +208,61 @@ impl<'a> Recorder<'a> {
         self.stage = stage;
     }
 
-    /// Queues `kernel` over `groups` workgroups with `params` at binding 0 and `buffers` at
-    /// bindings 1.. in order.
+    /// Queues `kernel` over `groups` workgroups with `params` as its uniform block and each
+    /// storage binding's buffer named in `binds` (any order). A dispatch that does not fit the
+    /// kernel's reflected interface is not recorded; `submit` returns its error, which names
+    /// the shader, the entry point and the binding.
     pub fn dispatch<P: Pod>(
         &mut self,
         kernel: &std::sync::Arc<Kernel>,
         params: &P,
-        buffers: &[&wgpu::Buffer],
+        binds: &[Bind],
         groups: [u32; 3],
     ) {
-        assert_eq!(
-            kernel.bindings.len(),
-            buffers.len() + 1,
-            "{}: {} bindings, {} buffers given",
-            kernel.name,
-            kernel.bindings.len(),
-            buffers.len()
-        );
-        assert_eq!(
-            kernel.bindings[0],
-            (0, BindKind::Uniform),
-            "{}: binding 0",
-            kernel.name
-        );
+        self.dispatch_bytes(kernel, bytemuck::bytes_of(params), binds, groups)
+    }
+
+    /// [`Recorder::dispatch`] with the uniform block as bytes (for generated kernels).
+    pub(crate) fn dispatch_bytes(
+        &mut self,
+        kernel: &std::sync::Arc<Kernel>,
+        params: &[u8],
+        binds: &[Bind],
+        groups: [u32; 3],
+    ) {
+        if self.error.is_some() {
+            return;
+        }
+        let buffers = match arrange(kernel, params.len(), binds) {
+            Ok(b) => b,
+            Err((binding, message)) => {
+                self.error = Some(Error::Binding {
+                    kernel: kernel.name.clone(),
+                    binding,
+                    message,
+                });
+                return;
+            }
+        };
         if groups.contains(&0) {
             return;
         }
         let limit = self.gpu.limits().max_compute_workgroups_per_dimension;
-        assert!(
-            groups.iter().all(|&g| g <= limit),
-            "{}: {groups:?} workgroups exceed {limit}",
-            kernel.name
-        );
+        if groups.iter().any(|&g| g > limit) {
+            self.error = Some(Error::TooLarge(format!(
+                "{}: {groups:?} workgroups, this device dispatches at most {limit} per dimension",
+                kernel.name
+            )));
+            return;
+        }
         let align = self.gpu.limits().min_uniform_buffer_offset_alignment as usize;
         let offset = self.params.len().next_multiple_of(align);
         self.params.resize(offset, 0);
-        self.params.extend_from_slice(bytemuck::bytes_of(params));
+        self.params.extend_from_slice(params);
         self.pending.push(Pending {
             stage: self.stage,
             kernel: kernel.clone(),
-            buffers: buffers.iter().map(|b| (*b).clone()).collect(),
+            buffers,
             offset: offset as u32,
             groups,
         });
@@ -194,9 +305,9 @@ impl<'a> Recorder<'a> {
                         size: wgpu::BufferSize::new(UniformArena::SLOT_MAX),
                     }),
                 }];
-                for ((binding, _), b) in p.kernel.bindings[1..].iter().zip(&p.buffers) {
+                for (binding, b) in p.kernel.bindings[1..].iter().zip(&p.buffers) {
                     entries.push(wgpu::BindGroupEntry {
-                        binding: *binding,
+                        binding: binding.index,
                         resource: b.as_entire_binding(),
                     });
                 }
@@ -249,6 +360,13 @@ impl<'a> Recorder<'a> {
     /// Finishes recording and submits; returns the submission index, or the first GPU error
     /// the recording caused.
     pub fn submit(mut self) -> Result<wgpu::SubmissionIndex> {
+        if let Some(e) = self.error.take() {
+            // Nothing of a recording with a misfit dispatch runs.
+            while let Some(scope) = self.scopes.pop() {
+                drop(pollster::block_on(scope.pop()));
+            }
+            return Err(e);
+        }
         self.flush_dispatches();
         if let Some(a) = self.cache.arena.as_mut() {
             // Parameters of this submission stay put until the next recording starts over.

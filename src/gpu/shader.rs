@@ -2,28 +2,42 @@
 
 use crate::error::{Error, Result};
 
-/// A WGSL file compiled into the binary with `include_str!`.
+include!(concat!(env!("OUT_DIR"), "/shaders.rs"));
+
+/// A shader of `shaders/`, composed at build time (its `#import shared/...` lines resolved)
+/// and compiled into the binary.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct ShaderSource {
     /// Path relative to the crate root, used in error messages (`shaders/linear.wgsl`).
     pub file: &'static str,
-    /// The WGSL text.
+    /// The composed WGSL text.
     pub text: &'static str,
+}
+
+impl ShaderSource {
+    /// The shader `shaders/{name}.wgsl` (`"linear"`, `"disk/conv"`), if there is one.
+    pub fn named(name: &str) -> Option<Self> {
+        SHADERS
+            .iter()
+            .find(|(n, _, _)| *n == name)
+            .map(|(_, file, text)| Self { file, text })
+    }
+
+    /// Names of every shader, for tools and tests.
+    pub fn names() -> impl Iterator<Item = &'static str> {
+        SHADERS.iter().map(|(n, _, _)| *n)
+    }
 }
 
 /// `shader!("linear")` is the [`ShaderSource`] of `shaders/linear.wgsl`.
 #[macro_export]
 macro_rules! shader {
     ($name:literal) => {
-        $crate::gpu::ShaderSource {
-            file: concat!("shaders/", $name, ".wgsl"),
-            text: include_str!(concat!(
-                env!("CARGO_MANIFEST_DIR"),
-                "/shaders/",
-                $name,
-                ".wgsl"
-            )),
-        }
+        $crate::gpu::ShaderSource::named($name).expect(concat!(
+            "no shaders/",
+            $name,
+            ".wgsl in the build"
+        ))
     };
 }
 
@@ -33,34 +47,12 @@ macro_rules! shader {
 /// choose tile sizes per adapter. Array sizes must be constant in WGSL, which rules out
 /// pipeline-overridable constants for register tiles.
 pub fn specialize(src: &ShaderSource, consts: &[(&str, u32)]) -> Result<String> {
-    let mut out = String::with_capacity(src.text.len());
-    let mut found = vec![false; consts.len()];
-    for line in src.text.lines() {
-        let trimmed = line.trim_start();
-        let mut replaced = false;
-        for (i, (name, value)) in consts.iter().enumerate() {
-            let prefix = format!("const {name}: u32 =");
-            if trimmed.starts_with(&prefix) {
-                out.push_str(&format!("{prefix} {value}u;"));
-                found[i] = true;
-                replaced = true;
-                break;
-            }
-        }
-        if !replaced {
-            out.push_str(line);
-        }
-        out.push('\n');
-    }
-    if let Some(i) = found.iter().position(|f| !f) {
-        return Err(Error::Shader {
-            file: src.file.into(),
-            line: 0,
-            column: 0,
-            message: format!("no `const {}: u32 = ...;` to specialise", consts[i].0),
-        });
-    }
-    Ok(out)
+    super::compose::specialize_text(src.text, consts).map_err(|message| Error::Shader {
+        file: src.file.into(),
+        line: 0,
+        column: 0,
+        message,
+    })
 }
 
 /// Parses and validates WGSL with naga, mapping errors to the file and line.
@@ -105,6 +97,20 @@ mod tests {
         file: "shaders/test.wgsl",
         text: "const TM: u32 = 4u;\n@compute @workgroup_size(1) fn main() {}\n",
     };
+
+    #[test]
+    fn every_shader_is_in_the_build() {
+        assert!(ShaderSource::named("linear").is_some());
+        assert!(ShaderSource::named("disk/conv").is_some());
+        assert!(
+            ShaderSource::named("shared/math").is_none(),
+            "imports are not shaders"
+        );
+        assert_eq!(
+            ShaderSource::named("compact").unwrap().file,
+            "shaders/compact.wgsl"
+        );
+    }
 
     #[test]
     fn specialize_replaces_and_reports_missing() {

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
-use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
 use crate::shader;
 
 /// Mirrors `Params` in `shaders/assignment.wgsl`.
@@ -59,7 +59,7 @@ pub struct Assignment {
 impl Assignment {
     /// Compiles (or fetches) the kernels.
     pub fn new(gpu: &GpuContext) -> Result<Self> {
-        let get = |e| gpu.pipelines().get(&shader!("assignment"), e, &[]);
+        let get = |e| gpu.pipelines().get::<Chunk>(&shader!("assignment"), e, &[]);
         Ok(Self {
             row_lse: get("row_lse_pass")?,
             col_lse: get("col_lse_pass")?,
@@ -85,50 +85,59 @@ impl Assignment {
         rec.dispatch(
             &self.row_lse,
             c,
-            &[b.sim, b.row_lse],
-            [c.rows.div_ceil(64), 1, 1],
+            &[read("sim", b.sim), write("row_lse", b.row_lse)],
+            self.row_lse.groups([c.rows, 1, 1]),
         );
         rec.dispatch(
             &self.col_lse,
             c,
-            &[b.sim, b.col_lse, b.col_sum],
-            [c.n.div_ceil(64), 1, 1],
+            &[
+                read("sim", b.sim),
+                write("col_lse", b.col_lse),
+                write("col_sum", b.col_sum),
+            ],
+            self.col_lse.groups([c.n, 1, 1]),
         );
     }
 
     /// Pass 2 over a chunk: row and column max/argmax of P.
     pub fn best(&self, rec: &mut Recorder, c: &Chunk, b: &AssignmentBuffers) {
-        let rows = [
-            b.sim,
-            b.z[0],
-            b.z[1],
-            b.row_lse,
-            b.col_lse,
-            b.row_best.0,
-            b.row_best.1,
+        let inputs = [
+            read("sim", b.sim),
+            read("z0", b.z[0]),
+            read("z1", b.z[1]),
+            read("row_lse", b.row_lse),
+            read("col_lse", b.col_lse),
         ];
-        rec.dispatch(&self.row_max, c, &rows, [c.rows.div_ceil(64), 1, 1]);
-        let cols = [
-            b.sim,
-            b.z[0],
-            b.z[1],
-            b.row_lse,
-            b.col_lse,
-            b.col_best.0,
-            b.col_best.1,
-        ];
-        rec.dispatch(&self.col_max, c, &cols, [c.n.div_ceil(64), 1, 1]);
+        let rows = [write("max0", b.row_best.0), write("arg0", b.row_best.1)];
+        rec.dispatch(
+            &self.row_max,
+            c,
+            &[&inputs[..], &rows].concat(),
+            self.row_max.groups([c.rows, 1, 1]),
+        );
+        let cols = [write("max1", b.col_best.0), write("arg1", b.col_best.1)];
+        rec.dispatch(
+            &self.col_max,
+            c,
+            &[&inputs[..], &cols].concat(),
+            self.col_max.groups([c.n, 1, 1]),
+        );
     }
 
     /// Writes the chunk's rows of the full `[M+1, N+1]` log-assignment (debugging only).
     pub fn scores(&self, rec: &mut Recorder, c: &Chunk, b: &AssignmentBuffers, out: &wgpu::Buffer) {
-        let bufs = [b.sim, b.z[0], b.z[1], b.row_lse, b.col_lse, out];
-        rec.dispatch(
-            &self.scores,
-            c,
-            &bufs,
-            [(c.n + 1).div_ceil(64), c.rows + 1, 1],
-        );
+        let binds = [
+            read("sim", b.sim),
+            read("z0", b.z[0]),
+            read("z1", b.z[1]),
+            read("row_lse", b.row_lse),
+            read("col_lse", b.col_lse),
+            write("scores", out),
+        ];
+        // One invocation per entry, the dustbin column and row included.
+        let groups = self.scores.groups([c.n + 1, c.rows + 1, 1]);
+        rec.dispatch(&self.scores, c, &binds, groups);
     }
 }
 

@@ -5,7 +5,7 @@ use std::sync::Arc;
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
-use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
 use crate::shader;
 
 #[repr(C)]
@@ -41,9 +41,15 @@ impl Compact {
     /// Compiles (or fetches) the kernels.
     pub fn new(gpu: &GpuContext) -> Result<Self> {
         Ok(Self {
-            scan: gpu.pipelines().get(&shader!("compact"), "scan", &[])?,
-            gather: gpu.pipelines().get(&shader!("compact"), "gather", &[])?,
-            init: gpu.pipelines().get(&shader!("compact"), "init", &[])?,
+            scan: gpu
+                .pipelines()
+                .get::<Params>(&shader!("compact"), "scan", &[])?,
+            gather: gpu
+                .pipelines()
+                .get::<Params>(&shader!("compact"), "gather", &[])?,
+            init: gpu
+                .pipelines()
+                .get::<Params>(&shader!("compact"), "init", &[])?,
         })
     }
 
@@ -60,11 +66,25 @@ impl Compact {
             start: 0,
             _pad: [0; 2],
         };
-        rec.dispatch(&self.scan, &params, &[b.keep, b.pos], [1, 1, 1]);
-        let bufs = [
-            b.keep, b.from.0, b.from.1, b.from.2, b.pos, b.to.0, b.to.1, b.to.2, b.prune,
+        // One workgroup scans the whole mask.
+        rec.dispatch(
+            &self.scan,
+            &params,
+            &[read("keep", b.keep), write("pos", b.pos)],
+            [1, 1, 1],
+        );
+        let binds = [
+            read("keep", b.keep),
+            read("x_in", b.from.0),
+            read("enc_in", b.from.1),
+            read("ind_in", b.from.2),
+            read("pos_in", b.pos),
+            write("x_out", b.to.0),
+            write("enc_out", b.to.1),
+            write("ind_out", b.to.2),
+            write("prune", b.prune),
         ];
-        rec.dispatch(&self.gather, &params, &bufs, [n.div_ceil(64), 1, 1]);
+        rec.dispatch(&self.gather, &params, &binds, self.gather.groups([n, 1, 1]));
     }
 
     /// Identity index map over `n` points and prune counters set to `start`.
@@ -81,7 +101,12 @@ impl Compact {
             start,
             _pad: [0; 2],
         };
-        rec.dispatch(&self.init, &params, &[ind, prune], [n.div_ceil(64), 1, 1]);
+        rec.dispatch(
+            &self.init,
+            &params,
+            &[write("ind_out", ind), write("prune", prune)],
+            self.init.groups([n, 1, 1]),
+        );
     }
 }
 

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
-use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
 use crate::shader;
 
 /// Mirrors `Params` in `shaders/confidence.wgsl`.
@@ -48,22 +48,24 @@ impl Confidence {
     /// Compiles (or fetches) the kernel.
     pub fn new(gpu: &GpuContext) -> Result<Self> {
         Ok(Self {
-            kernel: gpu.pipelines().get(&shader!("confidence"), "main", &[])?,
+            kernel: gpu
+                .pipelines()
+                .get::<Thresholds>(&shader!("confidence"), "main", &[])?,
         })
     }
 
     /// Records one image.
     pub fn record(&self, rec: &mut Recorder, t: &Thresholds, b: &ConfidenceBuffers) {
-        let bufs = [
-            b.x,
-            b.weights.0,
-            b.weights.1,
-            b.weights.2,
-            b.out.0,
-            b.out.1,
-            b.out.2,
-            b.counts,
+        let binds = [
+            read("x", b.x),
+            read("w_conf", b.weights.0),
+            read("w_match", b.weights.1),
+            read("biases", b.weights.2),
+            write("conf", b.out.0),
+            write("matchability", b.out.1),
+            write("keep", b.out.2),
+            write("counts", b.counts),
         ];
-        rec.dispatch(&self.kernel, t, &bufs, [t.n.div_ceil(64), 1, 1]);
+        rec.dispatch(&self.kernel, t, &binds, self.kernel.groups([t.n, 1, 1]));
     }
 }

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
-use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
 use crate::shader;
 use crate::weights::HEADS;
 
@@ -45,10 +45,10 @@ impl CrossAttention {
         Ok(Self {
             rows: gpu
                 .pipelines()
-                .get(&shader!("cross_attention"), "rows", &consts)?,
+                .get::<Chunk>(&shader!("cross_attention"), "rows", &consts)?,
             cols: gpu
                 .pipelines()
-                .get(&shader!("cross_attention"), "cols", &consts)?,
+                .get::<Chunk>(&shader!("cross_attention"), "cols", &consts)?,
             tq,
         })
     }
@@ -73,8 +73,11 @@ impl CrossAttention {
         v1: &wgpu::Buffer,
         m0: &wgpu::Buffer,
     ) {
-        let groups = [c.rows.div_ceil(self.tq * 64), HEADS as u32, 1];
-        rec.dispatch(&self.rows, c, &[sim, v1, m0], groups);
+        let groups = self
+            .rows
+            .groups([c.rows.div_ceil(self.tq), HEADS as u32, 1]);
+        let binds = [read("sim", sim), read("v_src", v1), write("msg", m0)];
+        rec.dispatch(&self.rows, c, &binds, groups);
     }
 
     /// Image 1 ← 0, accumulated over chunks: `m1 = softmax_i(S)ᵀ v0`, written on the last chunk.
@@ -89,8 +92,15 @@ impl CrossAttention {
         col_stats: &wgpu::Buffer,
         col_acc: &wgpu::Buffer,
     ) {
-        let groups = [c.n.div_ceil(self.tq * 64), HEADS as u32, 1];
-        rec.dispatch(&self.cols, c, &[sim, v0, m1, col_stats, col_acc], groups);
+        let groups = self.cols.groups([c.n.div_ceil(self.tq), HEADS as u32, 1]);
+        let binds = [
+            read("sim", sim),
+            read("v_src", v0),
+            write("msg", m1),
+            write("col_stats", col_stats),
+            write("col_acc", col_acc),
+        ];
+        rec.dispatch(&self.cols, c, &binds, groups);
     }
 }
 

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
-use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
 use crate::shader;
 
 #[repr(C)]
@@ -15,7 +15,7 @@ struct Params {
     n_self: u32,
     n_orig: u32,
     threshold: f32,
-    _pad: u32,
+    side: u32,
 }
 
 /// One image's side of the filter.
@@ -35,16 +35,16 @@ pub struct FilterSide<'a> {
 /// The filter kernels.
 pub struct Filter {
     init: Arc<Kernel>,
-    side: [Arc<Kernel>; 2],
+    filter: Arc<Kernel>,
 }
 
 impl Filter {
     /// Compiles (or fetches) the kernels.
     pub fn new(gpu: &GpuContext) -> Result<Self> {
-        let get = |e| gpu.pipelines().get(&shader!("filter"), e, &[]);
+        let get = |e| gpu.pipelines().get::<Params>(&shader!("filter"), e, &[]);
         Ok(Self {
             init: get("init")?,
-            side: [get("filter0")?, get("filter1")?],
+            filter: get("filter_side")?,
         })
     }
 
@@ -60,13 +60,13 @@ impl Filter {
             n_self: 0,
             n_orig,
             threshold: 0.0,
-            _pad: 0,
+            side: 0,
         };
         rec.dispatch(
             &self.init,
             &params,
-            &[matches, scores],
-            [n_orig.div_ceil(64), 1, 1],
+            &[write("matches", matches), write("mscores", scores)],
+            self.init.groups([n_orig, 1, 1]),
         );
     }
 
@@ -83,17 +83,22 @@ impl Filter {
             n_self: s.n,
             n_orig: 0,
             threshold,
-            _pad: 0,
+            side: side as u32,
         };
-        let bufs = [
-            s.arg_self,
-            s.arg_other,
-            max0,
-            s.ind.0,
-            s.ind.1,
-            s.out.0,
-            s.out.1,
+        let binds = [
+            read("arg_self", s.arg_self),
+            read("arg_other", s.arg_other),
+            read("max0", max0),
+            read("ind_self", s.ind.0),
+            read("ind_other", s.ind.1),
+            write("matches", s.out.0),
+            write("mscores", s.out.1),
         ];
-        rec.dispatch(&self.side[side], &params, &bufs, [s.n.div_ceil(64), 1, 1]);
+        rec.dispatch(
+            &self.filter,
+            &params,
+            &binds,
+            self.filter.groups([s.n, 1, 1]),
+        );
     }
 }

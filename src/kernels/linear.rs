@@ -6,7 +6,7 @@ use std::sync::Arc;
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::{Error, Result};
-use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
 use crate::shader;
 use crate::tensors::Tensor;
 
@@ -87,7 +87,7 @@ impl LinearKernel {
     /// A specific register tile (rows, columns) per invocation, for tuning.
     pub fn with_tile(gpu: &GpuContext, tile: (u32, u32)) -> Result<Self> {
         Ok(Self {
-            kernel: gpu.pipelines().get(
+            kernel: gpu.pipelines().get::<Params>(
                 &shader!("linear"),
                 "main",
                 &[("TM", tile.0), ("TN", tile.1)],
@@ -137,16 +137,22 @@ impl LinearKernel {
             scale: p.scale,
             _pad: 0,
         };
-        let groups = [
-            p.out.div_ceil(self.tile.1 * 8),
-            p.rows.div_ceil(self.tile.0 * 8),
+        // An invocation owns a TM × TN tile of y.
+        let groups = self.kernel.groups([
+            p.out.div_ceil(self.tile.1),
+            p.rows.div_ceil(self.tile.0),
             p.heads,
-        ];
+        ]);
         let bias = p.bias.unwrap_or(&self.no_bias);
         rec.dispatch(
             &self.kernel,
             &params,
-            &[p.x.buffer, p.w.buffer, bias, p.y.buffer],
+            &[
+                read("x", p.x.buffer),
+                read("w", p.w.buffer),
+                read("b", bias),
+                write("y", p.y.buffer),
+            ],
             groups,
         );
     }

@@ -5,7 +5,7 @@ use std::sync::Arc;
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
-use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
 use crate::shader;
 
 #[repr(C)]
@@ -27,7 +27,7 @@ impl LayerNormGelu {
         Ok(Self {
             kernel: gpu
                 .pipelines()
-                .get(&shader!("mlp"), "layernorm_gelu", &[])?,
+                .get::<Params>(&shader!("mlp"), "layernorm_gelu", &[])?,
         })
     }
 
@@ -48,8 +48,8 @@ impl LayerNormGelu {
         rec.dispatch(
             &self.kernel,
             &params,
-            &[gamma, beta, h],
-            [n.div_ceil(64), 1, 1],
+            &[read("gamma", gamma), read("beta", beta), write("h", h)],
+            self.kernel.groups([n, 1, 1]),
         );
     }
 }

@@ -5,8 +5,9 @@ use std::sync::Arc;
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
-use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
 use crate::shader;
+use crate::weights::HEADS;
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
@@ -27,8 +28,12 @@ impl Rotary {
     /// Compiles (or fetches) both kernels.
     pub fn new(gpu: &GpuContext) -> Result<Self> {
         Ok(Self {
-            encode: gpu.pipelines().get(&shader!("rotary"), "encode", &[])?,
-            split: gpu.pipelines().get(&shader!("rotary"), "split", &[])?,
+            encode: gpu
+                .pipelines()
+                .get::<Params>(&shader!("rotary"), "encode", &[])?,
+            split: gpu
+                .pipelines()
+                .get::<Params>(&shader!("rotary"), "split", &[])?,
         })
     }
 
@@ -54,8 +59,8 @@ impl Rotary {
         rec.dispatch(
             &self.encode,
             &params,
-            &[kpts, wr, enc],
-            [n.div_ceil(64), 1, 1],
+            &[read("kpts", kpts), read("wr", wr), write("enc", enc)],
+            self.encode.groups([n, 1, 1]),
         );
     }
 
@@ -80,8 +85,14 @@ impl Rotary {
         rec.dispatch(
             &self.split,
             &params,
-            &[qkv, enc, q, k, v],
-            [n.div_ceil(64), 4, 1],
+            &[
+                read("qkv", qkv),
+                read("enc_in", enc),
+                write("q", q),
+                write("k", k),
+                write("v", v),
+            ],
+            self.split.groups([n, HEADS as u32, 1]),
         );
     }
 }

@@ -5,7 +5,7 @@ use std::sync::Arc;
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
-use crate::gpu::{GpuContext, Kernel, Recorder};
+use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
 use crate::shader;
 use crate::weights::HEADS;
 
@@ -42,7 +42,7 @@ impl SelfAttention {
     /// Specific tiles (queries per invocation, keys per online-softmax block), for tuning.
     pub fn with_tiles(gpu: &GpuContext, tq: u32, tk: u32) -> Result<Self> {
         Ok(Self {
-            kernel: gpu.pipelines().get(
+            kernel: gpu.pipelines().get::<Params>(
                 &shader!("self_attention"),
                 "main",
                 &[("TQ", tq), ("TK", tk)],
@@ -77,8 +77,10 @@ impl SelfAttention {
             scale: 0.125,
             _pad: [0; 2],
         };
-        let groups = [n.div_ceil(self.tq * 64), HEADS as u32, 1];
-        rec.dispatch(&self.kernel, &params, &[q, k, v, out], groups);
+        // An invocation owns TQ queries of one head.
+        let groups = self.kernel.groups([n.div_ceil(self.tq), HEADS as u32, 1]);
+        let binds = [read("q", q), read("k", k), read("v", v), write("out", out)];
+        rec.dispatch(&self.kernel, &params, &binds, groups);
     }
 }
 
