@@ -13,7 +13,7 @@ struct Params {
     use_confidence: u32,
     lambda: f32,          // λ_ℓ
     keep_above: f32,      // 1 - width_confidence
-    counter: u32,         // index of this image's (unconfident, kept) pair in counts
+    image: u32,           // this image's entry of counts
     _pad0: u32,
     _pad1: u32,
     _pad2: u32,
@@ -27,7 +27,14 @@ struct Params {
 @group(0) @binding(5) var<storage, read_write> conf: array<f32>;     // [n]
 @group(0) @binding(6) var<storage, read_write> matchability: array<f32>; // [n]
 @group(0) @binding(7) var<storage, read_write> keep: array<u32>;     // [n]
-@group(0) @binding(8) var<storage, read_write> counts: array<atomic<u32>>;
+// What the host reads back each layer: per image, its unconfident and kept points. Mirrored
+// by `LayerCounts` in src/kernels/confidence.rs.
+struct ImageCounts {
+    unconfident: atomic<u32>,
+    kept: atomic<u32>,
+}
+
+@group(0) @binding(8) var<storage, read_write> counts: array<ImageCounts, 2>;
 
 #import shared/math
 
@@ -54,9 +61,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     keep[i] = u32(k);
     if (c < p.lambda) {
-        atomicAdd(&counts[p.counter * 2u], 1u);
+        atomicAdd(&counts[p.image].unconfident, 1u);
     }
     if (k) {
-        atomicAdd(&counts[p.counter * 2u + 1u], 1u);
+        atomicAdd(&counts[p.image].kept, 1u);
     }
 }

@@ -21,11 +21,24 @@ pub struct Thresholds {
     pub lambda: f32,
     /// Points are kept when σ(matchability) > this (1 − width_confidence).
     pub keep_above: f32,
-    /// Which (unconfident, kept) counter pair to add to.
-    pub counter: u32,
+    /// Which image's [`ImageCounts`] to add to.
+    pub image: u32,
     /// Padding.
     pub _pad: [u32; 3],
 }
+
+/// One image's counts of a layer (`ImageCounts` in `shaders/confidence.wgsl`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct ImageCounts {
+    /// Points whose confidence is below λ_ℓ (the exit test counts them).
+    pub unconfident: u32,
+    /// Points the pruning keeps.
+    pub kept: u32,
+}
+
+/// What the host reads back after each layer: both images' counts.
+pub type LayerCounts = [ImageCounts; 2];
 
 /// Buffers of one image for the confidence kernel.
 pub struct ConfidenceBuffers<'a> {
@@ -35,7 +48,7 @@ pub struct ConfidenceBuffers<'a> {
     pub weights: (&'a wgpu::Buffer, &'a wgpu::Buffer, &'a wgpu::Buffer),
     /// Outputs: confidence, matchability (both σ), keep mask.
     pub out: (&'a wgpu::Buffer, &'a wgpu::Buffer, &'a wgpu::Buffer),
-    /// The atomic counters `[2 · images]`.
+    /// The layer's [`LayerCounts`], added to atomically.
     pub counts: &'a wgpu::Buffer,
 }
 

@@ -7,7 +7,7 @@ use std::sync::Mutex;
 
 use crate::error::{Error, Result};
 use crate::gpu::{BindCache, GpuContext, Profiler, Readback, Recorder};
-use crate::kernels::confidence::Thresholds;
+use crate::kernels::confidence::{ImageCounts, LayerCounts, Thresholds};
 use crate::kernels::linear::Linear;
 use crate::kernels::MatView;
 use crate::weights::{Variant, Weights, DIM};
@@ -170,7 +170,7 @@ impl Matcher {
 
     /// Matches two images' features, blocking the thread until done.
     pub fn match_features(&self, f0: &Features, f1: &Features) -> Result<Matches> {
-        pollster::block_on(self.run_cpu(f0, f1, &mut Run::new(Wait::Block)))
+        pollster::block_on(self.match_host(f0, f1, &mut Run::new(Wait::Block)))
     }
 
     /// Matches and reports where the time went; with `gpu_timestamps`, also the GPU time per
@@ -183,7 +183,7 @@ impl Matcher {
     ) -> Result<(Matches, RunStats)> {
         let mut run = Run::new(Wait::Block);
         run.profile = gpu_timestamps;
-        let m = pollster::block_on(self.run_cpu(f0, f1, &mut run))?;
+        let m = pollster::block_on(self.match_host(f0, f1, &mut run))?;
         Ok((m, run.stats))
     }
 
@@ -194,7 +194,7 @@ impl Matcher {
         f0: &Features<'_>,
         f1: &Features<'_>,
     ) -> Result<Matches> {
-        self.run_cpu(f0, f1, &mut Run::new(Wait::Async)).await
+        self.match_host(f0, f1, &mut Run::new(Wait::Async)).await
     }
 
     /// Matches and records intermediate tensors (slow: reads back every layer).
@@ -212,7 +212,7 @@ impl Matcher {
         };
         let mut run = Run::new(Wait::Block);
         run.trace = Some(&mut trace);
-        let m = pollster::block_on(self.run_cpu(f0, f1, &mut run))?;
+        let m = pollster::block_on(self.match_host(f0, f1, &mut run))?;
         Ok((m, trace))
     }
 
@@ -282,7 +282,7 @@ impl Matcher {
         Ok(())
     }
 
-    async fn run_cpu(
+    async fn match_host(
         &self,
         f0: &Features<'_>,
         f1: &Features<'_>,
@@ -408,15 +408,16 @@ impl Matcher {
             }
             let Some(_) = decide else { continue };
             let waited = std::time::Instant::now();
-            let c: Vec<u32> = read(&self.gpu, &ws.counts_rb, wait).await?;
+            let c: Vec<ImageCounts> = read(&self.gpu, &ws.counts_rb, wait).await?;
             run.stats.readback_wait += waited.elapsed();
-            if should_exit(cfg, layer, c[0] + c[2], total) {
+            let unconfident = c[0].unconfident + c[1].unconfident;
+            if should_exit(cfg, layer, unconfident, total) {
                 stop = layer + 1;
                 break;
             }
             for i in 0..2 {
                 prune_next[i] = should_prune(cfg, layer, n[i]);
-                kept[i] = c[2 * i + 1];
+                kept[i] = c[i].kept;
             }
         }
         if emptied {
@@ -438,19 +439,20 @@ impl Matcher {
         n: [u32; 2],
     ) {
         let cfg = &self.config;
-        rec.clear(&ws.s.counts);
+        rec.clear(&ws.scratch.counts);
         for i in 0..2 {
             let t = Thresholds {
                 n: n[i],
                 use_confidence: cfg.early_exit() as u32,
                 lambda: confidence_threshold(layer, cfg.n_layers),
                 keep_above: keep_threshold(cfg),
-                counter: 0,
+                image: 0,
                 _pad: [0; 3],
             };
             conf.record(&self.kernels, rec, ws, i, t);
         }
-        rec.copy(&ws.s.counts, 0, ws.counts_rb.staging(), 0, 16);
+        let bytes = std::mem::size_of::<LayerCounts>() as u64;
+        rec.copy(&ws.scratch.counts, 0, ws.counts_rb.staging(), 0, bytes);
     }
 
     /// Input projection, positional encodings, index maps and counters.
@@ -584,7 +586,7 @@ impl Matcher {
         if ws.chunk_rows(1, n[1]) < n[0] {
             return Err(Error::TooLarge(format!(
                 "the full log-assignment of {} × {} points does not fit one similarity chunk ({} bytes)",
-                n[0], n[1], ws.s.sim_bytes
+                n[0], n[1], ws.scratch.sim_bytes
             )));
         }
         let out = self.gpu.storage("log_assignment", rows * cols * 4)?;
@@ -598,7 +600,7 @@ impl Matcher {
     }
 }
 
-async fn read(gpu: &GpuContext, rb: &Readback, wait: &Wait) -> Result<Vec<u32>> {
+async fn read<T: bytemuck::Pod>(gpu: &GpuContext, rb: &Readback, wait: &Wait) -> Result<Vec<T>> {
     match wait {
         Wait::Block => rb.wait(gpu),
         Wait::Async => rb.wait_async(gpu).await,

@@ -205,7 +205,7 @@ impl SelfAttentionUnit {
         img: &ImageBuffers,
         n: u32,
     ) {
-        let s = &ws.s;
+        let s = &ws.scratch;
         let (x, enc, _) = img.live();
         rec.stage("projections");
         self.wqkv.record(
@@ -253,7 +253,7 @@ impl CrossAttentionUnit {
 
     /// Updates both images' live states.
     pub fn record(&self, k: &Kernels, rec: &mut Recorder, ws: &Workspace, n: [u32; 2]) {
-        let s = &ws.s;
+        let s = &ws.scratch;
         rec.stage("projections");
         for (img, &count) in ws.img.iter().zip(&n) {
             let x = MatView::full(img.live().0, D);
@@ -356,12 +356,12 @@ impl AssignmentHead {
                 false,
             );
             self.matchability
-                .record(&k.linear, rec, x, MatView::full(&img.z, 1), count, false);
+                .record(&k.linear, rec, x, MatView::full(&img.logits, 1), count, false);
         }
         let [a, b] = &ws.img;
         let bufs = AssignmentBuffers {
-            sim: &ws.s.sim,
-            z: [&a.z, &b.z],
+            sim: &ws.scratch.sim,
+            z: [&a.logits, &b.logits],
             row_lse: &a.lse,
             col_lse: &b.lse,
             col_sum: &b.sum,
@@ -390,7 +390,7 @@ impl AssignmentHead {
                 &Product {
                     x: MatView::window(&a.mproj, D, c.i0 * D, D),
                     w: MatView::full(&b.mproj, D),
-                    y: MatView::full(&ws.s.sim, n[1]),
+                    y: MatView::full(&ws.scratch.sim, n[1]),
                     rows: c.rows,
                     out: n[1],
                     heads: 1,
@@ -470,7 +470,7 @@ impl TokenConfidence {
     }
 
     /// Writes confidence, matchability and the keep mask of one image's live points, and
-    /// adds its (unconfident, kept) counts to pair `img` of the counters.
+    /// adds its counts to image `img`'s entry of the layer's counts.
     pub fn record(
         &self,
         k: &Kernels,
@@ -485,12 +485,12 @@ impl TokenConfidence {
             x: b.live().0,
             weights: (&self.w_conf, &self.w_match, &self.biases),
             out: (&b.conf, &b.matchability, &b.keep),
-            counts: &ws.s.counts,
+            counts: &ws.scratch.counts,
         };
         k.confidence.record(
             rec,
             &Thresholds {
-                counter: img as u32,
+                image: img as u32,
                 ..t
             },
             &bufs,

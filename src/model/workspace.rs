@@ -2,6 +2,7 @@
 
 use crate::error::Result;
 use crate::gpu::{size_class, BindCache, GpuContext, Readback};
+use crate::kernels::confidence::LayerCounts;
 use crate::weights::DIM;
 
 /// Buffers of one image.
@@ -21,7 +22,8 @@ pub(crate) struct ImageBuffers {
     pub matchability: wgpu::Buffer,
     /// Assignment head: projected states, matchability logits, row/col statistics.
     pub mproj: wgpu::Buffer,
-    pub z: wgpu::Buffer,
+    /// Matchability logits z of the assignment head.
+    pub logits: wgpu::Buffer,
     pub lse: wgpu::Buffer,
     pub sum: wgpu::Buffer,
     pub best: wgpu::Buffer,
@@ -52,7 +54,7 @@ impl ImageBuffers {
             conf: f("conf", cap)?,
             matchability: f("matchability", cap)?,
             mproj: f("mproj", cap * d)?,
-            z: f("z", cap)?,
+            logits: f("logits", cap)?,
             lse: f("lse", cap)?,
             sum: f("sum", cap)?,
             best: f("best", cap)?,
@@ -99,7 +101,7 @@ pub(crate) struct Scratch {
 pub(crate) struct Workspace {
     pub cap: [u32; 2],
     pub img: [ImageBuffers; 2],
-    pub s: Scratch,
+    pub scratch: Scratch,
     pub binds: BindCache,
     pub counts_rb: Readback,
     pub out_rb: Readback,
@@ -143,16 +145,16 @@ impl Workspace {
             row_cap: super::units::chunk_row_cap(gpu.loop_budget()?),
             col_stats: f("col_stats", 4 * c1 * 2)?,
             col_acc: f("col_acc", 4 * c1 * 64)?,
-            counts: f("counts", 4)?,
+            counts: gpu.storage("counts", std::mem::size_of::<LayerCounts>() as u64)?,
         };
         // matches (i32) + scores (f32) + prune (u32) per original point of both images.
         let out_bytes = 3 * 4 * (c0 + c1);
         let mut ws = Self {
             cap,
             img,
-            s,
+            scratch: s,
             binds: BindCache::default(),
-            counts_rb: Readback::new(gpu, "counts", 16),
+            counts_rb: Readback::new(gpu, "counts", std::mem::size_of::<LayerCounts>() as u64),
             out_rb: Readback::new(gpu, "outputs", out_bytes),
             bytes: 0,
         };
@@ -164,7 +166,7 @@ impl Workspace {
 
     /// Every storage buffer held.
     fn buffers(&self) -> Vec<&wgpu::Buffer> {
-        let s = &self.s;
+        let s = &self.scratch;
         let mut v = vec![
             &s.qkv,
             &s.q,
@@ -194,7 +196,7 @@ impl Workspace {
                 &i.conf,
                 &i.matchability,
                 &i.mproj,
-                &i.z,
+                &i.logits,
                 &i.lse,
                 &i.sum,
                 &i.best,
@@ -211,7 +213,7 @@ impl Workspace {
 
     /// Rows of image 0 per similarity chunk, for `heads` similarity matrices over `n` columns.
     pub fn chunk_rows(&self, heads: u64, n: u32) -> u32 {
-        let rows = (self.s.sim_bytes / (4 * heads * n.max(1) as u64)).max(1);
-        rows.min(self.s.row_cap as u64) as u32
+        let rows = (self.scratch.sim_bytes / (4 * heads * n.max(1) as u64)).max(1);
+        rows.min(self.scratch.row_cap as u64) as u32
     }
 }
