@@ -75,13 +75,11 @@ fn run(args: Args) -> Result<(), String> {
     .map_err(|e| e.to_string())?;
     let t_load = t0.elapsed();
     let gpu = GpuContext::new().map_err(|e| e.to_string())?;
-    let cfg = MatcherConfig {
-        depth_confidence: args.depth_confidence,
-        width_confidence: args.width_confidence,
-        filter_threshold: args.filter_threshold,
-        prune_min_points: args.prune_min_points,
-        ..MatcherConfig::default()
-    };
+    let cfg = MatcherConfig::default()
+        .with_depth_confidence(args.depth_confidence)
+        .with_width_confidence(args.width_confidence)
+        .with_filter_threshold(args.filter_threshold)
+        .with_prune_min_points(args.prune_min_points);
     let matcher = Matcher::new(&gpu, &weights, cfg).map_err(|e| e.to_string())?;
     let t_setup = t0.elapsed() - t_load;
     let t1 = Instant::now();

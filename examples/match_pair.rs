@@ -237,12 +237,10 @@ fn run(args: &Args) -> Res<()> {
     let gpu = GpuContext::new().map_err(|e| e.to_string())?;
     let disk = Disk::from_file(&gpu, disk_file).map_err(|e| e.to_string())?;
     let weights = Weights::from_file(matcher_file).map_err(|e| e.to_string())?;
-    let config = MatcherConfig {
-        depth_confidence: args.depth_confidence,
-        width_confidence: args.width_confidence,
-        filter_threshold: args.filter_threshold,
-        ..MatcherConfig::default()
-    };
+    let config = MatcherConfig::default()
+        .with_depth_confidence(args.depth_confidence)
+        .with_width_confidence(args.width_confidence)
+        .with_filter_threshold(args.filter_threshold);
     let matcher = Matcher::new(&gpu, &weights, config.clone()).map_err(|e| e.to_string())?;
     let t_setup = ms(t);
 

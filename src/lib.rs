@@ -3,7 +3,8 @@
 //!
 //! - [`gpu`]: device context, pipeline cache and dispatch plumbing, independent of the model.
 //! - [`kernels`]: the host side of each shader in `shaders/`.
-//! - [`cpu`]: CPU references of the kernels, the oracles of the kernel tests.
+//! - `cpu` (feature `cpu-reference`): CPU references of the kernels, the oracles of the
+//!   kernel tests.
 //! - [`Weights`]: the matcher's weights, checked tensor by tensor.
 //! - [`Matcher`]: weights in, matches out ([`model`] holds the paper's units and rules).
 //! - [`Disk`]: the DISK extractor (image in, keypoints and descriptors out, on the GPU).
@@ -27,6 +28,7 @@
 #![warn(missing_docs)]
 
 mod convert;
+#[cfg(feature = "cpu-reference")]
 pub mod cpu;
 pub mod disk;
 mod error;

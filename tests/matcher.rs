@@ -110,35 +110,40 @@ fn check_layers(name: &str) {
 }
 
 fn check_matches(name: &str, f: &TensorFile, run: &str, m: &Matches) {
-    let want0 = ints(f, &format!("{run}.matches0"));
-    let want1 = ints(f, &format!("{run}.matches1"));
-    let s0 = f.f32(&format!("{run}.mscores0")).unwrap().data;
-    let differ: Vec<usize> = (0..want0.len())
-        .filter(|&i| m.matches0[i] != want0[i])
-        .collect();
-    let differ1 = (0..want1.len())
-        .filter(|&j| m.matches1[j] != want1[j])
+    let matched = ints(f, &format!("{run}.matches0"))
+        .iter()
+        .filter(|&&v| v >= 0)
         .count();
-    let matched = want0.iter().filter(|&&v| v >= 0).count();
     eprintln!(
-        "{name} {run}: {} official matches, {} ours, {} rows differ, {differ1} columns differ",
-        matched,
-        m.matches.len(),
-        differ.len()
+        "{name} {run}: {matched} official matches, {} ours",
+        m.matches.len()
     );
-    // Differences are only allowed at a score within 1e-5 of the threshold (a tie).
-    for &i in &differ {
+    let sides = [
+        (&m.matches0, &m.scores0, "0"),
+        (&m.matches1, &m.scores1, "1"),
+    ];
+    for (ours, scores, i) in sides {
+        let want = ints(f, &format!("{run}.matches{i}"));
+        let s = f.f32(&format!("{run}.mscores{i}")).unwrap().data;
+        let differ: Vec<usize> = (0..want.len()).filter(|&k| ours[k] != want[k]).collect();
+        eprintln!("  image {i}: {} points differ", differ.len());
+        // Differences are only allowed at a score within 1e-4 of the threshold (a tie).
+        for &k in &differ {
+            assert!(
+                (s[k] - 0.1).abs() < 1e-4 || (scores[k] - 0.1).abs() < 1e-4,
+                "{name} {run}: image {i} point {k}: ours {} (score {}), official {} (score {})",
+                ours[k],
+                scores[k],
+                want[k],
+                s[k]
+            );
+        }
+        let (e, at) = max_abs_diff(scores, &s);
         assert!(
-            (s0[i] - 0.1).abs() < 1e-4 || (m.scores0[i] - 0.1).abs() < 1e-4,
-            "{name} {run}: point {i}: ours {} (score {}), official {} (score {})",
-            m.matches0[i],
-            m.scores0[i],
-            want0[i],
-            s0[i]
+            e < 1e-3,
+            "{name} {run}: mscores{i} max abs error {e} at {at}"
         );
     }
-    let (e, at) = max_abs_diff(&m.scores0, &s0);
-    assert!(e < 1e-3, "{name} {run}: scores0 max abs error {e} at {at}");
 }
 
 #[test]
@@ -259,17 +264,11 @@ fn chunked_similarity_matches_official() {
     for name in ["disk_synth_easy_256", "disk_synth_hard_256"] {
         check_full_with(
             name,
-            MatcherConfig {
-                similarity_chunk_bytes: chunk,
-                ..MatcherConfig::full()
-            },
+            MatcherConfig::full().with_similarity_chunk_bytes(chunk),
         );
         check_adaptive_with(
             name,
-            MatcherConfig {
-                similarity_chunk_bytes: chunk,
-                ..MatcherConfig::default()
-            },
+            MatcherConfig::default().with_similarity_chunk_bytes(chunk),
         );
     }
 }

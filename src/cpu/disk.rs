@@ -143,36 +143,49 @@ pub fn upsample2(x: &[f32], c: usize, h: usize, w: usize) -> Vec<f32> {
 /// The size (w, h) `kornia.geometry.transform.resize(img, side_len, side="long")` gives a
 /// `w × h` image: the long side becomes `side_len`, the other is truncated, computed in f64 as
 /// Python does.
+///
+/// A literal port of kornia's `_side_to_image_size(side_size, aspect_ratio, side)` (which
+/// returns (h, w), with `aspect_ratio = w / h`), kept independent of the production copy in
+/// `src/disk` so the DISK tests compare two implementations.
 pub fn resized_size(w: u32, h: u32, side_len: u32) -> (u32, u32) {
-    let aspect = w as f64 / h as f64;
-    if aspect < 1.0 {
-        ((side_len as f64 * aspect) as u32, side_len)
+    let aspect_ratio = w as f64 / h as f64;
+    let side_size = side_len as f64;
+    let short = false; // side == "long"
+                       // `if (side == "short") ^ (aspect_ratio < 1.0): return side_size, int(side_size * aspect_ratio)`
+    let (h1, w1) = if short ^ (aspect_ratio < 1.0) {
+        (side_size, (side_size * aspect_ratio).trunc())
     } else {
-        (side_len, (side_len as f64 / aspect) as u32)
-    }
+        // `return int(side_size / aspect_ratio), side_size`
+        ((side_size / aspect_ratio).trunc(), side_size)
+    };
+    (w1 as u32, h1 as u32)
 }
 
-/// kornia's antialiasing blur for a `size → resized` axis: `(sigma, kernel size)`, or `None`
-/// when kornia does not blur (no axis is downscaled). `factors` = (in / out) per axis.
+/// kornia's antialiasing blur of one axis downscaled by `factor` (= in / out), as `resize`
+/// computes it: `sigma = max((factor − 1) / 2, 0.001)`, kernel size
+/// `int(max(2 · 2 · sigma, 3))` made odd. Returns `(sigma, kernel size)`.
 pub fn antialias_sigma(factor: f64) -> (f32, usize) {
-    let sigma = ((factor - 1.0) / 2.0).max(0.001);
-    let ks = ((2.0 * 2.0 * sigma).max(3.0)) as usize;
-    let ks = if ks % 2 == 1 { ks } else { ks + 1 };
+    let sigma = f64::max((factor - 1.0) / 2.0, 0.001);
+    let mut ks = f64::max(2.0 * 2.0 * sigma, 3.0) as usize;
+    // "Make sure it is odd".
+    if ks.is_multiple_of(2) {
+        ks += 1;
+    }
     (sigma as f32, ks)
 }
 
-/// `kornia.filters.get_gaussian_kernel1d(ks, sigma)` in f32 (odd `ks`).
+/// `kornia.filters.get_gaussian_kernel1d(ks, sigma)` in f32: kornia's `gaussian`,
+/// `x = arange(ks) − ks // 2` (shifted by ½ for even `ks`), `exp(−x² / (2σ²))`, normalized to
+/// sum 1.
 pub fn gaussian_kernel1d(ks: usize, sigma: f32) -> Vec<f32> {
-    let mean = (ks / 2) as f32;
-    let denom = 2.0 * sigma * sigma;
-    let g: Vec<f32> = (0..ks)
-        .map(|i| {
-            let d = i as f32 - mean;
-            (-(d * d) / denom).exp()
-        })
+    let half = (ks / 2) as f32;
+    let shift = if ks.is_multiple_of(2) { 0.5 } else { 0.0 };
+    let gauss: Vec<f32> = (0..ks)
+        .map(|i| i as f32 - half + shift)
+        .map(|x| (-x.powi(2) / (2.0 * sigma.powi(2))).exp())
         .collect();
-    let sum: f32 = g.iter().sum();
-    g.iter().map(|v| v / sum).collect()
+    let sum: f32 = gauss.iter().sum();
+    gauss.iter().map(|g| g / sum).collect()
 }
 
 /// PyTorch's "reflect" padding index (the edge is not repeated).

@@ -29,10 +29,10 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 
-use crate::cpu::disk::resized_size;
 use crate::error::{Error, Result};
 use crate::gpu::{BindCache, GpuContext, Profiler, Recorder};
 use crate::model::{Features, GpuFeatures};
+use preprocess::resized_size;
 
 use detect::{Detect, DetectBuffers, Outputs, Selection, STATE_COUNT};
 use preprocess::{Preprocess, Resampling};

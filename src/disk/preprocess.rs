@@ -7,7 +7,6 @@ use std::sync::Arc;
 
 use bytemuck::{Pod, Zeroable};
 
-use crate::cpu::disk::{antialias_sigma, gaussian_kernel1d};
 use crate::error::Result;
 use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
 use crate::shader;
@@ -33,6 +32,36 @@ struct Params {
     sx: f32,
     sy: f32,
     _pad1: [u32; 2],
+}
+
+/// The size (w, h) `kornia.geometry.transform.resize(img, side_len, side="long")` gives a
+/// `w × h` image: the long side becomes `side_len`, the other is truncated, computed in f64 as
+/// Python does.
+pub fn resized_size(w: u32, h: u32, side_len: u32) -> (u32, u32) {
+    let aspect = w as f64 / h as f64;
+    if aspect < 1.0 {
+        ((side_len as f64 * aspect) as u32, side_len)
+    } else {
+        (side_len, (side_len as f64 / aspect) as u32)
+    }
+}
+
+/// kornia's antialiasing blur for an axis downscaled by `factor` (in / out): (sigma, odd
+/// kernel size).
+fn antialias_sigma(factor: f64) -> (f32, usize) {
+    let sigma = ((factor - 1.0) / 2.0).max(0.001);
+    let ks = ((2.0 * 2.0 * sigma).max(3.0)) as usize;
+    (sigma as f32, ks | 1)
+}
+
+/// `kornia.filters.get_gaussian_kernel1d(ks, sigma)` in f32 (odd `ks`).
+fn gaussian_kernel1d(ks: usize, sigma: f32) -> Vec<f32> {
+    let mean = (ks / 2) as f32;
+    let g: Vec<f32> = (0..ks)
+        .map(|i| (-(i as f32 - mean).powi(2) / (2.0 * sigma * sigma)).exp())
+        .collect();
+    let sum: f32 = g.iter().sum();
+    g.iter().map(|v| v / sum).collect()
 }
 
 /// How an image is resampled: sizes and kornia's antialiasing taps.

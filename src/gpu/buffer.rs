@@ -147,9 +147,9 @@ impl Readback {
         self.finish(result)
     }
 
-    /// Maps and reads the staging buffer without blocking the thread: the future polls the
-    /// device without waiting each time it is polled, so an executor (or a render loop that
-    /// polls once per frame) keeps running while the GPU works.
+    /// Maps and reads the staging buffer without blocking the thread: a helper thread waits
+    /// for the GPU, and the buffer-map callback wakes the future, so an executor (or a render
+    /// loop that polls once per frame) keeps running, and nothing spins, while the GPU works.
     pub async fn wait_async<T: Pod>(&self, gpu: &GpuContext) -> Result<Vec<T>> {
         let state = self.start_map();
         let result = MapFuture {
@@ -209,6 +209,8 @@ impl Readback {
 struct MapState {
     result: Option<std::result::Result<(), String>>,
     waker: Option<Waker>,
+    /// Whether a thread already waits on the device for this map.
+    polling: bool,
 }
 
 struct MapFuture {
@@ -228,8 +230,21 @@ impl Future for MapFuture {
             return Poll::Ready(Some(r));
         }
         s.waker = Some(cx.waker().clone());
-        // Nothing else drives wgpu's callbacks on native, so ask to be polled again.
-        cx.waker().wake_by_ref();
+        if !std::mem::replace(&mut s.polling, true) {
+            // On native nothing drives wgpu's callbacks but polls of the device: one thread
+            // blocks until the work submitted so far is done; the map callback then wakes us.
+            let device = self.gpu.device().clone();
+            let state = self.state.clone();
+            std::thread::spawn(move || {
+                if let Err(e) = device.poll(wgpu::PollType::wait_indefinitely()) {
+                    let mut s = state.lock().expect("readback state");
+                    s.result.get_or_insert(Err(e.to_string()));
+                    if let Some(w) = s.waker.take() {
+                        w.wake();
+                    }
+                }
+            });
+        }
         Poll::Pending
     }
 }

@@ -2,7 +2,7 @@
 //!
 //! Each module owns its parameter block (mirroring the shader's `Params`; keep them in sync),
 //! picks the kernel's variant for the adapter, and records dispatches. The CPU reference of
-//! each kernel lives under the same name in [`crate::cpu`].
+//! each kernel lives under the same name in `crate::cpu` (feature `cpu-reference`).
 
 pub mod assignment;
 pub mod compact;

@@ -1,7 +1,15 @@
 //! The matcher's settings.
 
 /// How a [`crate::Matcher`] runs. Defaults are the official LightGlue ones.
+///
+/// ```
+/// let cfg = lightglue_wgpu::MatcherConfig::default()
+///     .with_depth_confidence(-1.0) // no early exit
+///     .with_filter_threshold(0.2);
+/// assert!(!cfg.early_exit() && cfg.pruning());
+/// ```
 #[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
 pub struct MatcherConfig {
     /// Transformer layers to run at most (9 in the released models; fewer truncates).
     pub n_layers: usize,
@@ -53,6 +61,42 @@ impl MatcherConfig {
             width_confidence: -1.0,
             ..Self::default()
         }
+    }
+
+    /// With at most `n` layers.
+    pub fn with_n_layers(mut self, n: usize) -> Self {
+        self.n_layers = n;
+        self
+    }
+
+    /// With early exit at confidence `alpha` (negative: off).
+    pub fn with_depth_confidence(mut self, alpha: f32) -> Self {
+        self.depth_confidence = alpha;
+        self
+    }
+
+    /// With pruning at `confidence` (negative: off).
+    pub fn with_width_confidence(mut self, confidence: f32) -> Self {
+        self.width_confidence = confidence;
+        self
+    }
+
+    /// With the match threshold `tau`.
+    pub fn with_filter_threshold(mut self, tau: f32) -> Self {
+        self.filter_threshold = tau;
+        self
+    }
+
+    /// Pruning only while an image has at least `n` points.
+    pub fn with_prune_min_points(mut self, n: usize) -> Self {
+        self.prune_min_points = n;
+        self
+    }
+
+    /// With similarity chunks of at most `bytes`.
+    pub fn with_similarity_chunk_bytes(mut self, bytes: u64) -> Self {
+        self.similarity_chunk_bytes = bytes;
+        self
     }
 
     /// Whether early exit is on (official `do_early_stop`).

@@ -55,6 +55,7 @@ enum Wait {
 
 /// One call's options and what it measured.
 struct Run<'t> {
+    config: MatcherConfig,
     trace: Option<&'t mut Trace>,
     wait: Wait,
     profile: bool,
@@ -62,8 +63,9 @@ struct Run<'t> {
 }
 
 impl<'t> Run<'t> {
-    fn new(wait: Wait) -> Self {
+    fn new(config: &MatcherConfig, wait: Wait) -> Self {
         Self {
+            config: config.clone(),
             trace: None,
             wait,
             profile: false,
@@ -91,24 +93,20 @@ impl Matcher {
     /// Uploads the weights and compiles every kernel.
     pub fn new(gpu: &GpuContext, weights: &Weights, config: MatcherConfig) -> Result<Self> {
         let v = weights.variant;
-        if config.n_layers == 0 || config.n_layers > v.n_layers {
-            return Err(Error::InvalidInput(format!(
-                "n_layers = {} but the weights have {} layers",
-                config.n_layers, v.n_layers
-            )));
-        }
+        check_config(&config, v)?;
         let kernels = Kernels::new(gpu)?;
         let input_proj = match &weights.input_proj {
             Some((w, b)) => Some(Linear::new(gpu, "input_proj", w, Some(b), 1.0)?),
             None => None,
         };
         let mut layers = Vec::new();
-        for i in 0..config.n_layers {
+        // Every layer of the weights, so that a call may run as many as it asks for.
+        for i in 0..v.n_layers {
             layers.push(Layer {
                 self_attention: SelfAttentionUnit::new(gpu, i, &weights.self_attn[i])?,
                 cross_attention: CrossAttentionUnit::new(gpu, i, &weights.cross_attn[i])?,
                 assignment: AssignmentHead::new(gpu, i, &weights.assignment[i])?,
-                confidence: if i + 1 < config.n_layers {
+                confidence: if i + 1 < v.n_layers {
                     Some(TokenConfidence::new(
                         gpu,
                         i,
@@ -170,7 +168,20 @@ impl Matcher {
 
     /// Matches two images' features, blocking the thread until done.
     pub fn match_features(&self, f0: &Features, f1: &Features) -> Result<Matches> {
-        pollster::block_on(self.match_host(f0, f1, &mut Run::new(Wait::Block)))
+        self.match_features_with(f0, f1, &self.config)
+    }
+
+    /// [`Matcher::match_features`] with other settings for this call: early exit, pruning,
+    /// the filter threshold and the number of layers change nothing on the GPU, so no weight
+    /// is uploaded again (`similarity_chunk_bytes` stays the matcher's).
+    pub fn match_features_with(
+        &self,
+        f0: &Features,
+        f1: &Features,
+        config: &MatcherConfig,
+    ) -> Result<Matches> {
+        check_config(config, self.variant)?;
+        pollster::block_on(self.match_host(f0, f1, &mut Run::new(config, Wait::Block)))
     }
 
     /// Matches and reports where the time went; with `gpu_timestamps`, also the GPU time per
@@ -181,7 +192,7 @@ impl Matcher {
         f1: &Features,
         gpu_timestamps: bool,
     ) -> Result<(Matches, RunStats)> {
-        let mut run = Run::new(Wait::Block);
+        let mut run = Run::new(&self.config, Wait::Block);
         run.profile = gpu_timestamps;
         let m = pollster::block_on(self.match_host(f0, f1, &mut run))?;
         Ok((m, run.stats))
@@ -194,7 +205,8 @@ impl Matcher {
         f0: &Features<'_>,
         f1: &Features<'_>,
     ) -> Result<Matches> {
-        self.match_host(f0, f1, &mut Run::new(Wait::Async)).await
+        self.match_host(f0, f1, &mut Run::new(&self.config, Wait::Async))
+            .await
     }
 
     /// Matches and records intermediate tensors (slow: reads back every layer).
@@ -210,7 +222,7 @@ impl Matcher {
             log_assignment: log_assignment.then(Vec::new),
             ..Default::default()
         };
-        let mut run = Run::new(Wait::Block);
+        let mut run = Run::new(&self.config, Wait::Block);
         run.trace = Some(&mut trace);
         let m = pollster::block_on(self.match_host(f0, f1, &mut run))?;
         Ok((m, trace))
@@ -253,7 +265,7 @@ impl Matcher {
         }
         rec.submit()?;
         let sizes = [f0.image_size, f1.image_size];
-        let mut run = Run::new(Wait::Block);
+        let mut run = Run::new(&self.config, Wait::Block);
         let out = pollster::block_on(self.forward(
             &mut ws,
             &mut binds,
@@ -356,7 +368,7 @@ impl Matcher {
     ) -> Result<Matches> {
         let wait = &run.wait;
         let mut trace = run.trace.as_deref_mut();
-        let cfg = &self.config;
+        let cfg = &run.config;
         let total = counts[0] + counts[1];
         let mut n = counts;
         let mut prune_next = [false; 2];
@@ -364,7 +376,7 @@ impl Matcher {
         let mut stop = cfg.n_layers;
         let mut emptied = false;
 
-        self.encode_inputs(ws, binds, n, sizes)?;
+        self.encode_inputs(cfg, ws, binds, n, sizes)?;
         if let Some(t) = trace.as_deref_mut() {
             for i in 0..2 {
                 let (x, enc, _) = ws.img[i].live();
@@ -398,9 +410,11 @@ impl Matcher {
             let decide = l
                 .confidence
                 .as_ref()
+                // The last layer run never exits or prunes (official `check_if_stop`).
+                .filter(|_| layer + 1 < cfg.n_layers)
                 .filter(|_| cfg.early_exit() || cfg.pruning() || trace.is_some());
             if let Some(conf) = decide {
-                self.record_counts(conf, &mut rec, ws, layer, n);
+                self.record_counts(cfg, conf, &mut rec, ws, layer, n);
             }
             rec.submit()?;
             if let Some(t) = trace.as_deref_mut() {
@@ -421,9 +435,9 @@ impl Matcher {
             }
         }
         if emptied {
-            return self.finish(ws, binds, counts, stop, None, wait).await;
+            return self.finish(cfg, ws, binds, counts, stop, None, wait).await;
         }
-        self.finish(ws, binds, counts, stop, Some(n), wait)
+        self.finish(cfg, ws, binds, counts, stop, Some(n), wait)
             .await
             .and_then(|m| self.trace_scores(ws, binds, n, trace, m))
     }
@@ -432,13 +446,13 @@ impl Matcher {
     /// both images copied for the host to read.
     fn record_counts(
         &self,
+        cfg: &MatcherConfig,
         conf: &TokenConfidence,
         rec: &mut Recorder,
         ws: &Workspace,
         layer: usize,
         n: [u32; 2],
     ) {
-        let cfg = &self.config;
         rec.clear(&ws.scratch.counts);
         for i in 0..2 {
             let t = Thresholds {
@@ -458,16 +472,17 @@ impl Matcher {
     /// Input projection, positional encodings, index maps and counters.
     fn encode_inputs(
         &self,
+        cfg: &MatcherConfig,
         ws: &mut Workspace,
         binds: &mut BindCache,
         n: [u32; 2],
         sizes: [[f32; 2]; 2],
     ) -> Result<()> {
         let k = &self.kernels;
-        let prune_start = if self.config.pruning() {
+        let prune_start = if cfg.pruning() {
             1
         } else {
-            self.config.n_layers as u32
+            cfg.n_layers as u32
         };
         let mut rec = Recorder::new(&self.gpu, binds, "encode");
         rec.stage("encode");
@@ -503,8 +518,10 @@ impl Matcher {
     }
 
     /// Assignment at the exit layer, match filter, and the one readback of the results.
+    #[allow(clippy::too_many_arguments)]
     async fn finish(
         &self,
+        cfg: &MatcherConfig,
         ws: &mut Workspace,
         binds: &mut BindCache,
         counts: [u32; 2],
@@ -522,7 +539,7 @@ impl Matcher {
         if let Some(n) = live {
             let head = &self.layers[stop - 1].assignment;
             head.record(k, &mut rec, ws, n, None);
-            AssignmentHead::filter(k, &mut rec, ws, n, self.config.filter_threshold);
+            AssignmentHead::filter(k, &mut rec, ws, n, cfg.filter_threshold);
         }
         let (m, n) = (counts[0] as u64, counts[1] as u64);
         let staging = ws.out_rb.staging();
@@ -605,4 +622,14 @@ async fn read<T: bytemuck::Pod>(gpu: &GpuContext, rb: &Readback, wait: &Wait) ->
         Wait::Block => rb.wait(gpu),
         Wait::Async => rb.wait_async(gpu).await,
     }
+}
+
+fn check_config(config: &MatcherConfig, v: Variant) -> Result<()> {
+    if config.n_layers == 0 || config.n_layers > v.n_layers {
+        return Err(Error::InvalidInput(format!(
+            "n_layers = {} but the weights have {} layers",
+            config.n_layers, v.n_layers
+        )));
+    }
+    Ok(())
 }

@@ -355,8 +355,14 @@ impl AssignmentHead {
                 count,
                 false,
             );
-            self.matchability
-                .record(&k.linear, rec, x, MatView::full(&img.logits, 1), count, false);
+            self.matchability.record(
+                &k.linear,
+                rec,
+                x,
+                MatView::full(&img.logits, 1),
+                count,
+                false,
+            );
         }
         let [a, b] = &ws.img;
         let bufs = AssignmentBuffers {
