@@ -9,7 +9,7 @@
 
 use std::time::{Duration, Instant};
 
-use lightglue_wgpu::gpu::{BindCache, Recorder};
+use lightglue_wgpu::gpu::{Recorder, RecorderState};
 use lightglue_wgpu::kernels::self_attention::SelfAttention;
 use lightglue_wgpu::GpuContext;
 
@@ -46,7 +46,7 @@ fn main() {
         let mut row = format!("{n:>6}");
         for (tq, tk) in tiles {
             let sa = SelfAttention::with_tiles(&gpu, tq, tk).unwrap();
-            let mut binds = BindCache::default();
+            let mut binds = RecorderState::default();
             let mut run = || {
                 let t = Instant::now();
                 let mut rec = Recorder::new(&gpu, &mut binds, "attention");

@@ -13,10 +13,10 @@
 
 use std::time::{Duration, Instant};
 
-use lightglue_wgpu::gpu::{BindCache, Recorder};
+use lightglue_wgpu::gpu::{Recorder, RecorderState};
 use lightglue_wgpu::kernels::linear::{LinearKernel, Product};
 use lightglue_wgpu::kernels::MatView;
-use lightglue_wgpu::{Features, GpuContext, Matcher, MatcherConfig, TensorFile, Weights};
+use lightglue_wgpu::{Features, GpuContext, Matcher, MatcherConfig, Weights};
 
 struct Case {
     name: String,
@@ -26,34 +26,19 @@ struct Case {
     size: [[f32; 2]; 2],
 }
 
-/// The crate root: as cargo sets it when it runs the bench, else where it was built
-/// (tools/gpu_run.sh runs the binary on another machine and sets it).
-fn root() -> std::path::PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR")
-        .map(Into::into)
-        .unwrap_or_else(|| env!("CARGO_MANIFEST_DIR").into())
-}
+// The tests' fixture helpers (paths relative to the crate root at run time, the inputs of a
+// matcher fixture).
+#[path = "../tests/common/mod.rs"]
+mod common;
 
 fn fixture_case(file: &str, source: &'static str) -> Case {
-    let f = TensorFile::open(root().join(format!("tests/fixtures/{file}.safetensors"))).unwrap();
-    let k = |n: &str| {
-        f.f32(n)
-            .unwrap()
-            .data
-            .chunks(2)
-            .map(|c| [c[0], c[1]])
-            .collect::<Vec<_>>()
-    };
-    let s = |n: &str| {
-        let t = f.f32(n).unwrap().data;
-        [t[0], t[1]]
-    };
+    let pair = common::Pair::load(&common::fixture(file));
     Case {
         name: file.to_string(),
         source,
-        kpts: [k("kpts0"), k("kpts1")],
-        desc: [f.f32("desc0").unwrap().data, f.f32("desc1").unwrap().data],
-        size: [s("size0"), s("size1")],
+        kpts: pair.kpts,
+        desc: pair.desc,
+        size: pair.size,
     }
 }
 
@@ -129,8 +114,8 @@ fn sgemm_ceiling(gpu: &GpuContext, n: u32, tile: (u32, u32)) -> Vec<(String, f64
             .upload("w", &vec![0.02f32; (cols * inner) as usize])
             .unwrap();
         let y = gpu.storage("y", rows as u64 * cols as u64 * 4).unwrap();
-        let mut binds = BindCache::default();
-        let run = |binds: &mut BindCache| {
+        let mut binds = RecorderState::default();
+        let run = |binds: &mut RecorderState| {
             let mut rec = Recorder::new(gpu, binds, "sgemm");
             k.record(
                 &mut rec,
@@ -297,7 +282,7 @@ fn main() {
         "driver": gpu.adapter().driver, "cases": rows,
         "sgemm_gflops": ceiling.iter().map(|(l, g)| serde_json::json!({"shape": l, "gflops": g})).collect::<Vec<_>>(),
     });
-    let dir = root().join("target/bench");
+    let dir = common::path("target/bench");
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(
         dir.join("matcher.json"),

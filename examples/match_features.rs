@@ -4,15 +4,17 @@
 //! cargo run --release --example match_features -- A.safetensors B.safetensors --output matches.json
 //! ```
 //! Each input holds `keypoints` (f32 [N, 2], pixels x, y), `descriptors` (f32 [N, D]) and
-//! `image_size` (f32 [2], width, height).
+//! `image_size` (f32 [2], width, height), as `lightglue_wgpu::pipeline::ImageFeatures::write`
+//! and `match_pairs --features DIR` write them. The JSON is the crate's pair report
+//! (`lightglue_wgpu::report`, version 1) with `matches0` and `matches1`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::Parser;
+use lightglue_wgpu::report::{ConfigReport, DeviceReport, ImageReport, PairReport, Timings};
 use lightglue_wgpu::{FeatureSet, GpuContext, Matcher, MatcherConfig, Weights};
-use serde::Serialize;
 
 #[derive(Parser)]
 #[command(about = "Match two feature files (safetensors) with LightGlue on the GPU")]
@@ -43,27 +45,6 @@ struct Args {
     prune_min_points: usize,
 }
 
-#[derive(Serialize)]
-struct Output {
-    matches: Vec<[u32; 2]>,
-    scores: Vec<f32>,
-    matches0: Vec<i32>,
-    matches1: Vec<i32>,
-    stop_layer: usize,
-    prune0: Vec<u32>,
-    prune1: Vec<u32>,
-    adapter: String,
-    backend: String,
-    timings_ms: Timings,
-}
-
-#[derive(Serialize)]
-struct Timings {
-    load: f64,
-    setup: f64,
-    matching: f64,
-}
-
 fn run(args: Args) -> Result<(), String> {
     let t0 = Instant::now();
     let a = FeatureSet::open(&args.features0).map_err(|e| e.to_string())?;
@@ -80,28 +61,38 @@ fn run(args: Args) -> Result<(), String> {
         .with_width_confidence(args.width_confidence)
         .with_filter_threshold(args.filter_threshold)
         .with_prune_min_points(args.prune_min_points);
-    let matcher = Matcher::new(&gpu, &weights, cfg).map_err(|e| e.to_string())?;
+    let matcher = Matcher::new(&gpu, &weights, cfg.clone()).map_err(|e| e.to_string())?;
     let t_setup = t0.elapsed() - t_load;
     let t1 = Instant::now();
     let m = matcher
         .match_features(&a.features(), &b.features())
         .map_err(|e| e.to_string())?;
     let t_match = t1.elapsed();
-    let out = Output {
-        matches: m.matches,
-        scores: m.scores,
-        matches0: m.matches0,
-        matches1: m.matches1,
-        stop_layer: m.stop_layer,
-        prune0: m.prune0,
-        prune1: m.prune1,
-        adapter: gpu.adapter().name.clone(),
-        backend: format!("{:?}", gpu.adapter().backend),
-        timings_ms: Timings {
-            load: t_load.as_secs_f64() * 1e3,
-            setup: t_setup.as_secs_f64() * 1e3,
-            matching: t_match.as_secs_f64() * 1e3,
-        },
+    let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
+    let mut out = PairReport::new(
+        &m,
+        cfg.n_layers,
+        ConfigReport::from_matcher(&cfg),
+        DeviceReport::of(&gpu),
+    );
+    for (entry, (path, f)) in [&mut out.image0, &mut out.image1]
+        .into_iter()
+        .zip([(&args.features0, &a), (&args.features1, &b)])
+    {
+        *entry = ImageReport {
+            path: path.display().to_string(),
+            width: f.image_size[0] as u32,
+            height: f.image_size[1] as u32,
+            keypoints: f.keypoints.len(),
+        };
+    }
+    out.matches0 = Some(m.matches0.clone());
+    out.matches1 = Some(m.matches1.clone());
+    out.timings_ms = Timings {
+        load: Some(ms(t_load)),
+        setup: Some(ms(t_setup)),
+        matching: ms(t_match),
+        ..Timings::default()
     };
     let json = serde_json::to_string(&out).map_err(|e| e.to_string())?;
     // Write beside the target and rename, so a failure never leaves a partial file.
@@ -111,7 +102,7 @@ fn run(args: Args) -> Result<(), String> {
         .map_err(|e| format!("cannot write {}: {e}", args.output.display()))?;
     println!(
         "{} matches (stopped after layer {}) in {:.1} ms; wrote {}",
-        out.matches.len(),
+        out.num_matches,
         out.stop_layer,
         out.timings_ms.matching,
         args.output.display()

@@ -1,14 +1,19 @@
 //! LightGlue ("LightGlue: Local Feature Matching at Light Speed", Lindenberger, Sarlin and
 //! Pollefeys, ICCV 2023) as WGSL compute shaders on wgpu.
 //!
-//! - [`gpu`]: device context, pipeline cache and dispatch plumbing, independent of the model.
-//! - [`kernels`]: the host side of each shader in `shaders/`.
+//! - [`GpuContext`]: the device, this crate's own or the caller's (`GpuContext::from_device`).
+//! - `gpu`, `kernels` (hidden from the docs, not a stable API): dispatch plumbing that knows
+//!   nothing of LightGlue, and the host side of each shader in `shaders/`.
 //! - `cpu` (feature `cpu-reference`): CPU references of the kernels, the oracles of the
 //!   kernel tests.
 //! - [`Weights`]: the matcher's weights, checked tensor by tensor.
 //! - [`Matcher`]: weights in, matches out ([`model`] holds the paper's units and rules).
 //! - [`Disk`]: the DISK extractor (image in, keypoints and descriptors out, on the GPU).
 //! - [`pretrained`]: the authors' released weights, cached, downloaded and converted.
+//! - [`pipeline`]: images → DISK features → matches for many pairs, a feature store and
+//!   the feature files; [`image_io`]: images read upright by their EXIF orientation;
+//!   [`viz`]: the match picture; `report`: the pair report's JSON schema (feature
+//!   `serde`); `colmap` (feature `colmap`): COLMAP databases.
 //!
 //! ```no_run
 //! use lightglue_wgpu::{Disk, DiskConfig, GpuContext, Matcher, MatcherConfig, Weights};
@@ -27,22 +32,31 @@
 
 #![warn(missing_docs)]
 
+#[cfg(feature = "colmap")]
+pub mod colmap;
 mod convert;
 #[cfg(feature = "cpu-reference")]
 pub mod cpu;
 pub mod disk;
 mod error;
+#[doc(hidden)]
 pub mod gpu;
+pub mod image_io;
+#[doc(hidden)]
 pub mod kernels;
 pub mod model;
+pub mod pipeline;
 pub mod pretrained;
 mod pth;
+#[cfg(feature = "serde")]
+pub mod report;
 mod tensors;
+pub mod viz;
 mod weights;
 
 pub use disk::{Disk, DiskConfig, DiskWeights};
 pub use error::{Error, Result};
-pub use gpu::{ContextOptions, GpuContext};
+pub use gpu::{AdapterSummary, ContextOptions, GpuContext};
 pub use model::{FeatureSet, Features, GpuFeatures, Matcher, MatcherConfig, Matches, Trace};
 pub use tensors::{DType, Tensor, TensorFile};
 pub use weights::{

@@ -81,22 +81,30 @@ pub struct AssignmentWeights {
     pub matchability: (Tensor, Tensor),
 }
 
-/// All weights of a LightGlue matcher.
+/// All weights of a LightGlue matcher. The tensors are public for the kernel tests but are not
+/// a stable API (hidden from the docs); [`Weights::variant`] and
+/// [`Weights::parameter_count`] describe the model.
 #[derive(Clone, Debug)]
 pub struct Weights {
     /// What kind of model this is.
     pub variant: Variant,
     /// `input_proj` [256, input_dim], `[256]`, when present.
+    #[doc(hidden)]
     pub input_proj: Option<(Tensor, Tensor)>,
     /// `posenc.Wr.weight` [32, pos_dims].
+    #[doc(hidden)]
     pub posenc: Tensor,
     /// One per layer.
+    #[doc(hidden)]
     pub self_attn: Vec<SelfWeights>,
     /// One per layer.
+    #[doc(hidden)]
     pub cross_attn: Vec<CrossWeights>,
     /// One per layer.
+    #[doc(hidden)]
     pub assignment: Vec<AssignmentWeights>,
     /// `token_confidence.{i}.token.0`: `[1, 256]`, `[1]`; one per layer but the last.
+    #[doc(hidden)]
     pub confidence: Vec<(Tensor, Tensor)>,
     /// Tensors in the file that the model does not use.
     pub unused: Vec<String>,

@@ -4,7 +4,7 @@
 
 mod common;
 
-use lightglue_wgpu::gpu::{read, write, BindCache, Recorder};
+use lightglue_wgpu::gpu::{read, write, Recorder, RecorderState};
 use lightglue_wgpu::{shader, Error};
 
 /// The compaction's gather (`shaders/compact.wgsl`), whose uniform block is 16 bytes.
@@ -32,7 +32,7 @@ fn swapped_buffers_are_a_named_error() {
         write("prune", &prune),
     ];
     let run = |binds: &[lightglue_wgpu::gpu::Bind]| {
-        let mut cache = BindCache::default();
+        let mut cache = RecorderState::default();
         let mut rec = Recorder::new(&gpu, &mut cache, "bindings test");
         rec.dispatch(&gather, &[4u32, 0, 0, 0], binds, [1, 1, 1]);
         rec.submit().map(|_| ())

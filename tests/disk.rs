@@ -16,7 +16,7 @@ use lightglue_wgpu::disk::conv::{Conv, ConvSingle, ConvWeights, Describe, Tile};
 use lightglue_wgpu::disk::detect::{Detect, DetectBuffers, Outputs, Selection, STATE_COUNT};
 use lightglue_wgpu::disk::preprocess::{Preprocess, Resampling};
 use lightglue_wgpu::disk::{Disk, DiskConfig, Keypoints, DESC_DIM};
-use lightglue_wgpu::gpu::{BindCache, Recorder};
+use lightglue_wgpu::gpu::{Recorder, RecorderState};
 use lightglue_wgpu::pretrained::Pretrained;
 use lightglue_wgpu::{Error, GpuContext, Tensor};
 
@@ -30,7 +30,7 @@ fn disk() -> &'static Disk {
 
 /// Records with `f`, submits and waits.
 fn run(g: &GpuContext, f: impl FnOnce(&mut Recorder)) {
-    let mut cache = BindCache::default();
+    let mut cache = RecorderState::default();
     let mut rec = Recorder::new(g, &mut cache, "disk test");
     f(&mut rec);
     rec.submit().unwrap();
@@ -574,6 +574,37 @@ fn compare(ours: &Keypoints, scores: &[f32], kpts: &[[f32; 2]], desc: &[f32]) ->
 }
 
 /// A fixture's image as RGB bytes: raw `image` [H, W, 3], or lossless `image_png`.
+/// Our keypoints against a fixture's (`keypoints`, `scores`, `descriptors`), reported.
+fn fixture_parity(
+    ours: &Keypoints,
+    f: &lightglue_wgpu::TensorFile,
+    theirs: &str,
+) -> (Vec<[f32; 2]>, Parity) {
+    let kpts: Vec<[f32; 2]> = f
+        .f32("keypoints")
+        .unwrap()
+        .data
+        .chunks(2)
+        .map(|c| [c[0], c[1]])
+        .collect();
+    let p = compare(
+        ours,
+        &f.f32("scores").unwrap().data,
+        &kpts,
+        &f.f32("descriptors").unwrap().data,
+    );
+    eprintln!(
+        "keypoints: {:.2} % identical ({} only ours, {} only {theirs}'s), score err {:.2e}, descriptor err {:.2e}, min cos {:.6}",
+        100.0 * p.agreement,
+        p.only_ours,
+        p.only_theirs,
+        p.score_err,
+        p.desc_err,
+        p.min_cos
+    );
+    (kpts, p)
+}
+
 fn load_image(name: &str) -> (Vec<u8>, u32, u32, lightglue_wgpu::TensorFile) {
     let f = fixture(name);
     if f.contains("image_png") {
@@ -659,28 +690,7 @@ fn small_image_keypoints_match_kornia() {
         t0.elapsed().as_secs_f64(),
         ours.len()
     );
-    let kpts: Vec<[f32; 2]> = f
-        .f32("keypoints")
-        .unwrap()
-        .data
-        .chunks(2)
-        .map(|c| [c[0], c[1]])
-        .collect();
-    let p = compare(
-        &ours,
-        &f.f32("scores").unwrap().data,
-        &kpts,
-        &f.f32("descriptors").unwrap().data,
-    );
-    eprintln!(
-        "keypoints: {:.2} % identical ({} only ours, {} only kornia's), score err {:.2e}, descriptor err {:.2e}, min cos {:.6}",
-        100.0 * p.agreement,
-        p.only_ours,
-        p.only_theirs,
-        p.score_err,
-        p.desc_err,
-        p.min_cos
-    );
+    let (kpts, p) = fixture_parity(&ours, &f, "kornia");
     assert_eq!(ours.len(), kpts.len());
     assert!(p.agreement >= 0.99);
     assert!(
@@ -717,28 +727,7 @@ fn dsc_image_matches_lightglue() {
         [ours.image_size[0] as f32, ours.image_size[1] as f32],
         [size[0], size[1]]
     );
-    let kpts: Vec<[f32; 2]> = f
-        .f32("keypoints")
-        .unwrap()
-        .data
-        .chunks(2)
-        .map(|c| [c[0], c[1]])
-        .collect();
-    let p = compare(
-        &ours,
-        &f.f32("scores").unwrap().data,
-        &kpts,
-        &f.f32("descriptors").unwrap().data,
-    );
-    eprintln!(
-        "keypoints: {:.2} % identical ({} only ours, {} only LightGlue's), score err {:.2e}, descriptor err {:.2e}, min cos {:.6}",
-        100.0 * p.agreement,
-        p.only_ours,
-        p.only_theirs,
-        p.score_err,
-        p.desc_err,
-        p.min_cos
-    );
+    let (kpts, p) = fixture_parity(&ours, &f, "LightGlue");
     assert_eq!(ours.len(), kpts.len());
     assert!(p.agreement >= 0.99);
     assert!(

@@ -17,7 +17,7 @@ use std::sync::OnceLock;
 
 use common::{gpu, random};
 use lightglue_wgpu::cpu;
-use lightglue_wgpu::gpu::{BindCache, Recorder};
+use lightglue_wgpu::gpu::{Recorder, RecorderState};
 use lightglue_wgpu::kernels::assignment::{self, Assignment, AssignmentBuffers};
 use lightglue_wgpu::kernels::compact::{Compact, CompactBuffers};
 use lightglue_wgpu::kernels::confidence::{self, Confidence, ConfidenceBuffers};
@@ -74,7 +74,7 @@ fn kernels() -> (GpuContext, &'static Kernels) {
 
 /// Records with `f` and submits.
 fn record(g: &GpuContext, label: &str, f: impl FnOnce(&mut Recorder)) {
-    let mut cache = BindCache::default();
+    let mut cache = RecorderState::default();
     let mut rec = Recorder::new(g, &mut cache, label);
     f(&mut rec);
     rec.submit().unwrap();
@@ -335,7 +335,7 @@ fn cross_attention_matches_reference_over_chunks() {
             .collect();
         let dispatch = |rec: &mut Recorder, c: usize| {
             let (i0, r) = chunks[c];
-            let ch = cross_attention::Chunk {
+            let ch = cross_attention::CrossChunk {
                 rows: r as u32,
                 n: n as u32,
                 i0: i0 as u32,
@@ -477,7 +477,7 @@ fn assignment_matches_reference_over_chunks() {
         let scores_b = sentinel(&g, "scores", (m + 1) * (n + 1));
         let chunk = |c: usize| {
             let (i0, r) = chunks[c];
-            assignment::Chunk {
+            assignment::AssignmentChunk {
                 rows: r as u32,
                 n: n as u32,
                 i0: i0 as u32,
@@ -712,11 +712,11 @@ fn filter_matches_reference_with_index_maps() {
         });
         let (mut m0, mut s0) = cpu::filter::init(o0);
         let (mut m1, mut s1) = cpu::filter::init(o1);
-        cpu::filter::filter0(
-            &arg0, &arg1, &max0, &ind0, &ind1, threshold, &mut m0, &mut s0,
+        cpu::filter::filter(
+            0, &arg0, &arg1, &max0, &ind0, &ind1, threshold, &mut m0, &mut s0,
         );
-        cpu::filter::filter1(
-            &arg1, &arg0, &max0, &ind1, &ind0, threshold, &mut m1, &mut s1,
+        cpu::filter::filter(
+            1, &arg1, &arg0, &max0, &ind1, &ind0, threshold, &mut m1, &mut s1,
         );
         let got_m0: Vec<i32> = g.read(&out0.0, 0, o0).unwrap();
         let got_m1: Vec<i32> = g.read(&out1.0, 0, o1).unwrap();

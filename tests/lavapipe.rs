@@ -279,7 +279,7 @@ fn guard_refuses_what_the_budget_cannot_hold() {
 /// query per invocation gives, at 4096 keys; drivers with a budget keep one.
 #[test]
 fn attention_tiles_agree_at_4096_points() {
-    use lightglue_wgpu::gpu::{BindCache, Recorder};
+    use lightglue_wgpu::gpu::{Recorder, RecorderState};
     use lightglue_wgpu::kernels::self_attention::SelfAttention;
     let gpu = common::gpu();
     let n = 4096u32;
@@ -289,7 +289,7 @@ fn attention_tiles_agree_at_4096_points() {
     let v = gpu.upload("v", &common::random(len, 3)).unwrap();
     let run = |sa: &SelfAttention| {
         let out = gpu.storage("out", len as u64 * 4).unwrap();
-        let mut binds = BindCache::default();
+        let mut binds = RecorderState::default();
         let mut rec = Recorder::new(&gpu, &mut binds, "attention");
         sa.record(&mut rec, &q, &k, &v, &out, n);
         rec.submit().unwrap();

@@ -3,7 +3,7 @@
 mod common;
 
 use common::{fixture, gpu, max_abs_diff, random};
-use lightglue_wgpu::gpu::{BindCache, Recorder};
+use lightglue_wgpu::gpu::{Recorder, RecorderState};
 use lightglue_wgpu::kernels::linear::{Linear, LinearKernel};
 use lightglue_wgpu::kernels::MatView;
 use lightglue_wgpu::{cpu, Tensor};
@@ -32,7 +32,7 @@ fn run_linear(rows: usize, inp: usize, out: usize, accumulate: bool, window: boo
     let y0 = random(rows * ys, 4);
     let xg = g.upload("x", &xbuf).unwrap();
     let yg = g.upload("y", &y0).unwrap();
-    let mut cache = BindCache::default();
+    let mut cache = RecorderState::default();
     let mut rec = Recorder::new(&g, &mut cache, "linear test");
     lin.record(
         &kernel,
@@ -89,7 +89,7 @@ fn input_proj_matches_official() {
     let rows = desc.shape[0];
     let xg = g.upload("desc", &desc.data).unwrap();
     let yg = g.storage("proj", (rows * 256 * 4) as u64).unwrap();
-    let mut cache = BindCache::default();
+    let mut cache = RecorderState::default();
     let mut rec = Recorder::new(&g, &mut cache, "input_proj");
     lin.record(
         &kernel,

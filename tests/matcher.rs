@@ -165,16 +165,25 @@ fn check_full(name: &str) {
     check_full_with(name, MatcherConfig::full())
 }
 
-fn check_full_with(name: &str, cfg: MatcherConfig) {
-    let g = gpu();
+/// The fixture and our matches of its pair with `cfg`.
+fn run(name: &str, cfg: MatcherConfig) -> (TensorFile, Matches) {
     let f = fixture(name);
     let pair = load_pair(&f);
-    let matcher = Matcher::new(&g, &weights_for(&f), cfg).unwrap();
+    let matcher = Matcher::new(&gpu(), &weights_for(&f), cfg).unwrap();
     let t = std::time::Instant::now();
     let m = matcher
         .match_features(&pair.features(0), &pair.features(1))
         .unwrap();
-    eprintln!("{name} full: {:.2} s", t.elapsed().as_secs_f64());
+    eprintln!(
+        "{name}: {:.2} s, stop {}",
+        t.elapsed().as_secs_f64(),
+        m.stop_layer
+    );
+    (f, m)
+}
+
+fn check_full_with(name: &str, cfg: MatcherConfig) {
+    let (f, m) = run(name, cfg);
     assert_eq!(m.stop_layer, 9, "{name}: a full run uses every layer");
     assert!(
         m.prune0.iter().chain(&m.prune1).all(|&p| p == 9),
@@ -188,19 +197,7 @@ fn check_adaptive(name: &str) {
 }
 
 fn check_adaptive_with(name: &str, cfg: MatcherConfig) {
-    let g = gpu();
-    let f = fixture(name);
-    let pair = load_pair(&f);
-    let matcher = Matcher::new(&g, &weights_for(&f), cfg).unwrap();
-    let t = std::time::Instant::now();
-    let m = matcher
-        .match_features(&pair.features(0), &pair.features(1))
-        .unwrap();
-    eprintln!(
-        "{name} adaptive: {:.2} s, stop {}",
-        t.elapsed().as_secs_f64(),
-        m.stop_layer
-    );
+    let (f, m) = run(name, cfg);
     assert_eq!(
         m.stop_layer as i32,
         ints(&f, "adaptive.stop")[0],

@@ -54,34 +54,3 @@ pub fn filter(
         };
     }
 }
-
-/// Image 0's side of `filter_matches` (`m0`, `mscores0`, `valid0`): [`filter`] with side 0.
-#[allow(clippy::too_many_arguments)]
-pub fn filter0(
-    arg0: &[u32],
-    arg1: &[u32],
-    max0: &[f32],
-    ind0: &[u32],
-    ind1: &[u32],
-    threshold: f32,
-    matches: &mut [i32],
-    scores: &mut [f32],
-) {
-    filter(0, arg0, arg1, max0, ind0, ind1, threshold, matches, scores)
-}
-
-/// Image 1's side (`m1`, `mscores1`, `valid1`): [`filter`] with side 1, so a mutual pair
-/// carries its row's score `exp(max0[arg1[j]])`.
-#[allow(clippy::too_many_arguments)]
-pub fn filter1(
-    arg1: &[u32],
-    arg0: &[u32],
-    max0: &[f32],
-    ind1: &[u32],
-    ind0: &[u32],
-    threshold: f32,
-    matches: &mut [i32],
-    scores: &mut [f32],
-) {
-    filter(1, arg1, arg0, max0, ind1, ind0, threshold, matches, scores)
-}

@@ -53,7 +53,7 @@ impl Geometry {
 
 /// Channels `c0 .. c0 + n` of an activation in one buffer.
 #[derive(Debug)]
-pub struct Chunk {
+pub struct ChannelBlock {
     /// `n` planes of the activation's geometry.
     pub buffer: wgpu::Buffer,
     /// First channel.
@@ -70,7 +70,7 @@ pub struct Act {
     /// Channels in all.
     pub channels: u32,
     /// Chunks in channel order.
-    pub chunks: Vec<Chunk>,
+    pub chunks: Vec<ChannelBlock>,
 }
 
 impl Act {
@@ -118,7 +118,7 @@ impl Act {
                 &format!("{label}[{c0}..{}]", c0 + n),
                 n as u64 * plane_bytes,
             )?;
-            chunks.push(Chunk { buffer, c0, n });
+            chunks.push(ChannelBlock { buffer, c0, n });
             c0 += n;
         }
         Ok(Self {

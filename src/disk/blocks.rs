@@ -10,7 +10,7 @@ use crate::error::Result;
 use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
 use crate::shader;
 
-use super::act::{Act, Chunk};
+use super::act::{Act, ChannelBlock};
 
 /// `InstanceNorm2d`'s eps.
 pub const EPS: f32 = 1e-5;
@@ -43,7 +43,7 @@ pub struct Blocks {
 
 /// Calls `f(src chunk, dst chunk, first channel in src, in dst, count)` over the channel
 /// ranges two activations with the same channels share chunk by chunk.
-fn overlaps(src: &Act, dst: &Act, mut f: impl FnMut(&Chunk, &Chunk, u32, u32, u32)) {
+fn overlaps(src: &Act, dst: &Act, mut f: impl FnMut(&ChannelBlock, &ChannelBlock, u32, u32, u32)) {
     assert_eq!(src.channels, dst.channels, "channel counts differ");
     for d in &dst.chunks {
         for s in &src.chunks {

@@ -141,7 +141,7 @@ fn tiles(w: u32, h: u32, rows: u32) -> (u32, u32) {
 }
 
 /// Calls `f(chunk, first weight row, first)` for every input chunk of a concatenation.
-fn for_each_input(inputs: &[&Act], mut f: impl FnMut(&super::act::Chunk, u32, bool)) {
+fn for_each_input(inputs: &[&Act], mut f: impl FnMut(&super::act::ChannelBlock, u32, bool)) {
     let mut w_c0 = 0;
     let mut first = true;
     for act in inputs {

@@ -16,12 +16,20 @@
 //! The descriptor channels are computed at the keypoints only: over the whole image they
 //! would be four fifths of the network's arithmetic.
 
+// The stages, public for the kernel tests, not a stable API.
+#[doc(hidden)]
 pub mod act;
+#[doc(hidden)]
 pub mod blocks;
+#[doc(hidden)]
 pub mod conv;
+#[doc(hidden)]
 pub mod detect;
+#[doc(hidden)]
 pub mod preprocess;
+#[doc(hidden)]
 pub mod unet;
+#[doc(hidden)]
 pub mod weights;
 
 use std::collections::BTreeMap;
@@ -30,7 +38,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 
 use crate::error::{Error, Result};
-use crate::gpu::{BindCache, GpuContext, Profiler, Recorder};
+use crate::gpu::{GpuContext, Profiler, Recorder, RecorderState};
 use crate::model::{Features, GpuFeatures};
 use preprocess::resized_size;
 
@@ -175,7 +183,7 @@ struct Workspace {
     resampling: Resampling,
     acts: UnetActs,
     detect: Option<DetectSpace>,
-    binds: BindCache,
+    binds: RecorderState,
 }
 
 /// Detection scratch and outputs of one selection rule and image size.
@@ -530,7 +538,7 @@ impl Disk {
                 resampling,
                 acts: UnetActs::new(gpu, padded.0, padded.1, head)?,
                 detect: None,
-                binds: BindCache::default(),
+                binds: RecorderState::default(),
             });
         }
         let ws = slot.as_mut().expect("workspace");

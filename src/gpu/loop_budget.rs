@@ -10,7 +10,7 @@ use crate::error::{Error, Result};
 use crate::shader;
 
 use super::pipeline::Kernel;
-use super::recorder::{Bind, BindCache, Recorder};
+use super::recorder::{Bind, Recorder, RecorderState};
 use super::shader::ShaderSource;
 use super::GpuContext;
 
@@ -34,7 +34,7 @@ pub fn probe_loops(gpu: &GpuContext, first: u32, second: u32) -> Result<LoopProb
         .get::<[u32; 4]>(&shader!("gpu/loop_budget"), "main", &[])?;
     let bound = gpu.upload("loop probe bound", &[first, second])?;
     let count = gpu.storage("loop probe count", 8)?;
-    let mut binds = BindCache::default();
+    let mut binds = RecorderState::default();
     let mut rec = Recorder::new(gpu, &mut binds, "loop probe");
     let binds = [super::read("bound", &bound), super::write("count", &count)];
     rec.dispatch(&kernel, &[1u32, 0, 0, 0], &binds, [1, 1, 1]);
@@ -141,7 +141,7 @@ pub fn measure_loops(
     let given: &[u8] = bytemuck::cast_slice(params);
     let n = given.len().min(block.len());
     block[..n].copy_from_slice(&given[..n]);
-    let mut cache = BindCache::default();
+    let mut cache = RecorderState::default();
     let mut rec = Recorder::new(gpu, &mut cache, "measure loops");
     rec.dispatch_bytes(&kernel, &block, &binds, groups);
     rec.submit()?;

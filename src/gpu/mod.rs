@@ -16,5 +16,5 @@ pub use context::{AdapterSummary, ContextOptions, GpuContext};
 pub use loop_budget::{measure_loops, probe_loops, LoopProbe, PROBE_ITERATIONS};
 pub use pipeline::{BindKind, Binding, Kernel, PipelineCache};
 pub use profiler::Profiler;
-pub use recorder::{read, write, Access, Bind, BindCache, Recorder};
+pub use recorder::{read, write, Access, Bind, Recorder, RecorderState};
 pub use shader::{specialize, validate, ShaderSource};

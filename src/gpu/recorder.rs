@@ -49,10 +49,11 @@ impl UniformArena {
     }
 }
 
-/// Bind groups keyed by kernel and buffers: the same workspace buffers are bound every layer
-/// and every call, so bind groups are created once.
+/// What a [`Recorder`] keeps from one recording to the next: bind groups keyed by kernel and
+/// buffers (the same workspace buffers are bound every layer and every call, so they are
+/// created once), the uniform arena, and the profiler when one is on.
 #[derive(Default)]
-pub struct BindCache {
+pub struct RecorderState {
     groups: HashMap<(wgpu::ComputePipeline, Vec<wgpu::Buffer>), wgpu::BindGroup>,
     arena: Option<UniformArena>,
     /// When set, every pass records its GPU time under the recorder's current stage.
@@ -69,7 +70,7 @@ pub enum Access {
     Write,
 }
 
-/// A buffer for the shader binding of that name (see [`read`] and [`write`]).
+/// A buffer for the shader binding of that name (see [`read()`] and [`write()`]).
 #[derive(Clone, Copy, Debug)]
 pub struct Bind<'a> {
     name: &'a str,
@@ -155,7 +156,7 @@ fn arrange(
 /// Records dispatches into one command encoder.
 pub struct Recorder<'a> {
     gpu: &'a GpuContext,
-    cache: &'a mut BindCache,
+    cache: &'a mut RecorderState,
     encoder: wgpu::CommandEncoder,
     pending: Vec<Pending>,
     params: Vec<u8>,
@@ -178,7 +179,7 @@ struct Pending {
 
 impl<'a> Recorder<'a> {
     /// Starts recording; `cache` keeps bind groups across recordings.
-    pub fn new(gpu: &'a GpuContext, cache: &'a mut BindCache, label: &str) -> Self {
+    pub fn new(gpu: &'a GpuContext, cache: &'a mut RecorderState, label: &str) -> Self {
         let scopes = [
             wgpu::ErrorFilter::Internal,
             wgpu::ErrorFilter::OutOfMemory,

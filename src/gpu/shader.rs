@@ -57,35 +57,23 @@ pub fn specialize(src: &ShaderSource, consts: &[(&str, u32)]) -> Result<String> 
 
 /// Parses and validates WGSL with naga, mapping errors to the file and line.
 pub fn validate(file: &str, text: &str) -> Result<(naga::Module, naga::valid::ModuleInfo)> {
-    let module = naga::front::wgsl::parse_str(text).map_err(|e| {
-        let (line, column) = e
-            .location(text)
-            .map(|l| (l.line_number, l.line_position))
-            .unwrap_or((0, 0));
+    let error = |location: Option<naga::SourceLocation>, message: String| {
+        let (line, column) = location.map_or((0, 0), |l| (l.line_number, l.line_position));
         Error::Shader {
             file: file.into(),
             line,
             column,
-            message: e.emit_to_string_with_path(text, file),
+            message,
         }
-    })?;
+    };
+    let module = naga::front::wgsl::parse_str(text)
+        .map_err(|e| error(e.location(text), e.emit_to_string_with_path(text, file)))?;
     let info = naga::valid::Validator::new(
         naga::valid::ValidationFlags::all(),
         naga::valid::Capabilities::all(),
     )
     .validate(&module)
-    .map_err(|e| {
-        let (line, column) = e
-            .location(text)
-            .map(|l| (l.line_number, l.line_position))
-            .unwrap_or((0, 0));
-        Error::Shader {
-            file: file.into(),
-            line,
-            column,
-            message: e.emit_to_string_with_path(text, file),
-        }
-    })?;
+    .map_err(|e| error(e.location(text), e.emit_to_string_with_path(text, file)))?;
     Ok((module, info))
 }
 

@@ -12,7 +12,7 @@ use crate::shader;
 /// Mirrors `Params` in `shaders/assignment.wgsl`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable)]
-pub struct Chunk {
+pub struct AssignmentChunk {
     /// Rows of image 0 in this chunk.
     pub rows: u32,
     /// Points of image 1.
@@ -59,7 +59,10 @@ pub struct Assignment {
 impl Assignment {
     /// Compiles (or fetches) the kernels.
     pub fn new(gpu: &GpuContext) -> Result<Self> {
-        let get = |e| gpu.pipelines().get::<Chunk>(&shader!("assignment"), e, &[]);
+        let get = |e| {
+            gpu.pipelines()
+                .get::<AssignmentChunk>(&shader!("assignment"), e, &[])
+        };
         Ok(Self {
             row_lse: get("row_lse_pass")?,
             col_lse: get("col_lse_pass")?,
@@ -81,7 +84,7 @@ impl Assignment {
     }
 
     /// Pass 1 over a chunk: row log-sum-exps, running column log-sum-exps.
-    pub fn lse(&self, rec: &mut Recorder, c: &Chunk, b: &AssignmentBuffers) {
+    pub fn lse(&self, rec: &mut Recorder, c: &AssignmentChunk, b: &AssignmentBuffers) {
         rec.dispatch(
             &self.row_lse,
             c,
@@ -101,7 +104,7 @@ impl Assignment {
     }
 
     /// Pass 2 over a chunk: row and column max/argmax of P.
-    pub fn best(&self, rec: &mut Recorder, c: &Chunk, b: &AssignmentBuffers) {
+    pub fn best(&self, rec: &mut Recorder, c: &AssignmentChunk, b: &AssignmentBuffers) {
         let inputs = [
             read("sim", b.sim),
             read("z0", b.z[0]),
@@ -126,7 +129,13 @@ impl Assignment {
     }
 
     /// Writes the chunk's rows of the full `[M+1, N+1]` log-assignment (debugging only).
-    pub fn scores(&self, rec: &mut Recorder, c: &Chunk, b: &AssignmentBuffers, out: &wgpu::Buffer) {
+    pub fn scores(
+        &self,
+        rec: &mut Recorder,
+        c: &AssignmentChunk,
+        b: &AssignmentBuffers,
+        out: &wgpu::Buffer,
+    ) {
         let binds = [
             read("sim", b.sim),
             read("z0", b.z[0]),

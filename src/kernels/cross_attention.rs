@@ -13,7 +13,7 @@ use crate::weights::HEADS;
 /// Mirrors `Params` in `shaders/cross_attention.wgsl`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable)]
-pub struct Chunk {
+pub struct CrossChunk {
     /// Rows of image 0 in this chunk.
     pub rows: u32,
     /// Points of image 1.
@@ -43,12 +43,16 @@ impl CrossAttention {
         let tq = 1;
         let consts = [("TQ", tq)];
         Ok(Self {
-            rows: gpu
-                .pipelines()
-                .get::<Chunk>(&shader!("cross_attention"), "rows", &consts)?,
-            cols: gpu
-                .pipelines()
-                .get::<Chunk>(&shader!("cross_attention"), "cols", &consts)?,
+            rows: gpu.pipelines().get::<CrossChunk>(
+                &shader!("cross_attention"),
+                "rows",
+                &consts,
+            )?,
+            cols: gpu.pipelines().get::<CrossChunk>(
+                &shader!("cross_attention"),
+                "cols",
+                &consts,
+            )?,
             tq,
         })
     }
@@ -68,7 +72,7 @@ impl CrossAttention {
     pub fn rows(
         &self,
         rec: &mut Recorder,
-        c: &Chunk,
+        c: &CrossChunk,
         sim: &wgpu::Buffer,
         v1: &wgpu::Buffer,
         m0: &wgpu::Buffer,
@@ -85,7 +89,7 @@ impl CrossAttention {
     pub fn cols(
         &self,
         rec: &mut Recorder,
-        c: &Chunk,
+        c: &CrossChunk,
         sim: &wgpu::Buffer,
         v0: &wgpu::Buffer,
         m1: &wgpu::Buffer,

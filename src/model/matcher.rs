@@ -6,7 +6,7 @@
 use std::sync::Mutex;
 
 use crate::error::{Error, Result};
-use crate::gpu::{BindCache, GpuContext, Profiler, Readback, Recorder};
+use crate::gpu::{GpuContext, Profiler, Readback, Recorder, RecorderState};
 use crate::kernels::confidence::{ImageCounts, LayerCounts, Thresholds};
 use crate::kernels::linear::Linear;
 use crate::kernels::MatView;
@@ -361,7 +361,7 @@ impl Matcher {
     async fn forward(
         &self,
         ws: &mut Workspace,
-        binds: &mut BindCache,
+        binds: &mut RecorderState,
         counts: [u32; 2],
         sizes: [[f32; 2]; 2],
         run: &mut Run<'_>,
@@ -474,7 +474,7 @@ impl Matcher {
         &self,
         cfg: &MatcherConfig,
         ws: &mut Workspace,
-        binds: &mut BindCache,
+        binds: &mut RecorderState,
         n: [u32; 2],
         sizes: [[f32; 2]; 2],
     ) -> Result<()> {
@@ -523,7 +523,7 @@ impl Matcher {
         &self,
         cfg: &MatcherConfig,
         ws: &mut Workspace,
-        binds: &mut BindCache,
+        binds: &mut RecorderState,
         counts: [u32; 2],
         stop: usize,
         live: Option<[u32; 2]>,
@@ -591,7 +591,7 @@ impl Matcher {
     fn trace_scores(
         &self,
         ws: &mut Workspace,
-        binds: &mut BindCache,
+        binds: &mut RecorderState,
         n: [u32; 2],
         trace: Option<&mut Trace>,
         m: Matches,

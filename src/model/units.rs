@@ -5,10 +5,10 @@
 
 use crate::error::Result;
 use crate::gpu::{GpuContext, Recorder};
-use crate::kernels::assignment::{Assignment, AssignmentBuffers, Chunk as AssignChunk};
+use crate::kernels::assignment::{Assignment, AssignmentBuffers, AssignmentChunk};
 use crate::kernels::compact::{Compact, CompactBuffers};
 use crate::kernels::confidence::{Confidence, ConfidenceBuffers, Thresholds};
-use crate::kernels::cross_attention::{Chunk as CrossChunk, CrossAttention};
+use crate::kernels::cross_attention::{CrossAttention, CrossChunk};
 use crate::kernels::filter::{Filter, FilterSide};
 use crate::kernels::linear::{Linear, LinearKernel, Product};
 use crate::kernels::mlp::LayerNormGelu;
@@ -375,11 +375,11 @@ impl AssignmentHead {
             col_best: (&b.best, &b.arg),
         };
         let rows = ws.chunk_rows(1, n[1]);
-        let chunks: Vec<AssignChunk> = (0..n[0])
+        let chunks: Vec<AssignmentChunk> = (0..n[0])
             .step_by(rows as usize)
             .map(|i0| {
                 let r = rows.min(n[0] - i0);
-                AssignChunk {
+                AssignmentChunk {
                     rows: r,
                     n: n[1],
                     i0,
@@ -390,7 +390,7 @@ impl AssignmentHead {
                 }
             })
             .collect();
-        let sim = |rec: &mut Recorder, c: &AssignChunk| {
+        let sim = |rec: &mut Recorder, c: &AssignmentChunk| {
             k.linear.record(
                 rec,
                 &Product {

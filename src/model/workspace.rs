@@ -1,7 +1,7 @@
 //! GPU buffers for one size class of inputs, allocated once and reused across calls.
 
 use crate::error::Result;
-use crate::gpu::{size_class, BindCache, GpuContext, Readback};
+use crate::gpu::{size_class, GpuContext, Readback, RecorderState};
 use crate::kernels::confidence::LayerCounts;
 use crate::weights::DIM;
 
@@ -102,7 +102,7 @@ pub(crate) struct Workspace {
     pub cap: [u32; 2],
     pub img: [ImageBuffers; 2],
     pub scratch: Scratch,
-    pub binds: BindCache,
+    pub binds: RecorderState,
     pub counts_rb: Readback,
     pub out_rb: Readback,
     /// Bytes of GPU memory held (sum of the buffers' sizes).
@@ -153,7 +153,7 @@ impl Workspace {
             cap,
             img,
             scratch: s,
-            binds: BindCache::default(),
+            binds: RecorderState::default(),
             counts_rb: Readback::new(gpu, "counts", std::mem::size_of::<LayerCounts>() as u64),
             out_rb: Readback::new(gpu, "outputs", out_bytes),
             bytes: 0,

@@ -131,3 +131,37 @@ impl Pair {
         lightglue_wgpu::Features::new(&self.kpts[i][..n], &self.desc[i][..n * d], self.size[i])
     }
 }
+
+/// Builds example `name` (this profile and target directory, with `features`) and returns the
+/// executable's path, read from cargo's own report of what it built.
+pub fn example(name: &str, features: &[&str]) -> PathBuf {
+    let mut cmd = std::process::Command::new(env!("CARGO"));
+    cmd.args(["build", "--example", name, "--message-format=json"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"));
+    if !features.is_empty() {
+        cmd.args(["--features", &features.join(",")]);
+    }
+    if !cfg!(debug_assertions) {
+        cmd.arg("--release");
+    }
+    let out = cmd.output().expect("running cargo");
+    assert!(
+        out.status.success(),
+        "building {name}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|m| m["reason"] == "compiler-artifact" && m["target"]["name"] == name)
+        .find_map(|m| m["executable"].as_str().map(PathBuf::from))
+        .unwrap_or_else(|| panic!("cargo reported no {name} executable"))
+}
+
+/// A fresh directory for one test, `lightglue-{suite}-{name}-{pid}` under the temp dir.
+pub fn scratch(suite: &str, name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("lightglue-{suite}-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}

@@ -1,0 +1,62 @@
+//! The options of the DISK + LightGlue examples (`match_pair`, `match_pairs`), shared.
+
+use std::path::PathBuf;
+
+use lightglue_wgpu::pretrained::Pretrained;
+use lightglue_wgpu::{DiskConfig, MatcherConfig};
+
+/// Extraction and matching settings, and where the weights are.
+#[derive(clap::Args, Debug)]
+pub struct ModelArgs {
+    /// DISK keypoints per image at most.
+    #[arg(long, default_value_t = 2048)]
+    pub max_keypoints: usize,
+    /// Long side of the images as DISK sees them (kornia's antialiased resize); 0 keeps
+    /// the images' size.
+    #[arg(long, default_value_t = 1024)]
+    pub resize: u32,
+    /// Early exit when this fraction of points is confident (the paper's α); negative
+    /// disables early exit.
+    #[arg(long, default_value_t = 0.95, allow_negative_numbers = true)]
+    pub depth_confidence: f32,
+    /// Point pruning confidence; negative disables pruning.
+    #[arg(long, default_value_t = 0.99, allow_negative_numbers = true)]
+    pub width_confidence: f32,
+    /// Matches need a score above this.
+    #[arg(long, default_value_t = 0.1)]
+    pub filter_threshold: f32,
+    /// Use the pixels as stored, ignoring the EXIF orientation.
+    #[arg(long)]
+    pub ignore_exif: bool,
+    /// Folder with disk_depth.safetensors and disk_lightglue.safetensors (default: the
+    /// weights cache, filled by tools/fetch_weights.sh or downloaded on first use).
+    #[arg(long)]
+    pub weights_dir: Option<PathBuf>,
+}
+
+impl ModelArgs {
+    /// The extractor's settings.
+    pub fn disk(&self) -> DiskConfig {
+        DiskConfig {
+            max_keypoints: Some(self.max_keypoints),
+            resize: (self.resize > 0).then_some(self.resize),
+            ..DiskConfig::default()
+        }
+    }
+
+    /// The matcher's settings.
+    pub fn matcher(&self) -> MatcherConfig {
+        MatcherConfig::default()
+            .with_depth_confidence(self.depth_confidence)
+            .with_width_confidence(self.width_confidence)
+            .with_filter_threshold(self.filter_threshold)
+    }
+
+    /// The released file `p`: in `--weights-dir` when given, else from the weights cache.
+    pub fn weights_file(&self, p: Pretrained) -> Result<PathBuf, String> {
+        match &self.weights_dir {
+            Some(d) => Ok(d.join(p.cache_name())),
+            None => p.path().map_err(|e| e.to_string()),
+        }
+    }
+}

@@ -1,0 +1,418 @@
+//! The `match_pairs` job end to end (cargo feature `colmap`): the COLMAP database read back,
+//! resume after an abort, shards merged, bad input. GPU tests: they fail, never skip,
+//! without an adapter (the job exits 1 naming mesa-vulkan-drivers).
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::{Mutex, OnceLock};
+
+use common::path;
+use lightglue_wgpu::colmap::{Contents, Database, MAX_IMAGE_ID};
+use lightglue_wgpu::pipeline::ImageFeatures;
+
+/// Builds the example (this profile, these features) and returns its path.
+fn binary() -> &'static Path {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| common::example("match_pairs", &["colmap"]))
+}
+
+/// A fresh directory for one test.
+fn scratch(name: &str) -> PathBuf {
+    common::scratch("pairs", name)
+}
+
+fn run(args: &[&str], env: &[(&str, &str)]) -> Output {
+    let mut c = Command::new(binary());
+    c.args(args);
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    c.output().expect("running match_pairs")
+}
+
+fn ok(out: &Output) -> String {
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(
+        out.status.success(),
+        "status {:?}\nstdout: {}\nstderr: {stderr}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout)
+    );
+    stderr
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// Small settings for the tests.
+const SMALL: [&str; 4] = ["--max-keypoints", "256", "--resize", "0"];
+
+/// Four overlapping 224×160 views cut from the sacre_coeur pair (tiny, so fast on lavapipe).
+fn synthetic_images(dir: &Path) -> PathBuf {
+    let d = dir.join("images");
+    std::fs::create_dir_all(d.join("sub")).unwrap();
+    let a = image::open(path("assets/sacre_coeur1.jpg")).unwrap();
+    let b = image::open(path("assets/sacre_coeur2.jpg")).unwrap();
+    let views = [
+        (&a, 100, 60, 640, 457, "a.jpg"),
+        (&a, 220, 120, 600, 428, "b.png"),
+        (&b, 0, 200, 768, 548, "c.jpg"),
+        (&b, 60, 260, 640, 457, "sub/d.jpg"),
+    ];
+    for (img, x, y, w, h, name) in views {
+        let v = img
+            .crop_imm(x, y, w, h)
+            .resize_exact(224, 160, image::imageops::FilterType::Triangle)
+            .to_rgb8();
+        v.save(d.join(name)).unwrap();
+    }
+    d
+}
+
+/// Everything a database holds, by name.
+fn contents(db: &Path) -> Contents {
+    Database::open(db).unwrap().contents().unwrap()
+}
+
+/// The uninterrupted sequential run over the synthetic images (shared by two tests).
+fn baseline() -> &'static (PathBuf, Contents) {
+    static BASE: OnceLock<(PathBuf, Contents)> = OnceLock::new();
+    static LOCK: Mutex<()> = Mutex::new(());
+    let _g = LOCK.lock().unwrap_or_else(|p| p.into_inner());
+    BASE.get_or_init(|| {
+        let dir = scratch("baseline");
+        let images = synthetic_images(&dir);
+        let db = dir.join("full.db");
+        let t = std::time::Instant::now();
+        let mut args = vec![
+            "--images",
+            s(&images),
+            "--sequential",
+            "2",
+            "--database",
+            s(&db),
+        ];
+        args.extend(SMALL);
+        ok(&run(&args, &[]));
+        eprintln!("baseline: {:.1} s", t.elapsed().as_secs_f64());
+        let c = contents(&db);
+        // 4 images, each with the next 2: 3 + 2 + 1 pairs... (a,b) (a,c) (b,c) (b,d) (c,d).
+        assert_eq!(c.images.len(), 4);
+        assert_eq!(c.matches.len(), 5);
+        (images, c)
+    })
+}
+
+/// The job's database read back with plain SQL equals what the job reports (JSON) and
+/// keeps (feature files): cameras, rigs, frames, keypoints + 0.5, matches under COLMAP's
+/// pair id with the columns swapped for a pair given in the other order.
+#[test]
+fn database_reads_back_what_was_written() {
+    let dir = scratch("readback");
+    let images = dir.join("images");
+    std::fs::create_dir_all(&images).unwrap();
+    for n in ["sacre_coeur1.jpg", "sacre_coeur2.jpg"] {
+        std::fs::copy(path(&format!("assets/{n}")), images.join(n)).unwrap();
+    }
+    // Given as (2, 1): image ids 2 and 1, so the stored columns are swapped.
+    let pairs = dir.join("pairs.txt");
+    std::fs::write(&pairs, "# a comment\nsacre_coeur2.jpg sacre_coeur1.jpg\n\n").unwrap();
+    let (db, json, feats) = (dir.join("o.db"), dir.join("json"), dir.join("features"));
+    let t = std::time::Instant::now();
+    ok(&run(
+        &[
+            "--images",
+            s(&images),
+            "--pairs",
+            s(&pairs),
+            "--database",
+            s(&db),
+            "--json",
+            s(&json),
+            "--features",
+            s(&feats),
+            "--max-keypoints",
+            "512",
+        ],
+        &[],
+    ));
+    eprintln!(
+        "sacre_coeur at 512 keypoints: {:.1} s",
+        t.elapsed().as_secs_f64()
+    );
+    let report: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(json.join("sacre_coeur2.jpg_sacre_coeur1.jpg.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(report["schema"], "lightglue-wgpu/pair");
+    assert_eq!(report["version"], 1);
+    let conn = rusqlite::Connection::open(&db).unwrap();
+    let q = |sql: &str| -> Vec<Vec<rusqlite::types::Value>> {
+        let mut st = conn.prepare(sql).unwrap();
+        let n = st.column_count();
+        st.query_map([], |r| (0..n).map(|i| r.get(i)).collect())
+            .unwrap()
+            .map(|r| r.unwrap())
+            .collect()
+    };
+    use rusqlite::types::Value::{Blob, Integer, Text};
+    assert_eq!(
+        q("SELECT image_id, name, camera_id FROM images ORDER BY image_id"),
+        vec![
+            vec![Integer(1), Text("sacre_coeur1.jpg".into()), Integer(1)],
+            vec![Integer(2), Text("sacre_coeur2.jpg".into()), Integer(2)],
+        ]
+    );
+    let cams = q("SELECT camera_id, model, width, height, params, prior_focal_length FROM cameras ORDER BY camera_id");
+    for (row, (w, h)) in cams.iter().zip([(1024i64, 731i64), (768, 1024)]) {
+        assert_eq!(
+            row[1..4],
+            [Integer(2), Integer(w), Integer(h)],
+            "SIMPLE_RADIAL, image size"
+        );
+        let Blob(p) = &row[4] else { panic!("params") };
+        let p: Vec<f64> = p
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+            .collect();
+        let f = 1.2 * w.max(h) as f64;
+        assert_eq!(p, vec![f, w as f64 / 2.0, h as f64 / 2.0, 0.0]);
+        assert_eq!(row[5], Integer(0), "no EXIF: no focal prior");
+    }
+    assert_eq!(
+        q("SELECT rig_id, ref_sensor_id, ref_sensor_type FROM rigs ORDER BY rig_id"),
+        vec![
+            vec![Integer(1), Integer(1), Integer(0)],
+            vec![Integer(2), Integer(2), Integer(0)]
+        ]
+    );
+    assert_eq!(
+        q("SELECT frame_id, data_id, sensor_id, sensor_type FROM frame_data ORDER BY frame_id"),
+        vec![
+            vec![Integer(1), Integer(1), Integer(1), Integer(0)],
+            vec![Integer(2), Integer(2), Integer(2), Integer(0)],
+        ]
+    );
+    for (id, name, key) in [
+        (1, "sacre_coeur1.jpg", "image1"),
+        (2, "sacre_coeur2.jpg", "image0"),
+    ] {
+        let f = ImageFeatures::read(feats.join(format!("{name}.safetensors"))).unwrap();
+        assert_eq!(report[key]["keypoints"].as_u64(), Some(f.len() as u64));
+        assert!(f.len() > 100 && f.len() <= 512);
+        let rows = q(&format!(
+            "SELECT rows, cols, data FROM keypoints WHERE image_id = {id}"
+        ));
+        assert_eq!(rows[0][..2], [Integer(f.len() as i64), Integer(2)]);
+        let Blob(b) = &rows[0][2] else {
+            panic!("keypoints blob")
+        };
+        let got: Vec<f32> = b
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+            .collect();
+        let want: Vec<f32> = f
+            .keypoints
+            .iter()
+            .flat_map(|k| [k[0] + 0.5, k[1] + 0.5])
+            .collect();
+        assert_eq!(got, want, "keypoints of {name}: +0.5, bit for bit");
+    }
+    let matches: Vec<[u32; 2]> = serde_json::from_value(report["matches"].clone()).unwrap();
+    assert!(matches.len() > 50, "{} matches", matches.len());
+    let rows = q("SELECT pair_id, rows, cols, data FROM matches");
+    assert_eq!(rows.len(), 1);
+    assert_eq!(
+        rows[0][..3],
+        [
+            Integer(MAX_IMAGE_ID + 2),
+            Integer(matches.len() as i64),
+            Integer(2)
+        ]
+    );
+    let Blob(b) = &rows[0][3] else {
+        panic!("matches blob")
+    };
+    let got: Vec<u32> = b
+        .chunks_exact(4)
+        .map(|c| u32::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    let want: Vec<u32> = matches.iter().flat_map(|m| [m[1], m[0]]).collect();
+    assert_eq!(got, want, "columns swapped: image 1's index first");
+    // A rerun finds everything done and changes nothing.
+    let before = contents(&db);
+    let out = run(
+        &[
+            "--images",
+            s(&images),
+            "--pairs",
+            s(&pairs),
+            "--database",
+            s(&db),
+            "--max-keypoints",
+            "512",
+        ],
+        &[],
+    );
+    let err = ok(&out);
+    assert!(err.contains("1 already in"), "{err}");
+    assert_eq!(contents(&db), before);
+    // Other settings are refused.
+    let out = run(
+        &[
+            "--images",
+            s(&images),
+            "--pairs",
+            s(&pairs),
+            "--database",
+            s(&db),
+        ],
+        &[],
+    );
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("max_keypoints"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Killed after two pairs (in an open transaction), rerun: the same database as an
+/// uninterrupted run, ids and all.
+#[test]
+fn resume_after_an_abort_equals_an_uninterrupted_run() {
+    let (images, full) = baseline();
+    let dir = scratch("resume");
+    let db = dir.join("resumed.db");
+    let mut args = vec![
+        "--images",
+        s(images),
+        "--sequential",
+        "2",
+        "--database",
+        s(&db),
+    ];
+    args.extend(SMALL);
+    let out = run(&args, &[("LIGHTGLUE_WGPU_ABORT_AFTER_PAIRS", "2")]);
+    assert!(!out.status.success(), "the hook aborts");
+    let partial = contents(&db);
+    assert!(
+        partial.matches.len() < 5,
+        "{} pairs before the abort",
+        partial.matches.len()
+    );
+    let err = ok(&run(&args, &[]));
+    assert!(
+        err.contains(&format!("{} already in", partial.matches.len()))
+            || partial.matches.is_empty(),
+        "{err}"
+    );
+    assert_eq!(&contents(&db), full);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Shards 0/2 and 1/2, merged, equal the unsharded run; merging again adds nothing.
+#[test]
+fn shards_merged_equal_the_unsharded_run() {
+    let (images, full) = baseline();
+    let dir = scratch("shards");
+    let mut dbs = Vec::new();
+    for i in 0..2 {
+        let db = dir.join(format!("s{i}.db"));
+        let shard = format!("{i}/2");
+        let mut args = vec![
+            "--images",
+            s(images),
+            "--sequential",
+            "2",
+            "--database",
+            s(&db),
+            "--shard",
+            &shard,
+            "--workers",
+            "1",
+        ];
+        args.extend(SMALL);
+        ok(&run(&args, &[]));
+        dbs.push(db);
+    }
+    let (n0, n1) = (
+        contents(&dbs[0]).matches.len(),
+        contents(&dbs[1]).matches.len(),
+    );
+    assert_eq!((n0, n1), (2, 3), "contiguous blocks of the 5 pairs");
+    let merged = dir.join("merged.db");
+    ok(&run(
+        &["merge", "--database", s(&merged), s(&dbs[1]), s(&dbs[0])],
+        &[],
+    ));
+    assert_eq!(&contents(&merged), full);
+    ok(&run(&["merge", "--database", s(&merged), s(&dbs[0])], &[]));
+    assert_eq!(&contents(&merged), full);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Each bad line or image gets its own message, the good pairs are matched, exit status 2.
+#[test]
+fn bad_input_is_reported_and_the_rest_completes() {
+    let dir = scratch("bad");
+    let images = synthetic_images(&dir);
+    std::fs::write(images.join("text.jpg"), "not an image\n").unwrap();
+    let jpeg = std::fs::read(images.join("a.jpg")).unwrap();
+    std::fs::write(images.join("truncated.jpg"), &jpeg[..jpeg.len() / 2]).unwrap();
+    let pairs = dir.join("pairs.txt");
+    std::fs::write(
+        &pairs,
+        "a.jpg b.png\n\
+         a.jpg missing.jpg\n\
+         a.jpg a.jpg\n\
+         b.png a.jpg\n\
+         a.jpg text.jpg\n\
+         lonely.jpg\n\
+         b.png truncated.jpg\n\
+         b.png c.jpg\n",
+    )
+    .unwrap();
+    let db = dir.join("bad.db");
+    let mut args = vec![
+        "--images",
+        s(&images),
+        "--pairs",
+        s(&pairs),
+        "--database",
+        s(&db),
+    ];
+    args.extend(SMALL);
+    let out = run(&args, &[]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    for expect in [
+        "pairs.txt:2: no image missing.jpg",
+        "pairs.txt:3: a.jpg is paired with itself",
+        "pairs.txt:4: b.png a.jpg duplicates line 1",
+        "pairs.txt:6: expected two image names",
+        "pair a.jpg text.jpg failed",
+        "not a JPEG or PNG",
+        "pair b.png truncated.jpg failed",
+        "truncated JPEG",
+    ] {
+        assert!(err.contains(expect), "no `{expect}` in: {err}");
+    }
+    assert!(!err.contains("panicked"), "{err}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("2 pairs matched, 2 failed, 4 input lines rejected"),
+        "{stdout}"
+    );
+    let c = contents(&db);
+    let names: Vec<_> = c.matches.keys().cloned().collect();
+    assert_eq!(
+        names,
+        [
+            ("a.jpg".to_string(), "b.png".to_string()),
+            ("b.png".to_string(), "c.jpg".to_string())
+        ]
+    );
+    assert!(!c.images.contains_key("text.jpg") && !c.images.contains_key("truncated.jpg"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
