@@ -76,6 +76,10 @@ impl GpuContext {
         start: usize,
         count: usize,
     ) -> Result<Vec<T>> {
+        if count == 0 {
+            // A staging buffer holds at least 4 bytes; nothing of it is asked for.
+            return Ok(Vec::new());
+        }
         let mut rb = Readback::new(self, "read", (count * std::mem::size_of::<T>()) as u64);
         let mut enc = self
             .device()
