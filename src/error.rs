@@ -18,7 +18,7 @@ pub enum Error {
     NoAdapter(String),
     /// The adapter refused to create a device with the limits/features we asked for.
     #[error("could not create a wgpu device: {0}")]
-    RequestDevice(String),
+    RequestDevice(#[source] wgpu::RequestDeviceError),
     /// A WGSL shader failed naga's parser or validator.
     #[error("shader {file}:{line}:{column}: {message}")]
     Shader {
@@ -32,12 +32,12 @@ pub enum Error {
         message: String,
     },
     /// A GPU operation failed (validation, out of memory, device lost).
-    #[error("GPU error in {context}: {message}")]
+    #[error("GPU error in {context}: {source}")]
     Gpu {
         /// What we were doing.
         context: String,
-        /// What wgpu said.
-        message: String,
+        /// What wgpu (or the driver) reported, kept as the error's source.
+        source: Box<dyn std::error::Error + Send + Sync + 'static>,
     },
     /// A dispatch's buffers or parameters do not fit the shader's reflected interface.
     #[error("dispatch of {kernel}: binding `{binding}`: {message}")]
@@ -141,3 +141,19 @@ pub enum Error {
 
 /// `Result` with this crate's [`Error`].
 pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+#[cfg(test)]
+mod tests {
+    use super::Error;
+
+    #[test]
+    fn gpu_errors_keep_their_source() {
+        let e = Error::Gpu {
+            context: "layer".into(),
+            source: "validation failed".into(),
+        };
+        assert_eq!(e.to_string(), "GPU error in layer: validation failed");
+        let source = std::error::Error::source(&e).expect("a source");
+        assert_eq!(source.to_string(), "validation failed");
+    }
+}

@@ -347,7 +347,7 @@ impl Disk {
         let head = Head::Sparse { w: dst.0, h: dst.1 };
         let mut guard = self.workspace.lock().map_err(|_| Error::Gpu {
             context: "DISK workspace".into(),
-            message: "poisoned by a panic in another thread".into(),
+            source: "poisoned by a panic in another thread".into(),
         })?;
         let ws = self.workspace_for(&mut guard, rgb, (width, height), dst, head)?;
         if ws.detect.as_ref().map(|d| d.selection) != Some(sel) {
@@ -429,7 +429,7 @@ impl Disk {
         let dst = self.check(rgb, width, height, config)?;
         let mut guard = self.workspace.lock().map_err(|_| Error::Gpu {
             context: "DISK workspace".into(),
-            message: "poisoned by a panic in another thread".into(),
+            source: "poisoned by a panic in another thread".into(),
         })?;
         let ws = self.workspace_for(&mut guard, rgb, (width, height), dst, Head::Dense)?;
         let mut rec = Recorder::new(&self.gpu, &mut ws.binds, "disk dense");

@@ -137,7 +137,7 @@ impl Readback {
                 .poll(wgpu::PollType::wait_indefinitely())
                 .map_err(|e| Error::Gpu {
                     context: "waiting for the GPU".into(),
-                    message: e.to_string(),
+                    source: Box::new(e),
                 })?;
             if let Some(r) = state.lock().expect("readback state").result.take() {
                 break Some(r);
@@ -185,7 +185,7 @@ impl Readback {
             Some(Err(e)) => {
                 return Err(Error::Gpu {
                     context: "mapping a readback buffer".into(),
-                    message: e,
+                    source: e.into(),
                 })
             }
             None => {
@@ -200,7 +200,7 @@ impl Readback {
             .get_mapped_range()
             .map_err(|e| Error::Gpu {
                 context: "reading a mapped buffer".into(),
-                message: e.to_string(),
+                source: Box::new(e),
             })?;
         let out = bytemuck::pod_collect_to_vec(&view[..]);
         drop(view);

@@ -142,7 +142,7 @@ impl GpuContext {
                 ..Default::default()
             })
             .await
-            .map_err(|e| Error::RequestDevice(e.to_string()))?;
+            .map_err(Error::RequestDevice)?;
         let ctx = Self::from_device(device, queue, Some(&adapter.get_info()));
         let lost = ctx.inner.lost.clone();
         ctx.inner

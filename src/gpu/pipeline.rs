@@ -85,7 +85,8 @@ impl PipelineCache {
 
     /// Number of distinct kernels compiled so far.
     pub fn len(&self) -> usize {
-        self.kernels.lock().map(|k| k.len()).unwrap_or(0)
+        // A panic elsewhere while holding the lock leaves the cache intact: read it anyway.
+        self.kernels.lock().unwrap_or_else(|p| p.into_inner()).len()
     }
 
     /// Whether nothing has been compiled yet.

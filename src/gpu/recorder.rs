@@ -387,7 +387,7 @@ impl<'a> Recorder<'a> {
         if let Some(e) = error {
             return Err(Error::Gpu {
                 context: self.label.clone(),
-                message: e.to_string(),
+                source: Box::new(e),
             });
         }
         if let Some(p) = self.cache.profiler.as_mut() {

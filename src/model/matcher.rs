@@ -160,10 +160,9 @@ impl Matcher {
 
     /// Bytes of GPU memory the matcher's workspaces hold now.
     pub fn workspace_bytes(&self) -> u64 {
-        self.pool
-            .lock()
-            .map(|p| p.iter().map(|w| w.bytes).sum())
-            .unwrap_or(0)
+        // A poisoned pool still holds its workspaces: count them.
+        let pool = self.pool.lock().unwrap_or_else(|p| p.into_inner());
+        pool.iter().map(|w| w.bytes).sum()
     }
 
     /// Matches two images' features, blocking the thread until done.
