@@ -36,6 +36,8 @@ fn async_and_gpu_inputs_give_the_blocking_result() {
     };
     let on_gpu = m.match_gpu_features(&gf(0), &gf(1)).unwrap();
     assert_eq!(blocking, on_gpu);
+    let on_gpu_async = pollster::block_on(m.match_gpu_features_async(&gf(0), &gf(1))).unwrap();
+    assert_eq!(blocking, on_gpu_async);
 }
 
 #[test]

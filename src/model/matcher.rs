@@ -231,6 +231,25 @@ impl Matcher {
     /// goes through the CPU but the per-layer counts and the results. The buffers must be
     /// `COPY_SRC`; their values are not checked (NaNs propagate).
     pub fn match_gpu_features(&self, f0: &GpuFeatures, f1: &GpuFeatures) -> Result<Matches> {
+        pollster::block_on(self.match_on_gpu(f0, f1, Wait::Block))
+    }
+
+    /// [`Matcher::match_gpu_features`] without blocking the thread, as
+    /// [`Matcher::match_features_async`].
+    pub async fn match_gpu_features_async(
+        &self,
+        f0: &GpuFeatures<'_>,
+        f1: &GpuFeatures<'_>,
+    ) -> Result<Matches> {
+        self.match_on_gpu(f0, f1, Wait::Async).await
+    }
+
+    async fn match_on_gpu(
+        &self,
+        f0: &GpuFeatures<'_>,
+        f1: &GpuFeatures<'_>,
+        wait: Wait,
+    ) -> Result<Matches> {
         let pd = self.variant.pos_dims as u64;
         let dim = self.variant.input_dim as u64;
         for (name, f) in [("image0", f0), ("image1", f1)] {
@@ -264,14 +283,10 @@ impl Matcher {
         }
         rec.submit()?;
         let sizes = [f0.image_size, f1.image_size];
-        let mut run = Run::new(&self.config, Wait::Block);
-        let out = pollster::block_on(self.forward(
-            &mut ws,
-            &mut binds,
-            [m as u32, n as u32],
-            sizes,
-            &mut run,
-        ));
+        let mut run = Run::new(&self.config, wait);
+        let out = self
+            .forward(&mut ws, &mut binds, [m as u32, n as u32], sizes, &mut run)
+            .await;
         ws.binds = binds;
         self.give_back(ws);
         out
