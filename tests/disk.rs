@@ -767,6 +767,11 @@ fn gpu_keypoints_feed_the_matcher() {
     );
     let b_cpu = b.download(d.gpu()).unwrap();
     assert_eq!((a.count, b.count), (a_now.len(), b_cpu.len()));
+    // The future that waits without blocking gives the same keypoints.
+    let image =
+        image::DynamicImage::ImageRgb8(image::RgbImage::from_raw(w, h, img.clone()).unwrap());
+    let a_async = pollster::block_on(d.extract_gpu_async(&image, &config)).unwrap();
+    assert_eq!(a_async.download(d.gpu()).unwrap(), a_now);
     let weights = common::disk_lightglue();
     let matcher = Matcher::new(d.gpu(), &weights, MatcherConfig::default()).unwrap();
     let on_gpu = matcher

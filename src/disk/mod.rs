@@ -38,7 +38,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 
 use crate::error::{Error, Result};
-use crate::gpu::{GpuContext, Profiler, Recorder, RecorderState};
+use crate::gpu::{GpuContext, Profiler, Readback, Recorder, RecorderState};
 use crate::model::{Features, GpuFeatures};
 use preprocess::resized_size;
 
@@ -310,6 +310,29 @@ impl Disk {
         height: u32,
         config: &DiskConfig,
     ) -> Result<GpuKeypoints> {
+        pollster::block_on(self.extract_on_gpu(rgb, width, height, config, false))
+    }
+
+    /// [`Disk::extract_gpu`] without blocking the thread: the future waits for the GPU (the
+    /// one count it reads back) as `Matcher::match_features_async` does.
+    pub async fn extract_gpu_async(
+        &self,
+        image: &image::DynamicImage,
+        config: &DiskConfig,
+    ) -> Result<GpuKeypoints> {
+        let rgb = image.to_rgb8();
+        self.extract_on_gpu(rgb.as_raw(), rgb.width(), rgb.height(), config, true)
+            .await
+    }
+
+    async fn extract_on_gpu(
+        &self,
+        rgb: &[u8],
+        width: u32,
+        height: u32,
+        config: &DiskConfig,
+        asynchronous: bool,
+    ) -> Result<GpuKeypoints> {
         let dst = self.check(rgb, width, height, config)?;
         let window = config.nms_window;
         if window == 0 {
@@ -345,69 +368,78 @@ impl Disk {
             });
         }
         let head = Head::Sparse { w: dst.0, h: dst.1 };
-        let mut guard = self.workspace.lock().map_err(|_| Error::Gpu {
-            context: "DISK workspace".into(),
-            source: "poisoned by a panic in another thread".into(),
-        })?;
-        let ws = self.workspace_for(&mut guard, rgb, (width, height), dst, head)?;
-        if ws.detect.as_ref().map(|d| d.selection) != Some(sel) {
-            ws.detect = None;
-            ws.detect = Some(DetectSpace {
-                selection: sel,
-                bufs: DetectBuffers::new(gpu, &sel)?,
-                index: gpu.storage("disk.index", cap * 4)?,
-                keypoints: gpu.storage("disk.keypoints", cap * 8)?,
-                scores: gpu.storage("disk.scores", cap * 4)?,
-                descriptors: gpu.storage("disk.descriptors", cap * DESC_DIM as u64 * 4)?,
-            });
+        let count_rb = Readback::new(gpu, "disk.count", 4);
+        // The workspace is held while recording only: the results have buffers of their own.
+        {
+            let mut guard = self.workspace.lock().map_err(|_| Error::Gpu {
+                context: "DISK workspace".into(),
+                source: "poisoned by a panic in another thread".into(),
+            })?;
+            let ws = self.workspace_for(&mut guard, rgb, (width, height), dst, head)?;
+            if ws.detect.as_ref().map(|d| d.selection) != Some(sel) {
+                ws.detect = None;
+                ws.detect = Some(DetectSpace {
+                    selection: sel,
+                    bufs: DetectBuffers::new(gpu, &sel)?,
+                    index: gpu.storage("disk.index", cap * 4)?,
+                    keypoints: gpu.storage("disk.keypoints", cap * 8)?,
+                    scores: gpu.storage("disk.scores", cap * 4)?,
+                    descriptors: gpu.storage("disk.descriptors", cap * DESC_DIM as u64 * 4)?,
+                });
+            }
+            let d = ws.detect.as_ref().expect("detection buffers");
+            let out = Outputs {
+                index: &d.index,
+                scores: &d.scores,
+                descriptors: &d.descriptors,
+                keypoints: &d.keypoints,
+                dim: DESC_DIM as u32,
+            };
+            // Scale as the wrapper computes it: Python floats, then a float32 tensor.
+            let scale = [
+                (dst.0 as f64 / width as f64) as f32,
+                (dst.1 as f64 / height as f64) as f32,
+            ];
+            let mut rec = Recorder::new(gpu, &mut ws.binds, "disk");
+            rec.stage("disk.preprocess");
+            self.preprocess.record(
+                &mut rec,
+                &ws.resampling,
+                &ws.rgb,
+                &ws.planes,
+                &ws.taps,
+                &ws.acts.image,
+            );
+            ws.acts.record(&mut rec, &self.unet, &self.weights);
+            rec.stage("disk.detect");
+            self.detect
+                .select(&mut rec, &sel, &ws.acts.out, &d.bufs, &out);
+            rec.stage("disk.describe");
+            self.unet.describe.record(
+                &mut rec,
+                self.weights.head(),
+                &ws.acts.head_inputs(),
+                dst.0,
+                DESC_DIM as u32,
+                &d.index,
+                &d.bufs.state,
+                &d.descriptors,
+                cap as u32,
+            );
+            rec.stage("disk.detect");
+            self.detect
+                .finish(&mut rec, &sel, &ws.acts.out, &d.bufs, &out, scale);
+            rec.copy(&d.keypoints, 0, &keypoints, 0, keypoints.size());
+            rec.copy(&d.scores, 0, &scores, 0, scores.size());
+            rec.copy(&d.descriptors, 0, &descriptors, 0, descriptors.size());
+            let at = STATE_COUNT as u64 * 4;
+            rec.copy(&d.bufs.state, at, count_rb.staging(), 0, 4);
+            rec.submit()?;
         }
-        let d = ws.detect.as_ref().expect("detection buffers");
-        let out = Outputs {
-            index: &d.index,
-            scores: &d.scores,
-            descriptors: &d.descriptors,
-            keypoints: &d.keypoints,
-            dim: DESC_DIM as u32,
-        };
-        // Scale as the wrapper computes it: Python floats, then a float32 tensor.
-        let scale = [
-            (dst.0 as f64 / width as f64) as f32,
-            (dst.1 as f64 / height as f64) as f32,
-        ];
-        let mut rec = Recorder::new(gpu, &mut ws.binds, "disk");
-        rec.stage("disk.preprocess");
-        self.preprocess.record(
-            &mut rec,
-            &ws.resampling,
-            &ws.rgb,
-            &ws.planes,
-            &ws.taps,
-            &ws.acts.image,
-        );
-        ws.acts.record(&mut rec, &self.unet, &self.weights);
-        rec.stage("disk.detect");
-        self.detect
-            .select(&mut rec, &sel, &ws.acts.out, &d.bufs, &out);
-        rec.stage("disk.describe");
-        self.unet.describe.record(
-            &mut rec,
-            self.weights.head(),
-            &ws.acts.head_inputs(),
-            dst.0,
-            DESC_DIM as u32,
-            &d.index,
-            &d.bufs.state,
-            &d.descriptors,
-            cap as u32,
-        );
-        rec.stage("disk.detect");
-        self.detect
-            .finish(&mut rec, &sel, &ws.acts.out, &d.bufs, &out, scale);
-        rec.copy(&d.keypoints, 0, &keypoints, 0, keypoints.size());
-        rec.copy(&d.scores, 0, &scores, 0, scores.size());
-        rec.copy(&d.descriptors, 0, &descriptors, 0, descriptors.size());
-        rec.submit()?;
-        let count = gpu.read::<u32>(&d.bufs.state, STATE_COUNT, 1)?[0] as usize;
+        let count = match asynchronous {
+            true => count_rb.wait_async::<u32>(gpu).await?,
+            false => count_rb.wait::<u32>(gpu)?,
+        }[0] as usize;
         Ok(GpuKeypoints {
             keypoints,
             scores,
