@@ -23,6 +23,14 @@ fn async_and_gpu_inputs_give_the_blocking_result() {
     let asynchronous =
         pollster::block_on(m.match_features_async(&p.features(0), &p.features(1))).unwrap();
     assert_eq!(blocking, asynchronous);
+    // The same points as glam vectors.
+    let f0 = p.features(0);
+    let as_points = Features::from_points(f0.points(), f0.descriptors, f0.image_size.into());
+    assert_eq!(as_points.keypoints, f0.keypoints);
+    assert_eq!(
+        m.match_features(&as_points, &p.features(1)).unwrap(),
+        blocking
+    );
     let flat = |k: &[[f32; 2]]| k.iter().flatten().copied().collect::<Vec<f32>>();
     let kb: Vec<_> = (0..2)
         .map(|i| g.upload("k", &flat(&p.kpts[i])).unwrap())

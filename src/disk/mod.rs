@@ -99,6 +99,11 @@ impl Keypoints {
         self.keypoints.is_empty()
     }
 
+    /// The keypoints as `glam` points (the same memory, no copy).
+    pub fn points(&self) -> &[glam::Vec2] {
+        bytemuck::cast_slice(&self.keypoints)
+    }
+
     /// The matcher's view of them.
     pub fn features(&self) -> Features<'_> {
         Features::new(

@@ -28,6 +28,24 @@ impl<'a> Features<'a> {
         }
     }
 
+    /// [`Features::new`] from `glam` points (the same memory, no copy).
+    pub fn from_points(
+        keypoints: &'a [glam::Vec2],
+        descriptors: &'a [f32],
+        image_size: glam::Vec2,
+    ) -> Self {
+        Self::new(
+            bytemuck::cast_slice(keypoints),
+            descriptors,
+            image_size.to_array(),
+        )
+    }
+
+    /// The keypoints as `glam` points (the same memory, no copy).
+    pub fn points(&self) -> &'a [glam::Vec2] {
+        bytemuck::cast_slice(self.keypoints)
+    }
+
     /// Number of points.
     pub fn len(&self) -> usize {
         self.keypoints.len()
