@@ -376,10 +376,7 @@ impl Disk {
         let count_rb = Readback::new(gpu, "disk.count", 4);
         // The workspace is held while recording only: the results have buffers of their own.
         {
-            let mut guard = self.workspace.lock().map_err(|_| Error::Gpu {
-                context: "DISK workspace".into(),
-                source: "poisoned by a panic in another thread".into(),
-            })?;
+            let mut guard = self.lock_workspace()?;
             let ws = self.workspace_for(&mut guard, rgb, (width, height), dst, head)?;
             if ws.detect.as_ref().map(|d| d.selection) != Some(sel) {
                 ws.detect = None;
@@ -464,10 +461,7 @@ impl Disk {
         config: &DiskConfig,
     ) -> Result<DenseMap> {
         let dst = self.check(rgb, width, height, config)?;
-        let mut guard = self.workspace.lock().map_err(|_| Error::Gpu {
-            context: "DISK workspace".into(),
-            source: "poisoned by a panic in another thread".into(),
-        })?;
+        let mut guard = self.lock_workspace()?;
         let ws = self.workspace_for(&mut guard, rgb, (width, height), dst, Head::Dense)?;
         let mut rec = Recorder::new(&self.gpu, &mut ws.binds, "disk dense");
         self.preprocess.record(
@@ -542,6 +536,14 @@ impl Disk {
         self.gpu
             .check_loops("disk.detect", &what, sel.loop_iterations())?;
         Ok(dst)
+    }
+
+    /// The workspace slot; a panic in another thread while it held the lock is an error.
+    fn lock_workspace(&self) -> Result<std::sync::MutexGuard<'_, Option<Workspace>>> {
+        self.workspace.lock().map_err(|_| Error::Gpu {
+            context: "DISK workspace".into(),
+            source: "poisoned by a panic in another thread".into(),
+        })
     }
 
     /// The workspace for this size (made anew when the size changes), with `rgb` uploaded.
