@@ -3,8 +3,9 @@
 //!
 //! ```sh
 //! cargo bench --bench matcher                          # all cases
-//! LGW_BENCH_SIZES=1024,2048 LGW_BENCH_REPS=3 cargo bench --bench matcher
+//! LGW_BENCH_SIZES=1024,2048 LGW_BENCH_REPS=3 LGW_BENCH_KERNELS=cpu,gpu cargo bench --bench matcher
 //! ```
+//! Both kernel variants run side by side by default (`LGW_BENCH_KERNELS`).
 //! Writes `target/bench/matcher.json` (read by `tools/bench_compare.sh`) and prints a table.
 //!
 //! A custom harness rather than criterion: one 2048-point forward takes most of a minute on
@@ -16,7 +17,7 @@ use std::time::{Duration, Instant};
 use lightglue_wgpu::gpu::{Recorder, RecorderState};
 use lightglue_wgpu::kernels::linear::{LinearKernel, Product};
 use lightglue_wgpu::kernels::MatView;
-use lightglue_wgpu::{Features, GpuContext, Matcher, MatcherConfig, Weights};
+use lightglue_wgpu::{Features, GpuContext, KernelChoice, Matcher, MatcherConfig, Weights};
 
 struct Case {
     name: String,
@@ -90,6 +91,55 @@ fn flops(points: &[[u32; 2]], final_points: [u32; 2], input: [usize; 2]) -> f64 
     }
     let (m, n) = (final_points[0] as f64, final_points[1] as f64);
     total + lin(m + n, d, d) + 2.0 * m * n * d
+}
+
+/// The cost model (`lightglue_wgpu::model::cost`) of both variants at 1024² and 2048², per
+/// kernel, and the roofline estimate of a full 9-layer forward on two GPU classes. A model
+/// from the shapes, not a measurement; returned as JSON for `target/bench/matcher.json`.
+fn cost_model() -> serde_json::Value {
+    use lightglue_wgpu::model::cost;
+    let mut out = Vec::new();
+    for tiled in [false, true] {
+        let variant = if tiled { "gpu" } else { "cpu" };
+        for n in [1024.0, 2048.0] {
+            let layer = cost::layer(tiled, n, n);
+            let head = cost::assignment(tiled, n, n);
+            println!("model, {variant} kernels, {n}×{n}: one full layer, then the assignment head");
+            println!("      {:<44} {:>9} {:>10}", "kernel", "GFLOP", "MiB");
+            for k in layer.iter().chain(&head) {
+                println!(
+                    "      {:<44} {:>9.2} {:>10.1}",
+                    k.name,
+                    k.flops / 1e9,
+                    k.bytes / (1 << 20) as f64
+                );
+            }
+            let dispatches = if tiled { 12.0 } else { 37.0 };
+            let mut est = serde_json::Map::new();
+            for g in cost::GPUS {
+                // ~4 µs between dependent dispatches of one pass.
+                let t: f64 = 9.0
+                    * layer
+                        .iter()
+                        .map(|k| cost::seconds(tiled, k, &g, 0.0))
+                        .sum::<f64>()
+                    + head
+                        .iter()
+                        .map(|k| cost::seconds(tiled, k, &g, 0.0))
+                        .sum::<f64>()
+                    + 9.0 * dispatches * 4e-6;
+                println!("      estimate, 9 layers, {}: {:.1} ms", g.name, t * 1e3);
+                est.insert(g.name.to_string(), serde_json::json!(t * 1e3));
+            }
+            out.push(serde_json::json!({
+                "kernels": variant, "points": n,
+                "layer": layer.iter().map(|k| serde_json::json!({"kernel": k.name, "gflop": k.flops / 1e9, "bytes": k.bytes})).collect::<Vec<_>>(),
+                "assignment": head.iter().map(|k| serde_json::json!({"kernel": k.name, "gflop": k.flops / 1e9, "bytes": k.bytes})).collect::<Vec<_>>(),
+                "estimate_ms_full_forward": est,
+            }));
+        }
+    }
+    serde_json::Value::Array(out)
 }
 
 fn median(mut v: Vec<Duration>) -> Duration {
@@ -185,15 +235,24 @@ fn main() {
             other => panic!("no case for {other} points"),
         });
     }
+    let kernels: Vec<KernelChoice> = std::env::var("LGW_BENCH_KERNELS")
+        .unwrap_or_else(|_| "cpu,gpu".into())
+        .split(',')
+        .map(|k| k.parse().expect("LGW_BENCH_KERNELS: gpu, cpu or auto"))
+        .collect();
     let mut rows = Vec::new();
     for case in &cases {
         let f0 = Features::new(&case.kpts[0], &case.desc[0], case.size[0]);
         let f1 = Features::new(&case.kpts[1], &case.desc[1], case.size[1]);
-        for (mode, cfg) in [
-            ("off", MatcherConfig::full()),
-            ("on", MatcherConfig::default()),
-        ] {
+        let runs = kernels.iter().flat_map(|&k| {
+            [
+                ("off", MatcherConfig::full().with_kernels(k)),
+                ("on", MatcherConfig::default().with_kernels(k)),
+            ]
+        });
+        for (mode, cfg) in runs {
             let matcher = Matcher::new(&gpu, &weights, cfg).unwrap();
+            let kernels = matcher.kernels().name();
             // Warm up on a few points: lavapipe compiles each shader at its first dispatch,
             // whatever the size; the full-size workspace is then allocated by the first
             // repetition (milliseconds).
@@ -219,8 +278,14 @@ fn main() {
             );
             let wall = median(walls);
             let wait = median(waits);
+            // The most of any layer: the first (no pruning yet, the confidence of an adaptive
+            // run included).
+            let per_layer =
+                |f: fn(&(u32, u32)) -> u32| last.layer_work.iter().map(f).max().unwrap_or(0);
             let row = serde_json::json!({
-                "case": case.name, "source": case.source,
+                "case": case.name, "source": case.source, "kernels": kernels,
+                "dispatches_per_layer": per_layer(|w| w.0), "passes_per_layer": per_layer(|w| w.1),
+                "largest_buffer_bytes": last.largest_buffer_bytes,
                 "points": [case.kpts[0].len(), case.kpts[1].len()], "adaptive": mode,
                 "median_ms": wall.as_secs_f64() * 1e3, "reps": reps,
                 "gflop": fl / 1e9, "gflops": fl / wall.as_secs_f64() / 1e9,
@@ -233,7 +298,7 @@ fn main() {
                 "workspace_bytes": matcher.workspace_bytes(), "weight_bytes": weight_bytes,
             });
             println!(
-                "{:<24} {:>5}x{:<5} adaptive {:<3}: {:>9.1} ms  {:>7.1} GFLOP  {:>6.2} GFLOP/s  stop {}  {} matches  waiting on readbacks {:>4.1} %  mem {:.1} MiB",
+                "{:<24} {kernels} kernels {:>5}x{:<5} adaptive {:<3}: {:>9.1} ms  {:>7.1} GFLOP  {:>6.2} GFLOP/s  stop {}  {} matches  waiting on readbacks {:>4.1} %  mem {:.1} MiB",
                 case.name,
                 case.kpts[0].len(),
                 case.kpts[1].len(),
@@ -245,6 +310,12 @@ fn main() {
                 matches,
                 100.0 * wait.as_secs_f64() / wall.as_secs_f64(),
                 (matcher.workspace_bytes() + weight_bytes) as f64 / (1 << 20) as f64
+            );
+            println!(
+                "      per layer: {} dispatches in {} passes; largest buffer {:.1} MiB",
+                per_layer(|w| w.0),
+                per_layer(|w| w.1),
+                last.largest_buffer_bytes as f64 / (1 << 20) as f64
             );
             let total_gpu: f64 = prof.gpu_ms.values().map(|v| v.0).sum();
             println!(
@@ -277,7 +348,9 @@ fn main() {
     for (label, g) in &ceiling {
         println!("sgemm {label}: {g:.2} GFLOP/s");
     }
+    let model = cost_model();
     let report = serde_json::json!({
+        "cost_model": model,
         "adapter": gpu.adapter().name, "backend": format!("{:?}", gpu.adapter().backend),
         "driver": gpu.adapter().driver, "cases": rows,
         "sgemm_gflops": ceiling.iter().map(|(l, g)| serde_json::json!({"shape": l, "gflops": g})).collect::<Vec<_>>(),

@@ -14,7 +14,7 @@ use std::time::Instant;
 
 use clap::Parser;
 use lightglue_wgpu::report::{ConfigReport, DeviceReport, ImageReport, PairReport, Timings};
-use lightglue_wgpu::{FeatureSet, GpuContext, Matcher, MatcherConfig, Weights};
+use lightglue_wgpu::{FeatureSet, GpuContext, KernelChoice, Matcher, MatcherConfig, Weights};
 
 #[derive(Parser)]
 #[command(about = "Match two feature files (safetensors) with LightGlue on the GPU")]
@@ -43,6 +43,10 @@ struct Args {
     /// CPU behaviour).
     #[arg(long, default_value_t = 0)]
     prune_min_points: usize,
+    /// Matcher kernels: `gpu` (tiled, for GPUs), `cpu` (tuned for software Vulkan) or `auto`
+    /// (`LIGHTGLUE_KERNELS` when set, else by adapter).
+    #[arg(long, default_value = "auto")]
+    kernels: KernelChoice,
 }
 
 fn run(args: Args) -> Result<(), String> {
@@ -60,7 +64,8 @@ fn run(args: Args) -> Result<(), String> {
         .with_depth_confidence(args.depth_confidence)
         .with_width_confidence(args.width_confidence)
         .with_filter_threshold(args.filter_threshold)
-        .with_prune_min_points(args.prune_min_points);
+        .with_prune_min_points(args.prune_min_points)
+        .with_kernels(args.kernels);
     let matcher = Matcher::new(&gpu, &weights, cfg.clone()).map_err(|e| e.to_string())?;
     let t_setup = t0.elapsed() - t_load;
     let t1 = Instant::now();

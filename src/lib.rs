@@ -57,7 +57,9 @@ mod weights;
 pub use disk::{Disk, DiskConfig, DiskWeights};
 pub use error::{Error, Result};
 pub use gpu::{AdapterSummary, ContextOptions, GpuContext};
-pub use model::{FeatureSet, Features, GpuFeatures, Matcher, MatcherConfig, Matches, Trace};
+pub use model::{
+    FeatureSet, Features, GpuFeatures, KernelChoice, Matcher, MatcherConfig, Matches, Trace,
+};
 pub use tensors::{DType, Tensor, TensorFile};
 pub use weights::{
     AssignmentWeights, CrossWeights, FfnWeights, SelfWeights, Variant, Weights, DIM, HEADS,

@@ -48,6 +48,30 @@ fn async_and_gpu_inputs_give_the_blocking_result() {
     assert_eq!(blocking, on_gpu_async);
 }
 
+/// One query against several candidates (of different sizes, one empty, one repeated) gives
+/// what matching each pair alone gives, exactly: same kernels, same inputs.
+#[test]
+fn one_query_against_many_candidates() {
+    let g = gpu();
+    let m = Matcher::new(&g, &weights(), MatcherConfig::default()).unwrap();
+    let p = pair();
+    let easy = Pair::load(&fixture("disk_synth_easy_256"));
+    let candidates = [
+        p.features(1),
+        p.prefix(1, 20),
+        p.prefix(1, 0),
+        easy.features(1),
+        p.features(1),
+    ];
+    let many = m.match_one_to_many(&p.features(0), &candidates).unwrap();
+    assert_eq!(many.len(), candidates.len());
+    for (i, (c, got)) in candidates.iter().zip(&many).enumerate() {
+        let one = m.match_features(&p.features(0), c).unwrap();
+        assert_eq!(got, &one, "candidate {i}");
+    }
+    assert!(!many[0].matches.is_empty());
+}
+
 #[test]
 fn same_input_twice_is_bitwise_identical() {
     let g = gpu();

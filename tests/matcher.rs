@@ -3,7 +3,7 @@
 mod common;
 
 use common::{fixture, gpu, max_abs_diff, Pair};
-use lightglue_wgpu::{Matcher, MatcherConfig, Matches, TensorFile, Weights};
+use lightglue_wgpu::{KernelChoice, Matcher, MatcherConfig, Matches, TensorFile, Weights};
 
 fn load_pair(f: &TensorFile) -> Pair {
     Pair::load(f)
@@ -24,14 +24,24 @@ fn ints(f: &TensorFile, name: &str) -> Vec<i32> {
 /// |x| ~ 10 and pass through 9 layers of 512-wide dot products, so different summation
 /// orders give ~1e-4 absolute by the last layer. A swapped softmax axis, a missing scale or a
 /// shifted rotary pair changes layer-0 states by > 0.1.
+/// The tiled (gpu) kernels never form the log-assignment; their matches are checked instead.
 fn check_layers(name: &str) {
+    for kernels in KERNELS {
+        check_layers_with(name, kernels);
+    }
+}
+
+fn check_layers_with(name: &str, kernels: KernelChoice) {
     let g = gpu();
     let f = fixture(name);
     let pair = load_pair(&f);
     let w = weights_for(&f);
-    let matcher = Matcher::new(&g, &w, MatcherConfig::full()).unwrap();
+    let cfg = MatcherConfig::full().with_kernels(kernels);
+    let matcher = Matcher::new(&g, &w, cfg).unwrap();
+    let name = &format!("{name} [{} kernels]", kernels.name());
+    let layered = kernels == KernelChoice::Cpu;
     let (m, trace) = matcher
-        .match_traced(&pair.features(0), &pair.features(1), true)
+        .match_traced(&pair.features(0), &pair.features(1), layered)
         .unwrap();
     // Pairs of more than a few dozen points keep the per-layer records of their first points
     // only (tools/slim.py): compare those.
@@ -94,6 +104,10 @@ fn check_layers(name: &str) {
         worst.push(layer_worst);
     }
     eprintln!("{name}: per-layer max abs state error {worst:?}");
+    if !layered {
+        check_matches(name, &f, "full", &m);
+        return;
+    }
     let want = f.f32("full.scores").unwrap().data;
     let got = trace.log_assignment.as_ref().unwrap();
     // Compare where the official probability is not vanishing (log P > -20); far in the tail
@@ -161,8 +175,13 @@ fn hard_per_layer() {
     check_layers("disk_synth_hard_256");
 }
 
+/// Every variant of the kernels runs every parity check.
+const KERNELS: [KernelChoice; 2] = [KernelChoice::Cpu, KernelChoice::Gpu];
+
 fn check_full(name: &str) {
-    check_full_with(name, MatcherConfig::full())
+    for kernels in KERNELS {
+        check_full_with(name, MatcherConfig::full().with_kernels(kernels))
+    }
 }
 
 /// The fixture and our matches of its pair with `cfg`.
@@ -175,7 +194,8 @@ fn run(name: &str, cfg: MatcherConfig) -> (TensorFile, Matches) {
         .match_features(&pair.features(0), &pair.features(1))
         .unwrap();
     eprintln!(
-        "{name}: {:.2} s, stop {}",
+        "{name} [{} kernels]: {:.2} s, stop {}",
+        matcher.kernels().name(),
         t.elapsed().as_secs_f64(),
         m.stop_layer
     );
@@ -193,7 +213,9 @@ fn check_full_with(name: &str, cfg: MatcherConfig) {
 }
 
 fn check_adaptive(name: &str) {
-    check_adaptive_with(name, MatcherConfig::default())
+    for kernels in KERNELS {
+        check_adaptive_with(name, MatcherConfig::default().with_kernels(kernels))
+    }
 }
 
 fn check_adaptive_with(name: &str, cfg: MatcherConfig) {
@@ -241,13 +263,25 @@ fn real_pair_easy_1024() {
 
 #[test]
 fn real_pair_difficult_2048() {
-    check_full("disk_sacre_2048");
+    // Both variants adaptive (stop layer, pruning, matches); full depth with the cpu kernels
+    // only. The gpu kernels run full depth on the smaller fixtures and at 4096 points against
+    // the cpu kernels (tests/tiled.rs): here they would add minutes to CI on lavapipe, where
+    // they are about twice as slow as the cpu kernels.
+    check_full_with(
+        "disk_sacre_2048",
+        MatcherConfig::full().with_kernels(KernelChoice::Cpu),
+    );
     check_adaptive("disk_sacre_2048");
 }
 
 #[test]
 fn aliked_weights_1024() {
-    check_full("aliked_sacre_1024");
+    // ALIKED changes the inputs (128-d descriptors, 4 positional dimensions), not the
+    // layers: the gpu kernels' full depth is checked on the DISK fixtures.
+    check_full_with(
+        "aliked_sacre_1024",
+        MatcherConfig::full().with_kernels(KernelChoice::Cpu),
+    );
     check_adaptive("aliked_sacre_1024");
 }
 

@@ -16,13 +16,15 @@ print(f"ours: {ours['adapter']} ({ours['backend']}, {ours['driver']})")
 print(f"theirs: PyTorch {ref['torch']} on {ref['device']} ({ref.get('gpu') or ref['cpu']}), "
       f"{ref['threads']} threads")
 print()
-print("| case | points | adaptive | ours ms | ours GFLOP/s | stop (ours/theirs) | matches (ours/theirs) "
-      "| theirs | theirs ms | ours/theirs |")
-print("|---|---|---|---|---|---|---|---|---|---|")
+print("| case | points | adaptive | our kernels | dispatches/passes per layer | ours ms | ours GFLOP/s "
+      "| stop (ours/theirs) | matches (ours/theirs) | theirs | theirs ms | ours/theirs |")
+print("|---|---|---|---|---|---|---|---|---|---|---|---|")
 for o in ours["cases"]:
     for r in ref["cases"]:
         if r["case"] == o["case"] and r["adaptive"] == o["adaptive"]:
-            print(f"| {o['case']} | {o['points'][0]}×{o['points'][1]} | {o['adaptive']} | {o['median_ms']:.1f} | "
+            work = f"{o.get('dispatches_per_layer', '?')}/{o.get('passes_per_layer', '?')}"
+            print(f"| {o['case']} | {o['points'][0]}×{o['points'][1]} | {o['adaptive']} | "
+                  f"{o.get('kernels', 'cpu')} | {work} | {o['median_ms']:.1f} | "
                   f"{o['gflops']:.2f} | {o['stop_layer']}/{r['stop_layer']} | {o['matches']}/{r['matches']} | "
                   f"{r['variant']} | {r['median_ms']:.1f} | {o['median_ms'] / r['median_ms']:.2f} |")
 print()

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use lightglue_wgpu::pretrained::Pretrained;
-use lightglue_wgpu::{DiskConfig, MatcherConfig};
+use lightglue_wgpu::{DiskConfig, KernelChoice, MatcherConfig};
 
 /// Extraction and matching settings, and where the weights are.
 #[derive(clap::Args, Debug)]
@@ -25,6 +25,10 @@ pub struct ModelArgs {
     /// Matches need a score above this.
     #[arg(long, default_value_t = 0.1)]
     pub filter_threshold: f32,
+    /// Matcher kernels: `gpu` (tiled, for GPUs), `cpu` (tuned for software Vulkan) or `auto`
+    /// (`LIGHTGLUE_KERNELS` when set, else by adapter).
+    #[arg(long, default_value = "auto")]
+    pub kernels: KernelChoice,
     /// Use the pixels as stored, ignoring the EXIF orientation.
     #[arg(long)]
     pub ignore_exif: bool,
@@ -50,6 +54,7 @@ impl ModelArgs {
             .with_depth_confidence(self.depth_confidence)
             .with_width_confidence(self.width_confidence)
             .with_filter_threshold(self.filter_threshold)
+            .with_kernels(self.kernels)
     }
 
     /// The released file `p`: in `--weights-dir` when given, else from the weights cache.

@@ -58,6 +58,15 @@ pub struct RecorderState {
     arena: Option<UniformArena>,
     /// When set, every pass records its GPU time under the recorder's current stage.
     pub profiler: Option<Profiler>,
+    /// (dispatches, compute passes) of the last submission.
+    last: (u32, u32),
+}
+
+impl RecorderState {
+    /// (dispatches, compute passes) of the last submission recorded with this state.
+    pub fn last_submission(&self) -> (u32, u32) {
+        self.last
+    }
 }
 
 /// How a dispatch uses a buffer: it must be how the shader declares the binding
@@ -167,6 +176,9 @@ pub struct Recorder<'a> {
     scopes: Vec<wgpu::ErrorScopeGuard>,
     /// The first dispatch that did not fit its kernel's interface; `submit` returns it.
     error: Option<Error>,
+    /// Dispatches and compute passes recorded so far.
+    dispatches: u32,
+    passes: u32,
 }
 
 struct Pending {
@@ -201,6 +213,8 @@ impl<'a> Recorder<'a> {
             label: label.to_string(),
             scopes,
             error: None,
+            dispatches: 0,
+            passes: 0,
         }
     }
 
@@ -295,43 +309,67 @@ impl<'a> Recorder<'a> {
             .queue()
             .write_buffer(&arena.buffer, base as u64, &arena.data[base as usize..]);
         let arena_buffer = arena.buffer.clone();
-        for p in self.pending.drain(..) {
-            let key = (p.kernel.pipeline.clone(), p.buffers.clone());
-            let group = self.cache.groups.entry(key).or_insert_with(|| {
-                let mut entries = vec![wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                        buffer: &arena_buffer,
-                        offset: 0,
-                        size: wgpu::BufferSize::new(UniformArena::SLOT_MAX),
-                    }),
-                }];
-                for (binding, b) in p.kernel.bindings[1..].iter().zip(&p.buffers) {
-                    entries.push(wgpu::BindGroupEntry {
-                        binding: binding.index,
-                        resource: b.as_entire_binding(),
-                    });
-                }
-                device.create_bind_group(&wgpu::BindGroupDescriptor {
-                    label: Some(&p.kernel.name),
-                    layout: &p.kernel.layout,
-                    entries: &entries,
-                })
-            });
+        let pending: Vec<(Pending, wgpu::BindGroup)> = self
+            .pending
+            .drain(..)
+            .map(|p| {
+                let key = (p.kernel.pipeline.clone(), p.buffers.clone());
+                let group = self.cache.groups.entry(key).or_insert_with(|| {
+                    let mut entries = vec![wgpu::BindGroupEntry {
+                        binding: 0,
+                        resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                            buffer: &arena_buffer,
+                            offset: 0,
+                            size: wgpu::BufferSize::new(UniformArena::SLOT_MAX),
+                        }),
+                    }];
+                    for (binding, b) in p.kernel.bindings[1..].iter().zip(&p.buffers) {
+                        entries.push(wgpu::BindGroupEntry {
+                            binding: binding.index,
+                            resource: b.as_entire_binding(),
+                        });
+                    }
+                    device.create_bind_group(&wgpu::BindGroupDescriptor {
+                        label: Some(&p.kernel.name),
+                        layout: &p.kernel.layout,
+                        entries: &entries,
+                    })
+                });
+                (p, group.clone())
+            })
+            .collect();
+        // One compute pass for everything between two copies: wgpu orders the dispatches of
+        // a pass by their bindings, so a pass per dispatch only costs encoding. A profiler
+        // needs a pass per stage to time it.
+        let mut i = 0;
+        while i < pending.len() {
+            let stage = pending[i].0.stage;
+            let end = match self.cache.profiler {
+                Some(_) => pending[i..]
+                    .iter()
+                    .position(|(p, _)| p.stage != stage)
+                    .map_or(pending.len(), |k| i + k),
+                None => pending.len(),
+            };
             let timestamp_writes = self
                 .cache
                 .profiler
                 .as_mut()
-                .and_then(|pr| pr.next_pass(p.stage));
+                .and_then(|pr| pr.next_pass(stage));
             let mut pass = self
                 .encoder
                 .begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some(&p.kernel.name),
+                    label: Some(&self.label),
                     timestamp_writes,
                 });
-            pass.set_pipeline(&p.kernel.pipeline);
-            pass.set_bind_group(0, &*group, &[base + p.offset]);
-            pass.dispatch_workgroups(p.groups[0], p.groups[1], p.groups[2]);
+            for (p, group) in &pending[i..end] {
+                pass.set_pipeline(&p.kernel.pipeline);
+                pass.set_bind_group(0, group, &[base + p.offset]);
+                pass.dispatch_workgroups(p.groups[0], p.groups[1], p.groups[2]);
+            }
+            self.dispatches += (end - i) as u32;
+            self.passes += 1;
+            i = end;
         }
         self.params.clear();
     }
@@ -376,6 +414,7 @@ impl<'a> Recorder<'a> {
         if let Some(p) = &self.cache.profiler {
             p.resolve(&mut self.encoder);
         }
+        self.cache.last = (self.dispatches, self.passes);
         let index = self.gpu.queue().submit([self.encoder.finish()]);
         let mut error = None;
         while let Some(scope) = self.scopes.pop() {

@@ -241,6 +241,16 @@ impl Linear {
         })
     }
 
+    /// The weights, `[out_features, in_features]` row-major.
+    pub fn weight(&self) -> &wgpu::Buffer {
+        &self.weight
+    }
+
+    /// The bias, `[out_features]`.
+    pub fn bias(&self) -> Option<&wgpu::Buffer> {
+        self.bias.as_ref()
+    }
+
     /// Records `y (+)= x Wᵀ + b` over `rows` rows.
     pub fn record(
         &self,

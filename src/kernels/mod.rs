@@ -13,6 +13,7 @@ pub mod linear;
 pub mod mlp;
 pub mod rotary;
 pub mod self_attention;
+pub mod tiled;
 
 /// A row-major matrix window inside a buffer: `rows × cols` floats starting at column
 /// `offset` of rows `stride` floats apart.

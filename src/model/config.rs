@@ -38,6 +38,48 @@ pub struct MatcherConfig {
     /// limit). The default, 64 MiB, holds a 2048 × 2048 pair in one chunk; it is capped by the
     /// device's binding limit.
     pub similarity_chunk_bytes: u64,
+    /// Which kernels run the model: tiled ones for GPUs or the ones tuned for software Vulkan.
+    /// Fixed when the [`crate::Matcher`] is built (a per-call value is ignored).
+    pub kernels: KernelChoice,
+}
+
+/// The kernel variant a [`crate::Matcher`] compiles.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum KernelChoice {
+    /// `LIGHTGLUE_KERNELS` (`gpu`, `cpu` or `auto`) when set; else [`KernelChoice::Gpu`] on
+    /// GPUs that can run it and [`KernelChoice::Cpu`] on CPU adapters.
+    #[default]
+    Auto,
+    /// Workgroup-tiled products, FlashAttention-style attention and an assignment head
+    /// without a similarity matrix, both images per dispatch (`shaders/tiled/`).
+    Gpu,
+    /// One image at a time, register tiles without workgroup memory: what software Vulkan
+    /// (lavapipe) runs fastest (`shaders/*.wgsl`).
+    Cpu,
+}
+
+impl KernelChoice {
+    /// The name used by `LIGHTGLUE_KERNELS`, `--kernels` and the bench JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Auto => "auto",
+            Self::Gpu => "gpu",
+            Self::Cpu => "cpu",
+        }
+    }
+}
+
+impl std::str::FromStr for KernelChoice {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "auto" => Ok(Self::Auto),
+            "gpu" => Ok(Self::Gpu),
+            "cpu" => Ok(Self::Cpu),
+            other => Err(format!("kernels `{other}`: expected gpu, cpu or auto")),
+        }
+    }
 }
 
 impl Default for MatcherConfig {
@@ -49,6 +91,7 @@ impl Default for MatcherConfig {
             filter_threshold: 0.1,
             prune_min_points: 0,
             similarity_chunk_bytes: 64 << 20,
+            kernels: KernelChoice::Auto,
         }
     }
 }
@@ -96,6 +139,12 @@ impl MatcherConfig {
     /// With similarity chunks of at most `bytes`.
     pub fn with_similarity_chunk_bytes(mut self, bytes: u64) -> Self {
         self.similarity_chunk_bytes = bytes;
+        self
+    }
+
+    /// With the kernel variant `kernels`.
+    pub fn with_kernels(mut self, kernels: KernelChoice) -> Self {
+        self.kernels = kernels;
         self
     }
 

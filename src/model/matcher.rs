@@ -12,12 +12,12 @@ use crate::kernels::linear::Linear;
 use crate::kernels::MatView;
 use crate::weights::{Variant, Weights, DIM};
 
-use super::config::MatcherConfig;
+use super::config::{KernelChoice, MatcherConfig};
 use super::decisions::{confidence_threshold, keep_threshold, should_exit, should_prune};
 use super::features::{Features, GpuFeatures, LayerTrace, Matches, Trace};
 use super::units::{
-    loop_demands, record_prune, AssignmentHead, CrossAttentionUnit, Kernels, SelfAttentionUnit,
-    TokenConfidence,
+    loop_demands, record_prune, use_tiled, AssignmentHead, CrossAttentionUnit, Kernels,
+    SelfAttentionUnit, TokenConfidence,
 };
 use super::workspace::Workspace;
 
@@ -53,10 +53,19 @@ enum Wait {
     Async,
 }
 
+/// The query of [`Matcher::match_one_to_many`]: its projected states and positional
+/// encodings, computed once and copied into image 0's buffers for each candidate.
+struct EncodedQuery {
+    x: wgpu::Buffer,
+    enc: wgpu::Buffer,
+}
+
 /// One call's options and what it measured.
 struct Run<'t> {
     config: MatcherConfig,
     trace: Option<&'t mut Trace>,
+    /// Image 0 already encoded.
+    query: Option<&'t EncodedQuery>,
     wait: Wait,
     profile: bool,
     stats: RunStats,
@@ -67,6 +76,7 @@ impl<'t> Run<'t> {
         Self {
             config: config.clone(),
             trace: None,
+            query: None,
             wait,
             profile: false,
             stats: RunStats::default(),
@@ -87,6 +97,10 @@ pub struct RunStats {
     /// `cross_attention`, `ffn`, `assignment`, `confidence`, `compaction`, `encode`), when
     /// profiled on a device with timestamp queries; empty otherwise.
     pub gpu_ms: std::collections::BTreeMap<&'static str, (f64, u32)>,
+    /// (dispatches, compute passes) of each layer's submission.
+    pub layer_work: Vec<(u32, u32)>,
+    /// Bytes of the largest GPU buffer of the workspace used.
+    pub largest_buffer_bytes: u64,
 }
 
 impl Matcher {
@@ -94,7 +108,8 @@ impl Matcher {
     pub fn new(gpu: &GpuContext, weights: &Weights, config: MatcherConfig) -> Result<Self> {
         let v = weights.variant;
         check_config(&config, v)?;
-        let kernels = Kernels::new(gpu)?;
+        let tiled = use_tiled(gpu, config.kernels)?;
+        let kernels = Kernels::new(gpu, tiled)?;
         let input_proj = match &weights.input_proj {
             Some((w, b)) => Some(Linear::new(gpu, "input_proj", w, Some(b), 1.0)?),
             None => None,
@@ -103,8 +118,8 @@ impl Matcher {
         // Every layer of the weights, so that a call may run as many as it asks for.
         for i in 0..v.n_layers {
             layers.push(Layer {
-                self_attention: SelfAttentionUnit::new(gpu, i, &weights.self_attn[i])?,
-                cross_attention: CrossAttentionUnit::new(gpu, i, &weights.cross_attn[i])?,
+                self_attention: SelfAttentionUnit::new(gpu, i, &weights.self_attn[i], tiled)?,
+                cross_attention: CrossAttentionUnit::new(gpu, i, &weights.cross_attn[i], tiled)?,
                 assignment: AssignmentHead::new(gpu, i, &weights.assignment[i])?,
                 confidence: if i + 1 < v.n_layers {
                     Some(TokenConfidence::new(
@@ -140,22 +155,43 @@ impl Matcher {
         self.variant
     }
 
+    /// The kernel variant compiled: [`KernelChoice::Gpu`] or [`KernelChoice::Cpu`].
+    pub fn kernels(&self) -> KernelChoice {
+        if self.kernels.tiled.is_some() {
+            KernelChoice::Gpu
+        } else {
+            KernelChoice::Cpu
+        }
+    }
+
     /// The GPU context.
     pub fn gpu(&self) -> &GpuContext {
         &self.gpu
     }
 
     /// The most points per image this device can take: the largest buffer, `[n, 768]` f32
-    /// for the self-attention projections of a size class, must fit one storage binding.
+    /// for the self-attention projections of a size class (of both images for the tiled
+    /// kernels), must fit one storage binding.
     pub fn max_points(&self) -> usize {
         let l = self.gpu.limits();
         let max = l.max_storage_buffer_binding_size.min(l.max_buffer_size);
-        let per_point = (3 * DIM * 4) as u64;
+        let images = if self.kernels.tiled.is_some() { 2 } else { 1 };
+        let per_point = (images * 3 * DIM * 4) as u64;
         let mut n = (max / per_point) as usize;
         while n > 0 && Workspace::class_for(n, n)[0] as u64 * per_point > max {
             n -= n / 64 + 1;
         }
         n
+    }
+
+    /// Bytes of the largest single GPU buffer a call with `m` and `n` points uses (the
+    /// workspace of that size class is allocated if none is pooled).
+    pub fn largest_buffer_bytes(&self, m: usize, n: usize) -> Result<u64> {
+        self.check_size(m, n)?;
+        let ws = self.take_workspace(m, n)?;
+        let bytes = ws.largest_buffer();
+        self.give_back(ws);
+        Ok(bytes)
     }
 
     /// Bytes of GPU memory the matcher's workspaces hold now.
@@ -181,6 +217,69 @@ impl Matcher {
     ) -> Result<Matches> {
         check_config(config, self.variant)?;
         pollster::block_on(self.match_host(f0, f1, &mut Run::new(config, Wait::Block)))
+    }
+
+    /// Matches one query against many candidates (localisation against retrieved images),
+    /// blocking: the query's input projection and positional encodings are computed once and
+    /// one workspace serves every candidate. Each result is what [`Matcher::match_features`]
+    /// gives for (query, candidate).
+    pub fn match_one_to_many(
+        &self,
+        query: &Features,
+        candidates: &[Features],
+    ) -> Result<Vec<Matches>> {
+        let (dim, pd) = (self.variant.input_dim, self.variant.pos_dims);
+        query.validate("query", dim, pd)?;
+        for (i, c) in candidates.iter().enumerate() {
+            c.validate(&format!("candidate {i}"), dim, pd)?;
+        }
+        let m = query.len();
+        let most = candidates.iter().map(Features::len).max().unwrap_or(0);
+        self.check_size(m, most)?;
+        if m == 0 || most == 0 {
+            return Ok(candidates
+                .iter()
+                .map(|c| Matches::empty(m, c.len()))
+                .collect());
+        }
+        let mut ws = self.take_workspace(m, most)?;
+        self.gpu
+            .write(&ws.img[0].kpts, 0, &query.positional_rows(pd));
+        self.gpu.write(&ws.img[0].desc, 0, query.descriptors);
+        let mut binds = std::mem::take(&mut ws.binds);
+        let out = (|| {
+            let size1 = [1.0, 1.0];
+            let n0 = [m as u32, 0];
+            self.encode_inputs(
+                &self.config,
+                &mut ws,
+                &mut binds,
+                n0,
+                [query.image_size, size1],
+                None,
+            )?;
+            let encoded = self.keep_query(&ws, &mut binds, m as u32)?;
+            let mut out = Vec::with_capacity(candidates.len());
+            for c in candidates {
+                if c.is_empty() {
+                    out.push(Matches::empty(m, 0));
+                    continue;
+                }
+                self.gpu.write(&ws.img[1].kpts, 0, &c.positional_rows(pd));
+                self.gpu.write(&ws.img[1].desc, 0, c.descriptors);
+                let mut run = Run::new(&self.config, Wait::Block);
+                run.query = Some(&encoded);
+                let n = [m as u32, c.len() as u32];
+                let sizes = [query.image_size, c.image_size];
+                out.push(pollster::block_on(
+                    self.forward(&mut ws, &mut binds, n, sizes, &mut run),
+                )?);
+            }
+            Ok(out)
+        })();
+        ws.binds = binds;
+        self.give_back(ws);
+        out
     }
 
     /// Matches and reports where the time went; with `gpu_timestamps`, also the GPU time per
@@ -300,8 +399,7 @@ impl Matcher {
             )));
         }
         if self.gpu.loop_budget()?.is_some() {
-            let tiles = self.kernels.self_attention.tiles();
-            for d in loop_demands(tiles, [m as u32, n as u32]) {
+            for d in loop_demands(&self.kernels, [m as u32, n as u32]) {
                 self.gpu.check_loops(d.kernel, &d.what, d.iterations)?;
             }
         }
@@ -339,6 +437,7 @@ impl Matcher {
         if let Some(p) = binds.profiler.take() {
             run.stats.gpu_ms = p.totals_ms();
         }
+        run.stats.largest_buffer_bytes = ws.largest_buffer();
         ws.binds = binds;
         self.give_back(ws);
         run.stats.wall = started.elapsed();
@@ -358,6 +457,7 @@ impl Matcher {
             self.variant.input_dim,
             self.variant.pos_dims,
             self.config.similarity_chunk_bytes,
+            self.kernels.tiled.is_some(),
         )
     }
 
@@ -390,7 +490,7 @@ impl Matcher {
         let mut stop = cfg.n_layers;
         let mut emptied = false;
 
-        self.encode_inputs(cfg, ws, binds, n, sizes)?;
+        self.encode_inputs(cfg, ws, binds, n, sizes, run.query)?;
         if let Some(t) = trace.as_deref_mut() {
             for i in 0..2 {
                 let (x, enc, _) = ws.img[i].live();
@@ -400,6 +500,8 @@ impl Matcher {
         }
         for layer in 0..cfg.n_layers {
             let mut rec = Recorder::new(&self.gpu, binds, "layer");
+            // Cleared before the layer's first dispatch, so that the layer stays one pass.
+            rec.clear(&ws.scratch.counts);
             for i in 0..2 {
                 if prune_next[i] {
                     record_prune(&self.kernels, &mut rec, &ws.img[i], n[i]);
@@ -416,10 +518,7 @@ impl Matcher {
             }
             let l = &self.layers[layer];
             run.stats.points.push(n);
-            l.self_attention
-                .record(&self.kernels, &mut rec, ws, &ws.img[0], n[0]);
-            l.self_attention
-                .record(&self.kernels, &mut rec, ws, &ws.img[1], n[1]);
+            l.self_attention.record(&self.kernels, &mut rec, ws, n);
             l.cross_attention.record(&self.kernels, &mut rec, ws, n);
             let decide = l
                 .confidence
@@ -431,6 +530,7 @@ impl Matcher {
                 self.record_counts(cfg, conf, &mut rec, ws, layer, n);
             }
             rec.submit()?;
+            run.stats.layer_work.push(binds.last_submission());
             if let Some(t) = trace.as_deref_mut() {
                 t.layers.push(self.trace_layer(ws, n, decide.is_some())?);
             }
@@ -467,7 +567,6 @@ impl Matcher {
         layer: usize,
         n: [u32; 2],
     ) {
-        rec.clear(&ws.scratch.counts);
         for i in 0..2 {
             let t = Thresholds {
                 n: n[i],
@@ -483,7 +582,8 @@ impl Matcher {
         rec.copy(&ws.scratch.counts, 0, ws.counts_rb.staging(), 0, bytes);
     }
 
-    /// Input projection, positional encodings, index maps and counters.
+    /// Input projection, positional encodings, index maps and counters; image 0's states and
+    /// encodings copied from `query` when it is given.
     fn encode_inputs(
         &self,
         cfg: &MatcherConfig,
@@ -491,6 +591,7 @@ impl Matcher {
         binds: &mut RecorderState,
         n: [u32; 2],
         sizes: [[f32; 2]; 2],
+        query: Option<&EncodedQuery>,
     ) -> Result<()> {
         let k = &self.kernels;
         let prune_start = if cfg.pruning() {
@@ -502,6 +603,12 @@ impl Matcher {
         rec.stage("encode");
         for (i, img) in ws.img.iter().enumerate() {
             let (x, enc, ind) = img.live();
+            k.compact.init(&mut rec, n[i], ind, &img.prune, prune_start);
+            if let (0, Some(q)) = (i, query) {
+                rec.copy(&q.x, 0, x, 0, q.x.size());
+                rec.copy(&q.enc, 0, enc, 0, q.enc.size());
+                continue;
+            }
             match &self.input_proj {
                 Some(p) => {
                     let d = self.variant.input_dim as u32;
@@ -525,10 +632,28 @@ impl Matcher {
                 self.variant.pos_dims as u32,
                 sizes[i],
             );
-            k.compact.init(&mut rec, n[i], ind, &img.prune, prune_start);
         }
         rec.submit()?;
         Ok(())
+    }
+
+    /// The query's states and encodings, from image 0's buffers after `encode_inputs`.
+    fn keep_query(
+        &self,
+        ws: &Workspace,
+        binds: &mut RecorderState,
+        m: u32,
+    ) -> Result<EncodedQuery> {
+        let (x, enc, _) = ws.img[0].live();
+        let q = EncodedQuery {
+            x: self.gpu.storage("query.x", m as u64 * DIM as u64 * 4)?,
+            enc: self.gpu.storage("query.enc", m as u64 * 64 * 4)?,
+        };
+        let mut rec = Recorder::new(&self.gpu, binds, "query");
+        rec.copy(x, 0, &q.x, 0, q.x.size());
+        rec.copy(enc, 0, &q.enc, 0, q.enc.size());
+        rec.submit()?;
+        Ok(q)
     }
 
     /// Assignment at the exit layer, match filter, and the one readback of the results.
@@ -613,6 +738,12 @@ impl Matcher {
         let Some(slot) = trace.and_then(|t| t.log_assignment.as_mut()) else {
             return Ok(m);
         };
+        if self.kernels.tiled.is_some() {
+            return Err(Error::InvalidInput(
+                "the tiled (gpu) kernels never form the log-assignment: trace it with the cpu kernels"
+                    .into(),
+            ));
+        }
         let (rows, cols) = (n[0] as u64 + 1, n[1] as u64 + 1);
         if ws.chunk_rows(1, n[1]) < n[0] {
             return Err(Error::TooLarge(format!(

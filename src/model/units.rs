@@ -3,7 +3,7 @@
 // Per-image loops index several per-image arrays at once (counts, buffers, flags).
 #![allow(clippy::needless_range_loop)]
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::gpu::{GpuContext, Recorder};
 use crate::kernels::assignment::{Assignment, AssignmentBuffers, AssignmentChunk};
 use crate::kernels::compact::{Compact, CompactBuffers};
@@ -14,13 +14,17 @@ use crate::kernels::linear::{Linear, LinearKernel, Product};
 use crate::kernels::mlp::LayerNormGelu;
 use crate::kernels::rotary::Rotary;
 use crate::kernels::self_attention::SelfAttention;
+use crate::kernels::tiled::assignment::{TiledAssignment, TiledAssignmentBuffers};
+use crate::kernels::tiled::attention::TiledAttention;
+use crate::kernels::tiled::product::{Projection, TiledProduct};
 use crate::kernels::MatView;
+use crate::model::config::KernelChoice;
 use crate::tensors::Tensor;
 use crate::weights::{
     AssignmentWeights, CrossWeights, FfnWeights, SelfWeights, DIM, HEADS, HEAD_DIM,
 };
 
-use super::workspace::{ImageBuffers, Workspace};
+use super::workspace::{ImageBuffers, TiledScratch, Workspace};
 
 const D: u32 = DIM as u32;
 
@@ -35,11 +39,47 @@ pub(crate) struct Kernels {
     pub filter: Filter,
     pub confidence: Confidence,
     pub compact: Compact,
+    /// The GPU variant of the products, attention and assignment, when chosen.
+    pub tiled: Option<Tiled>,
+}
+
+/// The kernels of `shaders/tiled/`.
+pub(crate) struct Tiled {
+    pub product: TiledProduct,
+    pub attention: TiledAttention,
+    pub assignment: TiledAssignment,
+}
+
+/// Whether `choice` means the tiled kernels on this device (`Auto` reads `LIGHTGLUE_KERNELS`).
+pub(crate) fn use_tiled(gpu: &GpuContext, choice: KernelChoice) -> Result<bool> {
+    let choice = match (choice, std::env::var("LIGHTGLUE_KERNELS")) {
+        (KernelChoice::Auto, Ok(v)) if !v.is_empty() => v
+            .parse()
+            .map_err(|e: String| Error::InvalidInput(format!("LIGHTGLUE_KERNELS: {e}")))?,
+        (c, _) => c,
+    };
+    let supported = crate::kernels::tiled::supported(gpu);
+    match choice {
+        KernelChoice::Cpu => Ok(false),
+        KernelChoice::Auto => Ok(!gpu.adapter().is_cpu() && supported.is_ok()),
+        KernelChoice::Gpu => supported.map(|_| true).map_err(|e| {
+            Error::InvalidInput(format!("the gpu kernels cannot run on this device: {e}"))
+        }),
+    }
 }
 
 impl Kernels {
-    pub fn new(gpu: &GpuContext) -> Result<Self> {
+    pub fn new(gpu: &GpuContext, tiled: bool) -> Result<Self> {
         Ok(Self {
+            tiled: if tiled {
+                Some(Tiled {
+                    product: TiledProduct::new(gpu)?,
+                    attention: TiledAttention::new(gpu)?,
+                    assignment: TiledAssignment::new(gpu)?,
+                })
+            } else {
+                None
+            },
             linear: LinearKernel::new(gpu)?,
             rotary: Rotary::new(gpu)?,
             self_attention: SelfAttention::new(gpu)?,
@@ -62,9 +102,35 @@ pub(crate) struct LoopDemand {
     pub iterations: u64,
 }
 
-/// The loop demands of a forward over `n` points per image, with self-attention `tiles`.
-/// The column passes loop over a similarity chunk's rows, which [`chunk_row_cap`] bounds.
-pub(crate) fn loop_demands(tiles: (u32, u32), n: [u32; 2]) -> Vec<LoopDemand> {
+/// The loop demands of a forward over `n` points per image with these kernels. The column
+/// passes of the layered kernels loop over a similarity chunk's rows, which [`chunk_row_cap`]
+/// bounds; the tiled kernels' products and assignment loop over fixed widths and blocks of 64.
+pub(crate) fn loop_demands(k: &Kernels, n: [u32; 2]) -> Vec<LoopDemand> {
+    match &k.tiled {
+        Some(t) => tiled_loop_demands(&t.attention, n),
+        None => layered_loop_demands(k.self_attention.tiles(), n),
+    }
+}
+
+fn tiled_loop_demands(attention: &TiledAttention, n: [u32; 2]) -> Vec<LoopDemand> {
+    let keys = n[0].max(n[1]);
+    let mut v = vec![LoopDemand {
+        kernel: "tiled.attention",
+        what: format!("{keys} keys (the larger image)"),
+        iterations: attention.loop_iterations(keys),
+    }];
+    for (i, &count) in n.iter().enumerate() {
+        v.push(LoopDemand {
+            kernel: "compact.scan",
+            what: format!("pruning {count} points of image {i}"),
+            iterations: Compact::scan_loop_iterations(count),
+        });
+    }
+    v
+}
+
+/// [`loop_demands`] of the layered kernels, with self-attention `tiles`.
+pub(crate) fn layered_loop_demands(tiles: (u32, u32), n: [u32; 2]) -> Vec<LoopDemand> {
     let demand = |kernel, what: String, iterations| LoopDemand {
         kernel,
         what,
@@ -122,41 +188,44 @@ fn linear(gpu: &GpuContext, label: &str, w: &(Tensor, Tensor)) -> Result<Linear>
 
 /// The update MLP of eq. 1: x += Linear(LayerNorm→GELU(Linear([x | m]))).
 pub(crate) struct Ffn {
-    /// The first layer split by input columns: x-half (with bias) and message half.
-    fc0_x: Linear,
-    fc0_m: Linear,
+    fc0: Fc0,
     gamma: wgpu::Buffer,
     beta: wgpu::Buffer,
     fc1: Linear,
 }
 
+/// The first layer, over `[x | m]`.
+enum Fc0 {
+    /// Split by input columns, x-half (with bias) and message half: two products instead of a
+    /// concatenation, one image at a time.
+    Split { x: Linear, m: Linear },
+    /// One K = 512 product whose last 256 columns the tiled kernel reads from the message.
+    Whole(Linear),
+}
+
 impl Ffn {
-    fn new(gpu: &GpuContext, label: &str, w: &FfnWeights) -> Result<Self> {
+    fn new(gpu: &GpuContext, label: &str, w: &FfnWeights, tiled: bool) -> Result<Self> {
+        let fc0 = if tiled {
+            Fc0::Whole(linear(gpu, &format!("{label}.ffn.0"), &w.fc0)?)
+        } else {
+            let half = |name: &str, start, bias| {
+                let name = format!("{label}.ffn.0.{name}");
+                Linear::from_columns(gpu, &name, &w.fc0.0, start, DIM, bias, 1.0)
+            };
+            Fc0::Split {
+                x: half("x", 0, Some(&w.fc0.1))?,
+                m: half("m", DIM, None)?,
+            }
+        };
         Ok(Self {
-            fc0_x: Linear::from_columns(
-                gpu,
-                &format!("{label}.ffn.0.x"),
-                &w.fc0.0,
-                0,
-                DIM,
-                Some(&w.fc0.1),
-                1.0,
-            )?,
-            fc0_m: Linear::from_columns(
-                gpu,
-                &format!("{label}.ffn.0.m"),
-                &w.fc0.0,
-                DIM,
-                DIM,
-                None,
-                1.0,
-            )?,
+            fc0,
             gamma: gpu.upload(&format!("{label}.ffn.1.weight"), &w.norm.0.data)?,
             beta: gpu.upload(&format!("{label}.ffn.1.bias"), &w.norm.1.data)?,
             fc1: linear(gpu, &format!("{label}.ffn.3"), &w.fc1)?,
         })
     }
 
+    /// One image's update, with the split first layer.
     fn record(
         &self,
         k: &Kernels,
@@ -166,38 +235,128 @@ impl Ffn {
         hidden: &wgpu::Buffer,
         n: u32,
     ) {
+        let Fc0::Split { x: fc0_x, m: fc0_m } = &self.fc0 else {
+            unreachable!("the layered kernels split the first layer")
+        };
         rec.stage("ffn");
         let h = MatView::full(hidden, 2 * D);
-        self.fc0_x
-            .record(&k.linear, rec, MatView::full(x, D), h, n, false);
-        self.fc0_m
-            .record(&k.linear, rec, MatView::full(msg, D), h, n, true);
+        fc0_x.record(&k.linear, rec, MatView::full(x, D), h, n, false);
+        fc0_m.record(&k.linear, rec, MatView::full(msg, D), h, n, true);
         k.layernorm_gelu
             .record(rec, &self.gamma, &self.beta, hidden, n);
         self.fc1
             .record(&k.linear, rec, h, MatView::full(x, D), n, true);
     }
+
+    /// Both images' update from the message in `t.msg`: three dispatches.
+    fn record_tiled(
+        &self,
+        t: &Tiled,
+        k: &Kernels,
+        rec: &mut Recorder,
+        ws: &Workspace,
+        n: [u32; 2],
+    ) {
+        let Fc0::Whole(fc0) = &self.fc0 else {
+            unreachable!("the tiled kernels take the first layer whole")
+        };
+        let s = tiled_scratch(ws);
+        rec.stage("ffn");
+        t.product.project(
+            rec,
+            &Projection {
+                x: states(ws),
+                m: Some(s.rows(&s.msg, D)),
+                layer: fc0,
+                rotary: None,
+                y: s.rows(&s.hidden, 2 * D),
+                rows: n,
+            },
+        );
+        // Image 0's rows past its points are scratch: normalising them is harmless.
+        k.layernorm_gelu
+            .record(rec, &self.gamma, &self.beta, &s.hidden, s.rows + n[1]);
+        t.product
+            .to_states(rec, s.rows(&s.hidden, 2 * D), &self.fc1, states(ws), n);
+    }
+}
+
+fn tiled_scratch(ws: &Workspace) -> &TiledScratch {
+    ws.tiled
+        .as_ref()
+        .expect("a workspace for the tiled kernels")
+}
+
+/// Both images' live states.
+fn states(ws: &Workspace) -> [&wgpu::Buffer; 2] {
+    [ws.img[0].live().0, ws.img[1].live().0]
 }
 
 /// Self-attention unit (eq. 2-3): rotary attention within each image.
 pub(crate) struct SelfAttentionUnit {
+    /// For the tiled kernels its rows are permuted to give `[q | k | v]` (see `new`).
     wqkv: Linear,
     out_proj: Linear,
     ffn: Ffn,
 }
 
+/// Wqkv's rows reordered from the official interleaving (output h·192 + d·3 + t for head h,
+/// dimension d, t = q, k, v) to `[q | k | v]` with head h at 64·h of each, so that the tiled
+/// projection writes q, k and v directly and no split pass remains.
+fn qkv_blocks(w: &(Tensor, Tensor)) -> (Tensor, Tensor) {
+    let (inp, hd) = (w.0.shape[1], HEAD_DIM);
+    let mut weight = Vec::with_capacity(w.0.data.len());
+    let mut bias = Vec::with_capacity(w.1.data.len());
+    for t in 0..3 {
+        for h in 0..HEADS {
+            for d in 0..hd {
+                let row = h * hd * 3 + d * 3 + t;
+                weight.extend_from_slice(&w.0.data[row * inp..(row + 1) * inp]);
+                bias.push(w.1.data[row]);
+            }
+        }
+    }
+    (
+        Tensor::new(w.0.shape.clone(), weight),
+        Tensor::new(w.1.shape.clone(), bias),
+    )
+}
+
 impl SelfAttentionUnit {
-    pub fn new(gpu: &GpuContext, layer: usize, w: &SelfWeights) -> Result<Self> {
+    pub fn new(gpu: &GpuContext, layer: usize, w: &SelfWeights, tiled: bool) -> Result<Self> {
         let l = format!("self_attn.{layer}");
+        let wqkv = if tiled {
+            qkv_blocks(&w.wqkv)
+        } else {
+            w.wqkv.clone()
+        };
         Ok(Self {
-            wqkv: linear(gpu, &format!("{l}.Wqkv"), &w.wqkv)?,
+            wqkv: linear(gpu, &format!("{l}.Wqkv"), &wqkv)?,
             out_proj: linear(gpu, &format!("{l}.out_proj"), &w.out_proj)?,
-            ffn: Ffn::new(gpu, &l, &w.ffn)?,
+            ffn: Ffn::new(gpu, &l, &w.ffn, tiled)?,
         })
     }
 
-    /// Updates one image's live states in place.
-    pub fn record(
+    /// Updates both images' live states in place.
+    pub fn record(&self, k: &Kernels, rec: &mut Recorder, ws: &Workspace, n: [u32; 2]) {
+        let Some(t) = &k.tiled else {
+            for i in 0..2 {
+                self.record_image(k, rec, ws, &ws.img[i], n[i]);
+            }
+            return;
+        };
+        TiledUnit {
+            proj: &self.wqkv,
+            rotary: true,
+            heads: (0, D, 2 * D),
+            stage: "self_attention",
+            out_proj: &self.out_proj,
+            ffn: &self.ffn,
+        }
+        .record(t, k, rec, ws, n);
+    }
+
+    fn record_image(
         &self,
         k: &Kernels,
         rec: &mut Recorder,
@@ -232,35 +391,135 @@ impl SelfAttentionUnit {
     }
 }
 
+/// An attention unit on the tiled kernels, both images per dispatch: projections (rotated
+/// q and k for self-attention), attention with q, k and v at the `heads` columns of the
+/// projections (keys of the other image for cross-attention), message, update MLP.
+struct TiledUnit<'a> {
+    proj: &'a Linear,
+    /// Self-attention: q and k rotated, keys of the query's image. Else cross-attention.
+    rotary: bool,
+    heads: (u32, u32, u32),
+    stage: &'static str,
+    out_proj: &'a Linear,
+    ffn: &'a Ffn,
+}
+
+impl TiledUnit<'_> {
+    fn record(&self, t: &Tiled, k: &Kernels, rec: &mut Recorder, ws: &Workspace, n: [u32; 2]) {
+        let s = tiled_scratch(ws);
+        rec.stage("projections");
+        let enc = [ws.img[0].live().1, ws.img[1].live().1];
+        t.product.project(
+            rec,
+            &Projection {
+                x: states(ws),
+                m: None,
+                layer: self.proj,
+                rotary: self.rotary.then_some(enc),
+                y: s.rows(&s.proj, 3 * D),
+                rows: n,
+            },
+        );
+        rec.stage(self.stage);
+        let (q, key, v) = self.heads;
+        let cross = !self.rotary;
+        let keys = if cross { [n[1], n[0]] } else { n };
+        let out = (&s.attn, s.rows * D);
+        t.attention
+            .record(rec, &s.heads(q, key, v), cross, out, n, keys);
+        rec.stage("projections");
+        let (attn, msg) = (s.rows(&s.attn, D), s.rows(&s.msg, D));
+        t.product.to_scratch(rec, attn, self.out_proj, msg, n);
+        self.ffn.record_tiled(t, k, rec, ws, n);
+    }
+}
+
+/// Cross-attention's projections of the states.
+enum CrossProjections {
+    /// Shared query/key and value, one product each per image.
+    Split { to_qk: Linear, to_v: Linear },
+    /// `[qk | v]` stacked at upload: one product for both images.
+    Stacked(Linear),
+}
+
 /// Bidirectional cross-attention unit (eq. 5): one similarity, softmax along both axes.
 pub(crate) struct CrossAttentionUnit {
-    to_qk: Linear,
-    to_v: Linear,
+    proj: CrossProjections,
     to_out: Linear,
     ffn: Ffn,
 }
 
 impl CrossAttentionUnit {
-    pub fn new(gpu: &GpuContext, layer: usize, w: &CrossWeights) -> Result<Self> {
+    pub fn new(gpu: &GpuContext, layer: usize, w: &CrossWeights, tiled: bool) -> Result<Self> {
         let l = format!("cross_attn.{layer}");
+        let proj = if tiled {
+            let stack = |a: &Tensor, b: &Tensor| {
+                let mut shape = a.shape.clone();
+                shape[0] += b.shape[0];
+                Tensor::new(shape, [&a.data[..], &b.data[..]].concat())
+            };
+            let w = (stack(&w.to_qk.0, &w.to_v.0), stack(&w.to_qk.1, &w.to_v.1));
+            CrossProjections::Stacked(linear(gpu, &format!("{l}.to_qk+to_v"), &w)?)
+        } else {
+            CrossProjections::Split {
+                to_qk: linear(gpu, &format!("{l}.to_qk"), &w.to_qk)?,
+                to_v: linear(gpu, &format!("{l}.to_v"), &w.to_v)?,
+            }
+        };
         Ok(Self {
-            to_qk: linear(gpu, &format!("{l}.to_qk"), &w.to_qk)?,
-            to_v: linear(gpu, &format!("{l}.to_v"), &w.to_v)?,
+            proj,
             to_out: linear(gpu, &format!("{l}.to_out"), &w.to_out)?,
-            ffn: Ffn::new(gpu, &l, &w.ffn)?,
+            ffn: Ffn::new(gpu, &l, &w.ffn, tiled)?,
         })
     }
 
     /// Updates both images' live states.
     pub fn record(&self, k: &Kernels, rec: &mut Recorder, ws: &Workspace, n: [u32; 2]) {
+        match (&k.tiled, &self.proj) {
+            (Some(t), CrossProjections::Stacked(qkv)) => self.record_tiled(t, qkv, k, rec, ws, n),
+            (None, CrossProjections::Split { to_qk, to_v }) => {
+                self.record_layered(to_qk, to_v, k, rec, ws, n)
+            }
+            _ => unreachable!("weights laid out for the other kernels"),
+        }
+    }
+
+    fn record_tiled(
+        &self,
+        t: &Tiled,
+        qkv: &Linear,
+        k: &Kernels,
+        rec: &mut Recorder,
+        ws: &Workspace,
+        n: [u32; 2],
+    ) {
+        // Image z's qk against the other image's qk and v: both directions, no M×N matrix.
+        TiledUnit {
+            proj: qkv,
+            rotary: false,
+            heads: (0, 0, D),
+            stage: "cross_attention",
+            out_proj: &self.to_out,
+            ffn: &self.ffn,
+        }
+        .record(t, k, rec, ws, n);
+    }
+
+    fn record_layered(
+        &self,
+        to_qk: &Linear,
+        to_v: &Linear,
+        k: &Kernels,
+        rec: &mut Recorder,
+        ws: &Workspace,
+        n: [u32; 2],
+    ) {
         let s = &ws.scratch;
         rec.stage("projections");
         for (img, &count) in ws.img.iter().zip(&n) {
             let x = MatView::full(img.live().0, D);
-            self.to_qk
-                .record(&k.linear, rec, x, MatView::full(&img.qk, D), count, false);
-            self.to_v
-                .record(&k.linear, rec, x, MatView::full(&img.v, D), count, false);
+            to_qk.record(&k.linear, rec, x, MatView::full(&img.qk, D), count, false);
+            to_v.record(&k.linear, rec, x, MatView::full(&img.v, D), count, false);
         }
         let [a, b] = &ws.img;
         rec.stage("cross_attention");
@@ -336,7 +595,8 @@ impl AssignmentHead {
     }
 
     /// Row/column statistics and argmaxes of P over the live points; with `scores`, also
-    /// writes the full log-assignment (the caller checked that one chunk holds S).
+    /// writes the full log-assignment (the caller checked that one chunk holds S; the
+    /// layered kernels only).
     pub fn record(
         &self,
         k: &Kernels,
@@ -347,14 +607,16 @@ impl AssignmentHead {
     ) {
         for (img, &count) in ws.img.iter().zip(&n) {
             let x = MatView::full(img.live().0, D);
-            self.final_proj.record(
-                &k.linear,
-                rec,
-                x,
-                MatView::full(&img.mproj, D),
-                count,
-                false,
-            );
+            if k.tiled.is_none() {
+                self.final_proj.record(
+                    &k.linear,
+                    rec,
+                    x,
+                    MatView::full(&img.mproj, D),
+                    count,
+                    false,
+                );
+            }
             self.matchability.record(
                 &k.linear,
                 rec,
@@ -365,6 +627,31 @@ impl AssignmentHead {
             );
         }
         let [a, b] = &ws.img;
+        if let Some(t) = &k.tiled {
+            let s = tiled_scratch(ws);
+            // The attention output is free once the layers are done: it holds m here.
+            let mproj = s.rows(&s.attn, D);
+            t.product.project(
+                rec,
+                &Projection {
+                    x: states(ws),
+                    m: None,
+                    layer: &self.final_proj,
+                    rotary: None,
+                    y: mproj,
+                    rows: n,
+                },
+            );
+            let bufs = TiledAssignmentBuffers {
+                mproj: (mproj.buffer, mproj.image),
+                z: [&a.logits, &b.logits],
+                partials: [&s.partials[0], &s.partials[1]],
+                lse: [&a.lse, &b.lse],
+                best: [(&a.best, &a.arg), (&b.best, &b.arg)],
+            };
+            t.assignment.record(rec, &bufs, n[0], n[1]);
+            return;
+        }
         let bufs = AssignmentBuffers {
             sim: &ws.scratch.sim,
             z: [&a.logits, &b.logits],
@@ -524,7 +811,7 @@ mod tests {
 
     #[test]
     fn loop_demands_follow_the_points() {
-        let d = loop_demands((1, 8), [1000, 3000]);
+        let d = layered_loop_demands((1, 8), [1000, 3000]);
         let get = |k: &str| {
             d.iter()
                 .filter(|x| x.kernel == k)

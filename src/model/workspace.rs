@@ -3,6 +3,8 @@
 use crate::error::Result;
 use crate::gpu::{size_class, GpuContext, Readback, RecorderState};
 use crate::kernels::confidence::LayerCounts;
+use crate::kernels::tiled::attention::Heads;
+use crate::kernels::tiled::product::Rows;
 use crate::weights::DIM;
 
 /// Buffers of one image.
@@ -38,8 +40,16 @@ pub(crate) struct ImageBuffers {
 }
 
 impl ImageBuffers {
-    fn new(gpu: &GpuContext, img: usize, cap: u64, input_dim: u64, pos_dims: u64) -> Result<Self> {
+    fn new(
+        gpu: &GpuContext,
+        img: usize,
+        cap: u64,
+        (input_dim, pos_dims): (u64, u64),
+        tiled: bool,
+    ) -> Result<Self> {
         let f = |name: &str, floats: u64| gpu.storage(&format!("image{img}.{name}"), floats * 4);
+        // The tiled kernels keep these in their scratch, for both images at once.
+        let layered = |name: &str, floats: u64| f(name, if tiled { 1 } else { floats });
         let d = DIM as u64;
         Ok(Self {
             kpts: f("kpts", cap * pos_dims)?,
@@ -53,15 +63,15 @@ impl ImageBuffers {
             prune: f("prune", cap)?,
             conf: f("conf", cap)?,
             matchability: f("matchability", cap)?,
-            mproj: f("mproj", cap * d)?,
+            mproj: layered("mproj", cap * d)?,
             logits: f("logits", cap)?,
             lse: f("lse", cap)?,
             sum: f("sum", cap)?,
             best: f("best", cap)?,
             arg: f("arg", cap)?,
-            qk: f("qk", cap * d)?,
-            v: f("v", cap * d)?,
-            cmsg: f("cmsg", cap * d)?,
+            qk: layered("qk", cap * d)?,
+            v: layered("v", cap * d)?,
+            cmsg: layered("cmsg", cap * d)?,
             matches: f("matches", cap)?,
             scores: f("scores", cap)?,
         })
@@ -97,11 +107,73 @@ pub(crate) struct Scratch {
     pub counts: wgpu::Buffer,
 }
 
+/// Scratch of the tiled kernels: each buffer holds both images, image 1's rows `rows` rows
+/// after image 0's, so that one dispatch serves both.
+pub(crate) struct TiledScratch {
+    /// Rows per image (the larger capacity).
+    pub rows: u32,
+    /// Projections: `[q | k | v]` in self-attention, `[qk | v | ·]` in cross-attention.
+    pub proj: wgpu::Buffer,
+    /// Attention output; after the layers, the assignment head's m.
+    pub attn: wgpu::Buffer,
+    pub msg: wgpu::Buffer,
+    pub hidden: wgpu::Buffer,
+    /// Per-row and per-column partials of the assignment head.
+    pub partials: [wgpu::Buffer; 2],
+}
+
+impl TiledScratch {
+    fn new(gpu: &GpuContext, cap: [u32; 2]) -> Result<Self> {
+        let rows = cap[0].max(cap[1]);
+        let f = |name: &str, width: u64| {
+            gpu.storage(&format!("tiled.{name}"), 2 * rows as u64 * width * 4)
+        };
+        let d = DIM as u64;
+        let [pr, pc] =
+            crate::kernels::tiled::assignment::TiledAssignment::partial_bytes(cap[0], cap[1]);
+        Ok(Self {
+            rows,
+            proj: f("proj", 3 * d)?,
+            attn: f("attn", d)?,
+            msg: f("msg", d)?,
+            hidden: f("hidden", 2 * d)?,
+            partials: [
+                gpu.storage("tiled.row_partials", pr)?,
+                gpu.storage("tiled.col_partials", pc)?,
+            ],
+        })
+    }
+
+    /// Both images' rows of `buffer`, `width` floats each.
+    pub fn rows<'a>(&self, buffer: &'a wgpu::Buffer, width: u32) -> Rows<'a> {
+        Rows {
+            buffer,
+            stride: width,
+            image: self.rows * width,
+        }
+    }
+
+    /// The heads in `proj`, with q, k and v at these columns.
+    pub fn heads(&self, q: u32, k: u32, v: u32) -> Heads<'_> {
+        let stride = 3 * DIM as u32;
+        Heads {
+            proj: &self.proj,
+            stride,
+            image: self.rows * stride,
+            q,
+            k,
+            v,
+        }
+    }
+}
+
 /// Everything one forward pass needs for inputs up to `cap` points per image.
 pub(crate) struct Workspace {
     pub cap: [u32; 2],
     pub img: [ImageBuffers; 2],
     pub scratch: Scratch,
+    /// Present for the tiled kernels, which use it instead of most of `scratch`.
+    pub tiled: Option<TiledScratch>,
     pub binds: RecorderState,
     pub counts_rb: Readback,
     pub out_rb: Readback,
@@ -121,17 +193,23 @@ impl Workspace {
         input_dim: usize,
         pos_dims: usize,
         sim_budget: u64,
+        tiled: bool,
     ) -> Result<Self> {
         let (c0, c1) = (cap[0] as u64, cap[1] as u64);
         let cmax = c0.max(c1);
         let img = [
-            ImageBuffers::new(gpu, 0, c0, input_dim as u64, pos_dims as u64)?,
-            ImageBuffers::new(gpu, 1, c1, input_dim as u64, pos_dims as u64)?,
+            ImageBuffers::new(gpu, 0, c0, (input_dim as u64, pos_dims as u64), tiled)?,
+            ImageBuffers::new(gpu, 1, c1, (input_dim as u64, pos_dims as u64), tiled)?,
         ];
-        let f = |name: &str, floats: u64| gpu.storage(name, floats * 4);
+        // The tiled kernels need none of the layered kernels' scratch: one float stands in.
+        let f = |name: &str, floats: u64| gpu.storage(name, if tiled { 4 } else { floats * 4 });
         let d = DIM as u64;
         let binding = gpu.limits().max_storage_buffer_binding_size;
-        let sim_bytes = (16 * c0 * c1).min(sim_budget).min(binding).max(16 * c1);
+        let sim_bytes = if tiled {
+            4
+        } else {
+            (16 * c0 * c1).min(sim_budget).min(binding).max(16 * c1)
+        };
         let s = Scratch {
             qkv: f("qkv", cmax * 3 * d)?,
             q: f("q", cmax * d)?,
@@ -140,12 +218,17 @@ impl Workspace {
             attn: f("attn", cmax * d)?,
             msg: f("msg", cmax * d)?,
             hidden: f("hidden", cmax * 2 * d)?,
-            sim: gpu.storage("sim", sim_bytes)?,
+            sim: f("sim", sim_bytes / 4)?,
             sim_bytes,
             row_cap: super::units::chunk_row_cap(gpu.loop_budget()?),
             col_stats: f("col_stats", 4 * c1 * 2)?,
             col_acc: f("col_acc", 4 * c1 * 64)?,
             counts: gpu.storage("counts", std::mem::size_of::<LayerCounts>() as u64)?,
+        };
+        let tiled = if tiled {
+            Some(TiledScratch::new(gpu, cap)?)
+        } else {
+            None
         };
         // matches (i32) + scores (f32) + prune (u32) per original point of both images.
         let out_bytes = 3 * 4 * (c0 + c1);
@@ -153,6 +236,7 @@ impl Workspace {
             cap,
             img,
             scratch: s,
+            tiled,
             binds: RecorderState::default(),
             counts_rb: Readback::new(gpu, "counts", std::mem::size_of::<LayerCounts>() as u64),
             out_rb: Readback::new(gpu, "outputs", out_bytes),
@@ -162,6 +246,11 @@ impl Workspace {
             + ws.counts_rb.size()
             + ws.out_rb.size();
         Ok(ws)
+    }
+
+    /// Bytes of the largest buffer held.
+    pub fn largest_buffer(&self) -> u64 {
+        self.buffers().iter().map(|b| b.size()).max().unwrap_or(0)
     }
 
     /// Every storage buffer held.
@@ -180,6 +269,16 @@ impl Workspace {
             &s.col_acc,
             &s.counts,
         ];
+        if let Some(t) = &self.tiled {
+            v.extend([
+                &t.proj,
+                &t.attn,
+                &t.msg,
+                &t.hidden,
+                &t.partials[0],
+                &t.partials[1],
+            ]);
+        }
         for i in &self.img {
             v.extend([
                 &i.kpts,

@@ -1,0 +1,137 @@
+//! `shaders/tiled/attention.wgsl`: FlashAttention-style self- and cross-attention over both
+//! images in one dispatch.
+
+use std::sync::Arc;
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::Result;
+use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
+use crate::shader;
+use crate::weights::HEADS;
+
+/// Mirrors `Params` in `shaders/tiled/attention.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+struct Params {
+    nq: [u32; 2],
+    nk: [u32; 2],
+    cross: u32,
+    stride4: u32,
+    image4: u32,
+    out_image4: u32,
+    q_col4: u32,
+    k_col4: u32,
+    v_col4: u32,
+    scale: f32,
+}
+
+/// Queries per workgroup (`QUERIES` in the shader).
+const QUERIES: u32 = 32;
+
+/// Where the projections are: both images' rows of one scratch buffer, image 1 `image`
+/// floats after image 0, with q, k, v starting at columns `q`, `k`, `v` (head h 64·h later).
+#[derive(Clone, Copy, Debug)]
+pub struct Heads<'a> {
+    /// The projections.
+    pub proj: &'a wgpu::Buffer,
+    /// Floats between rows.
+    pub stride: u32,
+    /// Floats from image 0's rows to image 1's.
+    pub image: u32,
+    /// First column of q, k, v.
+    pub q: u32,
+    /// First column of k.
+    pub k: u32,
+    /// First column of v.
+    pub v: u32,
+}
+
+/// The compiled attention kernel.
+pub struct TiledAttention {
+    kernel: Arc<Kernel>,
+    bk: u32,
+}
+
+/// Loop iterations of one invocation over `keys` keys in tiles of `bk`, counting every loop of
+/// the shader as if none were unrolled (an upper bound of what a driver's loop budget sees):
+/// the query load and the final sum over 8 invocations, then per tile the staging loop, the
+/// scores (`bk / 8` keys of 16 vec4), the running max, the exps and the value update.
+pub fn loop_iterations(bk: u32, keys: u32) -> u64 {
+    let (bk, own, d4) = (bk as u64, bk as u64 / 8, 16);
+    let per_tile =
+        1 + (1 + (bk * d4).div_ceil(256)) + (1 + own * (1 + d4)) + (1 + bk) + (1 + own) + (1 + bk);
+    (1 + d4) + (1 + 8) + per_tile * keys.div_ceil(bk as u32) as u64
+}
+
+impl TiledAttention {
+    /// Compiles the kernel with the largest key tile the device's workgroup memory holds:
+    /// 32 keys need 25 KiB, 16 fit WebGPU's default 16 KiB.
+    pub fn new(gpu: &GpuContext) -> Result<Self> {
+        let bk = if gpu.limits().max_compute_workgroup_storage_size >= 25 * 1024 {
+            32
+        } else {
+            16
+        };
+        Ok(Self {
+            kernel: gpu.pipelines().get::<Params>(
+                &shader!("tiled/attention"),
+                "main",
+                &[("BK", bk)],
+            )?,
+            bk,
+        })
+    }
+
+    /// Loop iterations of one invocation over `keys` keys (see [`loop_iterations`]).
+    pub fn loop_iterations(&self, keys: u32) -> u64 {
+        loop_iterations(self.bk, keys)
+    }
+
+    /// `out[img] = softmax(q kᵀ / 8) v` per head for the `nq[img]` queries of each image, over
+    /// the keys of the same image (self) or of the other one (cross, `nk` = the other's
+    /// points). `out` holds both images' `[·, 256]` rows, image 1 `out_image` floats later.
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        h: &Heads,
+        cross: bool,
+        out: (&wgpu::Buffer, u32),
+        nq: [u32; 2],
+        nk: [u32; 2],
+    ) {
+        for v in [h.stride, h.image, h.q, h.k, h.v, out.1] {
+            assert!(v.is_multiple_of(4), "{}: vec4 alignment", self.kernel.name);
+        }
+        let params = Params {
+            nq,
+            nk,
+            cross: cross as u32,
+            stride4: h.stride / 4,
+            image4: h.image / 4,
+            out_image4: out.1 / 4,
+            q_col4: h.q / 4,
+            k_col4: h.k / 4,
+            v_col4: h.v / 4,
+            scale: 0.125,
+        };
+        let groups = [nq[0].max(nq[1]).div_ceil(QUERIES), HEADS as u32, 2];
+        let binds = [read("proj", h.proj), write("out", out.0)];
+        rec.dispatch(&self.kernel, &params, &binds, groups);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::loop_iterations;
+
+    #[test]
+    fn loops_grow_with_key_tiles() {
+        assert_eq!(loop_iterations(16, 16), 26 + 75);
+        assert_eq!(loop_iterations(16, 17), 26 + 2 * 75);
+        assert_eq!(loop_iterations(32, 32), 26 + 144);
+        // Mesa 22.3.6's budget of 65,535 holds about 14,000 keys in tiles of 16.
+        assert!(loop_iterations(16, 13_968) <= 65_535);
+        assert!(loop_iterations(16, 13_969) > 65_535);
+    }
+}

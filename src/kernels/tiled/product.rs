@@ -1,0 +1,200 @@
+//! `shaders/tiled/project.wgsl` and `shaders/tiled/linear.wgsl`: the model's products on
+//! workgroup tiles, both images per dispatch, with their epilogues fused (bias, rotary
+//! encoding, residual add).
+
+use std::sync::Arc;
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::Result;
+use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
+use crate::kernels::linear::Linear;
+use crate::shader;
+
+use super::TILE;
+
+/// Mirrors `Params` in `shaders/tiled/project.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+struct ProjectParams {
+    rows: [u32; 2],
+    cols: u32,
+    k4: u32,
+    y_stride: u32,
+    y_image: u32,
+    m_stride4: u32,
+    m_image4: u32,
+    rot_cols: u32,
+    has_bias: u32,
+    _pad: [u32; 2],
+}
+
+/// Mirrors `Params` in `shaders/tiled/linear.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+struct LinearParams {
+    rows: [u32; 2],
+    cols: u32,
+    k4: u32,
+    a_stride4: u32,
+    a_image4: u32,
+    y_stride: u32,
+    y_image: u32,
+}
+
+/// Both images' rows of a scratch buffer: image 1 starts `image` floats after image 0.
+#[derive(Clone, Copy, Debug)]
+pub struct Rows<'a> {
+    /// The buffer.
+    pub buffer: &'a wgpu::Buffer,
+    /// Floats between rows.
+    pub stride: u32,
+    /// Floats from image 0's first row to image 1's.
+    pub image: u32,
+}
+
+/// A projection of the states `[x | m] Wᵀ + b` into scratch.
+#[derive(Clone, Copy)]
+pub struct Projection<'a> {
+    /// The states of image 0 and image 1, `[n, 256]` each.
+    pub x: [&'a wgpu::Buffer; 2],
+    /// More input columns after the states' 256 (the message of the update MLP).
+    pub m: Option<Rows<'a>>,
+    /// The weights, `[cols, 256]` or `[cols, 512]` with `m`.
+    pub layer: &'a Linear,
+    /// Rotary encodings `[n, 32]` of both images, turning the first 512 outputs (q and k).
+    pub rotary: Option<[&'a wgpu::Buffer; 2]>,
+    /// Where the outputs go.
+    pub y: Rows<'a>,
+    /// Live points of each image.
+    pub rows: [u32; 2],
+}
+
+/// The compiled product kernels.
+pub struct TiledProduct {
+    project: Arc<Kernel>,
+    to_scratch: Arc<Kernel>,
+    to_states: Arc<Kernel>,
+    /// Bound where an input is not used (the shader reads it only behind a flag).
+    unused: wgpu::Buffer,
+}
+
+fn groups(cols: u32, rows: [u32; 2]) -> [u32; 3] {
+    [cols.div_ceil(TILE), rows[0].max(rows[1]).div_ceil(TILE), 2]
+}
+
+impl TiledProduct {
+    /// Compiles (or fetches from the cache) the kernels.
+    pub fn new(gpu: &GpuContext) -> Result<Self> {
+        let cache = gpu.pipelines();
+        Ok(Self {
+            project: cache.get::<ProjectParams>(&shader!("tiled/project"), "main", &[])?,
+            to_scratch: cache.get::<LinearParams>(&shader!("tiled/linear"), "to_scratch", &[])?,
+            to_states: cache.get::<LinearParams>(&shader!("tiled/linear"), "to_states", &[])?,
+            unused: gpu.storage("tiled: unused input", 16)?,
+        })
+    }
+
+    /// Records a projection of both images' states.
+    pub fn project(&self, rec: &mut Recorder, p: &Projection) {
+        let l = p.layer;
+        let k = 256 + if p.m.is_some() { 256 } else { 0 };
+        assert_eq!(l.in_features, k, "{}: inner dimension", self.project.name);
+        assert!(l.out_features.is_multiple_of(4) && (p.rotary.is_none() || l.out_features >= 512));
+        let m = p.m.unwrap_or(Rows {
+            buffer: &self.unused,
+            stride: 0,
+            image: 0,
+        });
+        let enc = p.rotary.unwrap_or([&self.unused, &self.unused]);
+        let params = ProjectParams {
+            rows: p.rows,
+            cols: l.out_features,
+            k4: k / 4,
+            y_stride: p.y.stride,
+            y_image: p.y.image,
+            m_stride4: m.stride / 4,
+            m_image4: m.image / 4,
+            rot_cols: if p.rotary.is_some() { 512 } else { 0 },
+            has_bias: l.bias().is_some() as u32,
+            _pad: [0; 2],
+        };
+        let binds = [
+            read("x0", p.x[0]),
+            read("x1", p.x[1]),
+            read("m", m.buffer),
+            read("w", l.weight()),
+            read("b", l.bias().unwrap_or(&self.unused)),
+            read("enc0", enc[0]),
+            read("enc1", enc[1]),
+            write("y", p.y.buffer),
+        ];
+        rec.dispatch(
+            &self.project,
+            &params,
+            &binds,
+            groups(l.out_features, p.rows),
+        );
+    }
+
+    /// Records `y[img] = a[img] Wᵀ + b` for both images, into scratch rows.
+    pub fn to_scratch(&self, rec: &mut Recorder, a: Rows, layer: &Linear, y: Rows, rows: [u32; 2]) {
+        let params = self.params(a, layer, y, rows);
+        let binds = [
+            read("a", a.buffer),
+            read("w", layer.weight()),
+            read("b", layer.bias().expect("tiled products have a bias")),
+            write("y", y.buffer),
+        ];
+        let g = groups(layer.out_features, rows);
+        rec.dispatch(&self.to_scratch, &params, &binds, g);
+    }
+
+    /// Records `x[img] += a[img] Wᵀ + b` for both images' `[n, 256]` states.
+    pub fn to_states(
+        &self,
+        rec: &mut Recorder,
+        a: Rows,
+        layer: &Linear,
+        x: [&wgpu::Buffer; 2],
+        rows: [u32; 2],
+    ) {
+        assert_eq!(
+            layer.out_features, 256,
+            "{}: states are 256 wide",
+            self.to_states.name
+        );
+        let none = Rows {
+            buffer: &self.unused,
+            stride: 0,
+            image: 0,
+        };
+        let params = self.params(a, layer, none, rows);
+        let binds = [
+            read("a", a.buffer),
+            read("w", layer.weight()),
+            read("b", layer.bias().expect("tiled products have a bias")),
+            write("x0", x[0]),
+            write("x1", x[1]),
+        ];
+        let g = groups(layer.out_features, rows);
+        rec.dispatch(&self.to_states, &params, &binds, g);
+    }
+
+    fn params(&self, a: Rows, layer: &Linear, y: Rows, rows: [u32; 2]) -> LinearParams {
+        assert!(
+            a.stride.is_multiple_of(4) && a.image.is_multiple_of(4),
+            "{}: rows must be vec4-aligned",
+            self.to_scratch.name
+        );
+        LinearParams {
+            rows,
+            cols: layer.out_features,
+            k4: layer.in_features / 4,
+            a_stride4: a.stride / 4,
+            a_image4: a.image / 4,
+            y_stride: y.stride,
+            y_image: y.image,
+        }
+    }
+}

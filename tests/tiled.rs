@@ -1,0 +1,455 @@
+//! The GPU variant of the kernels (`shaders/tiled/`) against the CPU references (`src/cpu`),
+//! on shapes that cross the 64-row blocks and the 32-query and key tiles unevenly, images of
+//! different sizes in one dispatch; and the whole matcher with `gpu` kernels against the
+//! `cpu` kernels beyond 4096 points.
+
+// Per-image loops index several per-image arrays at once.
+#![allow(clippy::needless_range_loop)]
+
+mod common;
+
+use common::{gpu, max_abs_diff, random};
+use lightglue_wgpu::cpu;
+use lightglue_wgpu::gpu::{GpuContext, Recorder, RecorderState};
+use lightglue_wgpu::kernels::linear::Linear;
+use lightglue_wgpu::kernels::tiled::assignment::{TiledAssignment, TiledAssignmentBuffers};
+use lightglue_wgpu::kernels::tiled::attention::{Heads, TiledAttention};
+use lightglue_wgpu::kernels::tiled::product::{Projection, Rows, TiledProduct};
+use lightglue_wgpu::{Features, KernelChoice, Matcher, MatcherConfig, Tensor};
+
+/// Points of (image 0, image 1) in one dispatch: a single point, either side of a 64-row
+/// block and of a 32-query tile, and a block and a bit.
+const SHAPES: [[usize; 2]; 4] = [[1, 65], [63, 1], [65, 33], [130, 97]];
+
+/// Rows `rows` floats wide of both images, image 1 `cap` rows after image 0, from `data[i]`.
+fn both(
+    gpu: &GpuContext,
+    label: &str,
+    data: [&[f32]; 2],
+    width: usize,
+    cap: usize,
+) -> wgpu::Buffer {
+    let mut v = vec![0f32; 2 * cap * width];
+    v[..data[0].len()].copy_from_slice(data[0]);
+    v[cap * width..][..data[1].len()].copy_from_slice(data[1]);
+    gpu.upload(label, &v).unwrap()
+}
+
+fn read_both(
+    gpu: &GpuContext,
+    b: &wgpu::Buffer,
+    n: [usize; 2],
+    width: usize,
+    cap: usize,
+) -> [Vec<f32>; 2] {
+    let all: Vec<f32> = gpu.read(b, 0, 2 * cap * width).unwrap();
+    [
+        all[..n[0] * width].to_vec(),
+        all[cap * width..][..n[1] * width].to_vec(),
+    ]
+}
+
+fn submit(gpu: &GpuContext, f: impl FnOnce(&mut Recorder)) {
+    let mut binds = RecorderState::default();
+    let mut rec = Recorder::new(gpu, &mut binds, "tiled test");
+    f(&mut rec);
+    rec.submit().unwrap();
+}
+
+fn layer(gpu: &GpuContext, out: usize, inp: usize, seed: u64) -> (Linear, Vec<f32>, Vec<f32>) {
+    let w = random(out * inp, seed);
+    let b = random(out, seed + 1);
+    let t = (
+        Tensor::new(vec![out, inp], w.clone()),
+        Tensor::new(vec![out], b.clone()),
+    );
+    (
+        Linear::new(gpu, "layer", &t.0, Some(&t.1), 1.0).unwrap(),
+        w,
+        b,
+    )
+}
+
+/// f32 sums of 256-512 products of values in [-1, 1] (results up to ~30) against f64: a wrong
+/// column, row, image or bias is off by ~1.
+const PRODUCT_TOL: f32 = 1e-4;
+
+#[test]
+fn projection_with_rotary_and_message_columns() {
+    let g = gpu();
+    let k = TiledProduct::new(&g).unwrap();
+    for (s, n) in SHAPES.iter().enumerate() {
+        let cap = n[0].max(n[1]);
+        let x: Vec<Vec<f32>> = (0..2)
+            .map(|i| random(n[i] * 256, 10 + 2 * s as u64 + i as u64))
+            .collect();
+        let xb: Vec<wgpu::Buffer> = (0..2).map(|i| g.upload("x", &x[i]).unwrap()).collect();
+        // q | k | v with every pair of q and k turned by its point's angle.
+        let theta: Vec<Vec<f32>> = (0..2).map(|i| random(n[i] * 32, 30 + i as u64)).collect();
+        let enc: Vec<Vec<f32>> = theta
+            .iter()
+            .map(|t| {
+                t.iter()
+                    .flat_map(|a| [(3.0 * a).cos(), (3.0 * a).sin()])
+                    .collect()
+            })
+            .collect();
+        let eb: Vec<wgpu::Buffer> = (0..2).map(|i| g.upload("enc", &enc[i]).unwrap()).collect();
+        let (qkv, w, b) = layer(&g, 768, 256, 40);
+        let y = g.storage("y", (2 * cap * 768 * 4) as u64).unwrap();
+        let rows = [n[0] as u32, n[1] as u32];
+        submit(&g, |rec| {
+            k.project(
+                rec,
+                &Projection {
+                    x: [&xb[0], &xb[1]],
+                    m: None,
+                    layer: &qkv,
+                    rotary: Some([&eb[0], &eb[1]]),
+                    y: Rows {
+                        buffer: &y,
+                        stride: 768,
+                        image: (cap * 768) as u32,
+                    },
+                    rows,
+                },
+            )
+        });
+        let got = read_both(&g, &y, *n, 768, cap);
+        for i in 0..2 {
+            let mut want = cpu::linear::linear(&x[i], &w, Some(&b), 256, 768);
+            for (r, row) in want.chunks_mut(768).enumerate() {
+                for c in (0..512).step_by(2) {
+                    let at = (r * 32 + (c % 64) / 2) * 2;
+                    let (cs, sn) = (enc[i][at], enc[i][at + 1]);
+                    let (a, bb) = (row[c], row[c + 1]);
+                    row[c] = a * cs - bb * sn;
+                    row[c + 1] = bb * cs + a * sn;
+                }
+            }
+            let (e, at) = max_abs_diff(&got[i], &want);
+            assert!(
+                e < PRODUCT_TOL,
+                "{n:?} image {i}: rotary projection off by {e} at {at}"
+            );
+        }
+        // [x | m] as one K = 512 product (the update MLP's first layer).
+        let m: Vec<Vec<f32>> = (0..2).map(|i| random(n[i] * 256, 50 + i as u64)).collect();
+        let mb = both(&g, "m", [&m[0], &m[1]], 256, cap);
+        let (fc0, w0, b0) = layer(&g, 512, 512, 60);
+        let h = g.storage("h", (2 * cap * 512 * 4) as u64).unwrap();
+        submit(&g, |rec| {
+            k.project(
+                rec,
+                &Projection {
+                    x: [&xb[0], &xb[1]],
+                    m: Some(Rows {
+                        buffer: &mb,
+                        stride: 256,
+                        image: (cap * 256) as u32,
+                    }),
+                    layer: &fc0,
+                    rotary: None,
+                    y: Rows {
+                        buffer: &h,
+                        stride: 512,
+                        image: (cap * 512) as u32,
+                    },
+                    rows,
+                },
+            )
+        });
+        let got = read_both(&g, &h, *n, 512, cap);
+        for i in 0..2 {
+            let xm: Vec<f32> = x[i]
+                .chunks(256)
+                .zip(m[i].chunks(256))
+                .flat_map(|(a, b)| a.iter().chain(b).copied())
+                .collect();
+            let want = cpu::linear::linear(&xm, &w0, Some(&b0), 512, 512);
+            let (e, at) = max_abs_diff(&got[i], &want);
+            assert!(
+                e < PRODUCT_TOL,
+                "{n:?} image {i}: [x | m] product off by {e} at {at}"
+            );
+        }
+    }
+}
+
+#[test]
+fn scratch_products_and_the_residual() {
+    let g = gpu();
+    let k = TiledProduct::new(&g).unwrap();
+    for (s, n) in SHAPES.iter().enumerate() {
+        let cap = n[0].max(n[1]) + 3;
+        let rows = [n[0] as u32, n[1] as u32];
+        let a: Vec<Vec<f32>> = (0..2)
+            .map(|i| random(n[i] * 512, 70 + 2 * s as u64 + i as u64))
+            .collect();
+        let ab = both(&g, "a", [&a[0], &a[1]], 512, cap);
+        let (fc1, w, b) = layer(&g, 256, 512, 80);
+        let y = g.storage("y", (2 * cap * 256 * 4) as u64).unwrap();
+        let x: Vec<Vec<f32>> = (0..2).map(|i| random(n[i] * 256, 90 + i as u64)).collect();
+        let xb: Vec<wgpu::Buffer> = (0..2).map(|i| g.upload("x", &x[i]).unwrap()).collect();
+        let a_rows = Rows {
+            buffer: &ab,
+            stride: 512,
+            image: (cap * 512) as u32,
+        };
+        submit(&g, |rec| {
+            k.to_scratch(
+                rec,
+                a_rows,
+                &fc1,
+                Rows {
+                    buffer: &y,
+                    stride: 256,
+                    image: (cap * 256) as u32,
+                },
+                rows,
+            );
+            k.to_states(rec, a_rows, &fc1, [&xb[0], &xb[1]], rows);
+        });
+        let got = read_both(&g, &y, *n, 256, cap);
+        for i in 0..2 {
+            let want = cpu::linear::linear(&a[i], &w, Some(&b), 512, 256);
+            let (e, at) = max_abs_diff(&got[i], &want);
+            assert!(
+                e < PRODUCT_TOL,
+                "{n:?} image {i}: product off by {e} at {at}"
+            );
+            let states: Vec<f32> = g.read(&xb[i], 0, n[i] * 256).unwrap();
+            let want: Vec<f32> = want.iter().zip(&x[i]).map(|(p, x)| p + x).collect();
+            let (e, at) = max_abs_diff(&states, &want);
+            assert!(
+                e < PRODUCT_TOL,
+                "{n:?} image {i}: residual off by {e} at {at}"
+            );
+        }
+    }
+}
+
+/// Attention outputs are convex combinations of values in [-1, 1]: f32 against f64.
+const ATTENTION_TOL: f32 = 2e-5;
+
+#[test]
+fn attention_within_and_across_images() {
+    let g = gpu();
+    let k = TiledAttention::new(&g).unwrap();
+    for (s, n) in SHAPES.iter().enumerate() {
+        let cap = n[0].max(n[1]);
+        // [q | k | v] per row, 768 wide; cross-attention reads qk at 0 and v at 256.
+        let p: Vec<Vec<f32>> = (0..2)
+            .map(|i| random(n[i] * 768, 100 + 2 * s as u64 + i as u64))
+            .collect();
+        let proj = both(&g, "proj", [&p[0], &p[1]], 768, cap);
+        let out = g.storage("out", (2 * cap * 256 * 4) as u64).unwrap();
+        let cols = |i: usize, c: usize| -> Vec<f32> {
+            p[i].chunks(768)
+                .flat_map(|r| r[c..c + 256].iter().copied())
+                .collect()
+        };
+        let heads = |q, kk, v| Heads {
+            proj: &proj,
+            stride: 768,
+            image: (cap * 768) as u32,
+            q,
+            k: kk,
+            v,
+        };
+        let nq = [n[0] as u32, n[1] as u32];
+        submit(&g, |rec| {
+            k.record(
+                rec,
+                &heads(0, 256, 512),
+                false,
+                (&out, (cap * 256) as u32),
+                nq,
+                nq,
+            )
+        });
+        let got = read_both(&g, &out, *n, 256, cap);
+        for i in 0..2 {
+            let want = cpu::self_attention::self_attention(
+                &cols(i, 0),
+                &cols(i, 256),
+                &cols(i, 512),
+                0.125,
+            );
+            let (e, at) = max_abs_diff(&got[i], &want);
+            assert!(
+                e < ATTENTION_TOL,
+                "{n:?} image {i}: self-attention off by {e} at {at}"
+            );
+        }
+        submit(&g, |rec| {
+            k.record(
+                rec,
+                &heads(0, 0, 256),
+                true,
+                (&out, (cap * 256) as u32),
+                nq,
+                [nq[1], nq[0]],
+            )
+        });
+        let got = read_both(&g, &out, *n, 256, cap);
+        for i in 0..2 {
+            let o = 1 - i;
+            // S_ij = qk_i·qk_o / 8; the 1 <- 0 direction is the same matrix transposed.
+            let sim = cpu::cross_attention::similarity(&cols(i, 0), &cols(o, 0), 0.125);
+            let want = cpu::cross_attention::rows(&sim, n[i], n[o], &cols(o, 256));
+            let (e, at) = max_abs_diff(&got[i], &want);
+            assert!(
+                e < ATTENTION_TOL,
+                "{n:?} image {i}: cross-attention off by {e} at {at}"
+            );
+        }
+    }
+}
+
+#[test]
+fn assignment_statistics_from_partials() {
+    let g = gpu();
+    let k = TiledAssignment::new(&g).unwrap();
+    for (s, n) in SHAPES.iter().enumerate() {
+        let cap = n[0].max(n[1]);
+        let m: Vec<Vec<f32>> = (0..2)
+            .map(|i| {
+                random(n[i] * 256, 200 + 2 * s as u64 + i as u64)
+                    .iter()
+                    .map(|v| v * 0.3)
+                    .collect()
+            })
+            .collect();
+        let z: Vec<Vec<f32>> = (0..2).map(|i| random(n[i], 210 + i as u64)).collect();
+        let mproj = both(&g, "mproj", [&m[0], &m[1]], 256, cap);
+        let zb: Vec<wgpu::Buffer> = (0..2).map(|i| g.upload("z", &z[i]).unwrap()).collect();
+        let [pr, pc] = TiledAssignment::partial_bytes(n[0] as u32, n[1] as u32);
+        let part = [
+            g.storage("rows", pr).unwrap(),
+            g.storage("cols", pc).unwrap(),
+        ];
+        let lse: Vec<wgpu::Buffer> = (0..2)
+            .map(|i| g.storage("lse", 4 * n[i] as u64).unwrap())
+            .collect();
+        let best: Vec<wgpu::Buffer> = (0..2)
+            .map(|i| g.storage("best", 4 * n[i] as u64).unwrap())
+            .collect();
+        let arg: Vec<wgpu::Buffer> = (0..2)
+            .map(|i| g.storage("arg", 4 * n[i] as u64).unwrap())
+            .collect();
+        let b = TiledAssignmentBuffers {
+            mproj: (&mproj, (cap * 256) as u32),
+            z: [&zb[0], &zb[1]],
+            partials: [&part[0], &part[1]],
+            lse: [&lse[0], &lse[1]],
+            best: [(&best[0], &arg[0]), (&best[1], &arg[1])],
+        };
+        submit(&g, |rec| k.record(rec, &b, n[0] as u32, n[1] as u32));
+        let sim = cpu::linear::linear(&m[0], &m[1], None, 256, n[1]);
+        let simt = cpu::linear::linear(&m[1], &m[0], None, 256, n[0]);
+        let row_lse = cpu::assignment::row_lse(&sim, n[0], n[1]);
+        let col_lse = cpu::assignment::row_lse(&simt, n[1], n[0]);
+        for (i, want) in [&row_lse, &col_lse].iter().enumerate() {
+            let got: Vec<f32> = g.read(&lse[i], 0, n[i]).unwrap();
+            let want: Vec<f32> = want.iter().map(|&v| v as f32).collect();
+            let (e, at) = max_abs_diff(&got, &want);
+            assert!(
+                e < 1e-5,
+                "{n:?}: log-sum-exp of image {i} off by {e} at {at}"
+            );
+        }
+        let rows = cpu::assignment::row_max(&sim, n[0], 0, &row_lse, &col_lse, &z[0], &z[1]);
+        let mut cols = vec![(0f64, 0u32); n[1]];
+        cpu::assignment::col_max(
+            &mut cols, &sim, n[0], 0, &row_lse, &col_lse, &z[0], &z[1], true,
+        );
+        for (i, want) in [&rows, &cols].iter().enumerate() {
+            let got_v: Vec<f32> = g.read(&best[i], 0, n[i]).unwrap();
+            let got_a: Vec<u32> = g.read(&arg[i], 0, n[i]).unwrap();
+            let want_v: Vec<f32> = want.iter().map(|w| w.0 as f32).collect();
+            let want_a: Vec<u32> = want.iter().map(|w| w.1).collect();
+            assert_eq!(got_a, want_a, "{n:?}: argmax of image {i}");
+            let (e, at) = max_abs_diff(&got_v, &want_v);
+            assert!(e < 1e-4, "{n:?}: max of P for image {i} off by {e} at {at}");
+        }
+    }
+}
+
+/// Distinct random features of 4100 and 1000 points, one layer and the assignment head: the
+/// tiled kernels give the layered kernels' states and matches beyond the fixtures' 2048
+/// points, with neither size a multiple of a block (a second image of 4096 would triple the
+/// time on lavapipe and test nothing more).
+#[test]
+fn gpu_kernels_agree_with_cpu_kernels_beyond_4096_points() {
+    let g = gpu();
+    let w = common::disk_lightglue();
+    let n = [4100usize, 1000];
+    let kpts: Vec<Vec<[f32; 2]>> = (0..2)
+        .map(|i| {
+            random(2 * n[i], 300 + i as u64)
+                .chunks(2)
+                .map(|c| [(c[0] + 1.0) * 320.0, (c[1] + 1.0) * 240.0])
+                .collect()
+        })
+        .collect();
+    let desc: Vec<Vec<f32>> = (0..2)
+        .map(|i| {
+            let mut d = random(128 * n[i], 310 + i as u64);
+            for row in d.chunks_mut(128) {
+                let norm = row.iter().map(|v| v * v).sum::<f32>().sqrt();
+                row.iter_mut().for_each(|v| *v /= norm);
+            }
+            d
+        })
+        .collect();
+    let f: Vec<Features> = (0..2)
+        .map(|i| Features::new(&kpts[i], &desc[i], [640.0, 480.0]))
+        .collect();
+    let run = |kernels| {
+        let cfg = MatcherConfig::full().with_n_layers(1).with_kernels(kernels);
+        let m = Matcher::new(&g, &w, cfg).unwrap();
+        assert_eq!(m.kernels(), kernels);
+        m.match_traced(&f[0], &f[1], false).unwrap()
+    };
+    let (cm, ct) = run(KernelChoice::Cpu);
+    let (gm, gt) = run(KernelChoice::Gpu);
+    for (l, (c, t)) in ct.layers.iter().zip(&gt.layers).enumerate() {
+        for i in 0..2 {
+            let (e, at) = max_abs_diff(&t.states[i], &c.states[i]);
+            assert!(
+                e < 1e-4,
+                "layer {l} image {i}: states differ by {e} at {at}"
+            );
+        }
+    }
+    let differ = (0..n[0])
+        .filter(|&i| cm.matches0[i] != gm.matches0[i])
+        .count();
+    let (e, _) = max_abs_diff(&gm.scores0, &cm.scores0);
+    eprintln!("4100 × 1000: {} matches (cpu kernels), {} (gpu); {differ} points differ; scores within {e:.1e}", cm.matches.len(), gm.matches.len());
+    assert!(
+        differ <= n[0] / 1000,
+        "{differ} of image 0's matches differ"
+    );
+    assert!(e < 1e-3, "match scores differ by {e}");
+}
+
+/// The `gpu` variant's shape of work: a full-mode layer is 12 dispatches in one compute pass,
+/// and no buffer grows as M×N.
+#[test]
+fn a_full_layer_is_twelve_dispatches_in_one_pass() {
+    let g = gpu();
+    let f = common::fixture("disk_synth_tiny_32");
+    let pair = common::Pair::load(&f);
+    let cfg = MatcherConfig::full().with_kernels(KernelChoice::Gpu);
+    let m = Matcher::new(&g, &common::disk_lightglue(), cfg).unwrap();
+    let (_, stats) = m
+        .match_profiled(&pair.features(0), &pair.features(1), false)
+        .unwrap();
+    assert_eq!(stats.layer_work, vec![(12, 1); 9]);
+    let small = m.largest_buffer_bytes(2048, 2048).unwrap();
+    let big = m.largest_buffer_bytes(4096, 4096).unwrap();
+    eprintln!("largest buffer: {small} bytes at 2048², {big} at 4096²");
+    assert!(big <= 2 * small && big < 32 << 20, "{small} → {big}");
+}
