@@ -298,19 +298,31 @@ fn cross_similarity(m: usize, n: usize, seed: u64) -> Vec<f32> {
     s
 }
 
+/// (M, N, rows per chunk) of the passes that walk image 0 in chunks of rows: one point each;
+/// R = M; R not dividing M (65 = 64 + 1); R = 1 (a chunk per row); many chunks of a long
+/// image 1; N = 1; M = 1 against a long image 1.
+const CHUNKED: [(usize, usize, usize); 7] = [
+    (1, 1, 1),
+    (63, 65, 63),
+    (65, 63, 64),
+    (63, 257, 1),
+    (257, 65, 100),
+    (65, 1, 7),
+    (1, 65, 1),
+];
+
+/// (first row, rows) of each chunk when `m` rows go `rows` at a time.
+fn row_chunks(m: usize, rows: usize) -> Vec<(usize, usize)> {
+    (0..m)
+        .step_by(rows)
+        .map(|i0| (i0, rows.min(m - i0)))
+        .collect()
+}
+
 #[test]
 fn cross_attention_matches_reference_over_chunks() {
     let (g, k) = kernels();
-    // (M, N, rows per chunk): one point each; R = M; R not dividing M (65 = 64 + 1);
-    // R = 1 (a chunk per row); many chunks of a long image 1; N = 1.
-    for (m, n, rows) in [
-        (1usize, 1usize, 1usize),
-        (63, 65, 63),
-        (65, 63, 64),
-        (63, 257, 1),
-        (257, 65, 100),
-        (65, 1, 7),
-    ] {
+    for (m, n, rows) in CHUNKED {
         let sim = cross_similarity(m, n, 41 + m as u64);
         let v0 = random(m * D, 42);
         let v1 = random(n * D, 43);
@@ -318,10 +330,7 @@ fn cross_attention_matches_reference_over_chunks() {
         let (m0b, m1b) = (sentinel(&g, "m0", m * D), sentinel(&g, "m1", n * D));
         let stats = g.storage("col_stats", (HEADS * n * 2 * 4) as u64).unwrap();
         let acc = g.storage("col_acc", (HEADS * n * HD * 4) as u64).unwrap();
-        let chunks: Vec<(usize, usize)> = (0..m)
-            .step_by(rows)
-            .map(|i0| (i0, rows.min(m - i0)))
-            .collect();
+        let chunks = row_chunks(m, rows);
         // The CPU side walks the same chunks, checked against the unchunked oracle below.
         let mut state = cpu::cross_attention::ColState::new(n);
         let mut m1_chunked = None;
@@ -450,20 +459,9 @@ fn assignment_inputs(m: usize, n: usize, seed: u64) -> (Vec<f32>, Vec<f32>, Vec<
 #[test]
 fn assignment_matches_reference_over_chunks() {
     let (g, k) = kernels();
-    for (m, n, rows) in [
-        (1usize, 1usize, 1usize),
-        (63, 65, 63),
-        (65, 63, 64),
-        (63, 257, 1),
-        (257, 65, 100),
-        (65, 1, 7),
-        (1, 65, 1),
-    ] {
+    for (m, n, rows) in CHUNKED {
         let (sim, z0, z1) = assignment_inputs(m, n, 51 + (m * n) as u64);
-        let chunks: Vec<(usize, usize)> = (0..m)
-            .step_by(rows)
-            .map(|i0| (i0, rows.min(m - i0)))
-            .collect();
+        let chunks = row_chunks(m, rows);
         let sims: Vec<wgpu::Buffer> = chunks
             .iter()
             .map(|&(i0, r)| g.upload("sim", &sim[i0 * n..(i0 + r) * n]).unwrap())

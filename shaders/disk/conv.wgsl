@@ -50,7 +50,7 @@ struct Params {
 // register array indexed dynamically lives in memory, where lavapipe gathers lane by lane.
 // So the hot loop indexes registers with constants only, through small functions that
 // inline to straight-line code.
-// TY: rows per tile (4 or 8, set by the host to match the entry point); TX is 8.
+// TY: rows per tile of conv_c8 (4 or 8, set by the host); TX is 8.
 const TY: u32 = 4u;
 const TX: u32 = 8u;
 
@@ -129,55 +129,22 @@ fn store(acc0: ptr<function, array<vec4<f32>, 8>>, acc1: ptr<function, array<vec
     put(co + 7u, y, x + 4u, (*acc1)[7]);
 }
 
-// Entry points differ in how many rows one invocation owns: conv_c8_r8 (8 channels × 8 rows
-// × 8 columns, the large levels) and conv_c8_r4 (the small ones, more tiles to share out).
-// Measured on lavapipe (2 cores, 96 → 64 channels at 256×192): about 40 GFLOP/s for both, and
-// for 16 channels × 4 rows; 16 × 8 or 8 × 16 were slower and took minutes to compile.
+// One entry point; the host sets TY per tile: 8 rows (the large levels) or 4 (the small ones,
+// more tiles to share out). Measured on lavapipe (2 cores, 96 → 64 channels at 256×192): about
+// 40 GFLOP/s for both, and for 16 channels × 4 rows; 16 × 8 or 8 × 16 were slower and took
+// minutes to compile.
+const_assert TY == 4u || TY == 8u;
 
 fn tile_origin(gid: u32) -> vec2<u32> {
     let t = min(gid, p.tiles - 1u);
     return vec2<u32>((t % p.tiles_x) * TX, (t / p.tiles_x) * TY);
 }
 
+// 8 channels × TY rows × 8 columns per invocation. Rows 4 .. 7 sit behind `TY == 8u`, a
+// constant: the compiler drops the branch and its registers when TY is 4.
 @compute @workgroup_size(64, 1, 1)
-fn conv_c8_r4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
+fn conv_c8(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     // No early return: lanes past the end compute the last tile and do not store.
-    let o = tile_origin(gid.x);
-    let co = p.co0 + wg.y * 8u;
-    let s4 = p.stride / 4u;
-    var a00: array<vec4<f32>, 8>;
-    var a01: array<vec4<f32>, 8>;
-    var a10: array<vec4<f32>, 8>;
-    var a11: array<vec4<f32>, 8>;
-    var a20: array<vec4<f32>, 8>;
-    var a21: array<vec4<f32>, 8>;
-    var a30: array<vec4<f32>, 8>;
-    var a31: array<vec4<f32>, 8>;
-    for (var c = 0u; c < p.cin; c++) {
-        let wbase = (p.w_c0 + c) * 25u * p.cout4 + co / 4u;
-        let ibase = (c * p.plane + o.y * p.stride + o.x) / 4u;
-        for (var ky = 0u; ky < 5u; ky++) {
-            let wb = wbase + ky * 5u * p.cout4;
-            let w0 = wrow(wb);
-            let w1 = wrow(wb + 1u);
-            let ib = ibase + ky * s4;
-            row(&a00, &a01, ib, w0, w1);
-            row(&a10, &a11, ib + s4, w0, w1);
-            row(&a20, &a21, ib + 2u * s4, w0, w1);
-            row(&a30, &a31, ib + 3u * s4, w0, w1);
-        }
-    }
-    if (gid.x >= p.tiles) {
-        return;
-    }
-    store(&a00, &a01, co, o.y, o.x);
-    store(&a10, &a11, co, o.y + 1u, o.x);
-    store(&a20, &a21, co, o.y + 2u, o.x);
-    store(&a30, &a31, co, o.y + 3u, o.x);
-}
-
-@compute @workgroup_size(64, 1, 1)
-fn conv_c8_r8(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let o = tile_origin(gid.x);
     let co = p.co0 + wg.y * 8u;
     let s4 = p.stride / 4u;
@@ -209,10 +176,12 @@ fn conv_c8_r8(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_
             row(&a10, &a11, ib + s4, w0, w1);
             row(&a20, &a21, ib + 2u * s4, w0, w1);
             row(&a30, &a31, ib + 3u * s4, w0, w1);
-            row(&a40, &a41, ib + 4u * s4, w0, w1);
-            row(&a50, &a51, ib + 5u * s4, w0, w1);
-            row(&a60, &a61, ib + 6u * s4, w0, w1);
-            row(&a70, &a71, ib + 7u * s4, w0, w1);
+            if (TY == 8u) {
+                row(&a40, &a41, ib + 4u * s4, w0, w1);
+                row(&a50, &a51, ib + 5u * s4, w0, w1);
+                row(&a60, &a61, ib + 6u * s4, w0, w1);
+                row(&a70, &a71, ib + 7u * s4, w0, w1);
+            }
         }
     }
     if (gid.x >= p.tiles) {
@@ -222,10 +191,12 @@ fn conv_c8_r8(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_
     store(&a10, &a11, co, o.y + 1u, o.x);
     store(&a20, &a21, co, o.y + 2u, o.x);
     store(&a30, &a31, co, o.y + 3u, o.x);
-    store(&a40, &a41, co, o.y + 4u, o.x);
-    store(&a50, &a51, co, o.y + 5u, o.x);
-    store(&a60, &a61, co, o.y + 6u, o.x);
-    store(&a70, &a71, co, o.y + 7u, o.x);
+    if (TY == 8u) {
+        store(&a40, &a41, co, o.y + 4u, o.x);
+        store(&a50, &a51, co, o.y + 5u, o.x);
+        store(&a60, &a61, co, o.y + 6u, o.x);
+        store(&a70, &a71, co, o.y + 7u, o.x);
+    }
 }
 
 // One output channel (the heatmap, channel 128 of the last block): 8 rows × 8 columns per
@@ -344,23 +315,26 @@ fn wtaps(at: u32) -> array<vec4<f32>, 20> {
     );
 }
 
-fn tap16(acc: ptr<function, array<vec4<f32>, 4>>, v: f32, w0: vec4<f32>, w1: vec4<f32>, w2: vec4<f32>, w3: vec4<f32>) {
-    (*acc)[0] = fma(vec4<f32>(v), w0, (*acc)[0]);
-    (*acc)[1] = fma(vec4<f32>(v), w1, (*acc)[1]);
-    (*acc)[2] = fma(vec4<f32>(v), w2, (*acc)[2]);
-    (*acc)[3] = fma(vec4<f32>(v), w3, (*acc)[3]);
+// Keypoint k's 16 channels are acc[4k .. 4k + 3]; k is a constant at every call, so the
+// indices are too once inlined.
+fn tap16(acc: ptr<function, array<vec4<f32>, 32>>, k: u32, v: f32, w0: vec4<f32>, w1: vec4<f32>, w2: vec4<f32>, w3: vec4<f32>) {
+    let i = 4u * k;
+    (*acc)[i] = fma(vec4<f32>(v), w0, (*acc)[i]);
+    (*acc)[i + 1u] = fma(vec4<f32>(v), w1, (*acc)[i + 1u]);
+    (*acc)[i + 2u] = fma(vec4<f32>(v), w2, (*acc)[i + 2u]);
+    (*acc)[i + 3u] = fma(vec4<f32>(v), w3, (*acc)[i + 3u]);
 }
 
-// One kernel row at one keypoint: the 5 inputs from float index `at` on.
-fn point(acc: ptr<function, array<vec4<f32>, 4>>, at: u32, w: array<vec4<f32>, 20>) {
+// One kernel row at keypoint k: the 5 inputs from float index `at` on.
+fn point(acc: ptr<function, array<vec4<f32>, 32>>, k: u32, at: u32, w: array<vec4<f32>, 20>) {
     let off = at % 4u;
     let va = inp[at / 4u];
     let vb = inp[at / 4u + 1u];
-    tap16(acc, pick(va, vb, off), w[0], w[1], w[2], w[3]);
-    tap16(acc, pick(va, vb, off + 1u), w[4], w[5], w[6], w[7]);
-    tap16(acc, pick(va, vb, off + 2u), w[8], w[9], w[10], w[11]);
-    tap16(acc, pick(va, vb, off + 3u), w[12], w[13], w[14], w[15]);
-    tap16(acc, pick(va, vb, off + 4u), w[16], w[17], w[18], w[19]);
+    tap16(acc, k, pick(va, vb, off), w[0], w[1], w[2], w[3]);
+    tap16(acc, k, pick(va, vb, off + 1u), w[4], w[5], w[6], w[7]);
+    tap16(acc, k, pick(va, vb, off + 2u), w[8], w[9], w[10], w[11]);
+    tap16(acc, k, pick(va, vb, off + 3u), w[12], w[13], w[14], w[15]);
+    tap16(acc, k, pick(va, vb, off + 4u), w[16], w[17], w[18], w[19]);
 }
 
 // Window origin of keypoint i (clamped to the last one): pixel (x − 2, y − 2) is padded (x, y).
@@ -387,11 +361,13 @@ fn put4(i: u32, n: u32, ch: u32, v: vec4<f32>) {
     }
 }
 
-fn put16(i: u32, n: u32, co: u32, acc: ptr<function, array<vec4<f32>, 4>>) {
-    put4(i, n, co, (*acc)[0]);
-    put4(i, n, co + 4u, (*acc)[1]);
-    put4(i, n, co + 8u, (*acc)[2]);
-    put4(i, n, co + 12u, (*acc)[3]);
+// Stores keypoint i0 + k.
+fn put16(i0: u32, k: u32, n: u32, co: u32, acc: ptr<function, array<vec4<f32>, 32>>) {
+    let i = 4u * k;
+    put4(i0 + k, n, co, (*acc)[i]);
+    put4(i0 + k, n, co + 4u, (*acc)[i + 1u]);
+    put4(i0 + k, n, co + 8u, (*acc)[i + 2u]);
+    put4(i0 + k, n, co + 12u, (*acc)[i + 3u]);
 }
 
 // 16 output channels at 8 kept keypoints per invocation (the dense descriptors are needed
@@ -412,35 +388,28 @@ fn describe(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id
     let b5 = origin(i0 + 5u, n);
     let b6 = origin(i0 + 6u, n);
     let b7 = origin(i0 + 7u, n);
-    var a0: array<vec4<f32>, 4>;
-    var a1: array<vec4<f32>, 4>;
-    var a2: array<vec4<f32>, 4>;
-    var a3: array<vec4<f32>, 4>;
-    var a4: array<vec4<f32>, 4>;
-    var a5: array<vec4<f32>, 4>;
-    var a6: array<vec4<f32>, 4>;
-    var a7: array<vec4<f32>, 4>;
+    var acc: array<vec4<f32>, 32>;
     for (var c = 0u; c < p.cin; c++) {
         let wb = (p.w_c0 + c) * 25u * p.cout4 + co / 4u;
         for (var ky = 0u; ky < 5u; ky++) {
             let w = wtaps(wb + ky * 5u * p.cout4);
             let rb = c * p.plane + ky * p.stride;
-            point(&a0, rb + b0, w);
-            point(&a1, rb + b1, w);
-            point(&a2, rb + b2, w);
-            point(&a3, rb + b3, w);
-            point(&a4, rb + b4, w);
-            point(&a5, rb + b5, w);
-            point(&a6, rb + b6, w);
-            point(&a7, rb + b7, w);
+            point(&acc, 0u, rb + b0, w);
+            point(&acc, 1u, rb + b1, w);
+            point(&acc, 2u, rb + b2, w);
+            point(&acc, 3u, rb + b3, w);
+            point(&acc, 4u, rb + b4, w);
+            point(&acc, 5u, rb + b5, w);
+            point(&acc, 6u, rb + b6, w);
+            point(&acc, 7u, rb + b7, w);
         }
     }
-    put16(i0, n, co, &a0);
-    put16(i0 + 1u, n, co, &a1);
-    put16(i0 + 2u, n, co, &a2);
-    put16(i0 + 3u, n, co, &a3);
-    put16(i0 + 4u, n, co, &a4);
-    put16(i0 + 5u, n, co, &a5);
-    put16(i0 + 6u, n, co, &a6);
-    put16(i0 + 7u, n, co, &a7);
+    put16(i0, 0u, n, co, &acc);
+    put16(i0, 1u, n, co, &acc);
+    put16(i0, 2u, n, co, &acc);
+    put16(i0, 3u, n, co, &acc);
+    put16(i0, 4u, n, co, &acc);
+    put16(i0, 5u, n, co, &acc);
+    put16(i0, 6u, n, co, &acc);
+    put16(i0, 7u, n, co, &acc);
 }

@@ -6,9 +6,7 @@ use std::sync::Arc;
 
 use bytemuck::{Pod, Zeroable};
 
-use crate::error::Result;
-use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
-use crate::shader;
+use crate::gpu::{kernels, read, write, Kernel, Recorder};
 
 use super::act::{Act, ChannelBlock};
 
@@ -33,12 +31,14 @@ struct Params {
     eps: f32,
 }
 
-/// The compiled kernels.
-pub struct Blocks {
-    pool: Arc<Kernel>,
-    upsample: Arc<Kernel>,
-    stats: Arc<Kernel>,
-    normalize: Arc<Kernel>,
+kernels! {
+    /// The compiled kernels.
+    pub struct Blocks from "disk/unet" with Params {
+        pool: "pool",
+        upsample: "upsample",
+        stats: "stats",
+        normalize: "normalize",
+    }
 }
 
 /// Calls `f(src chunk, dst chunk, first channel in src, in dst, count)` over the channel
@@ -57,17 +57,6 @@ fn overlaps(src: &Act, dst: &Act, mut f: impl FnMut(&ChannelBlock, &ChannelBlock
 }
 
 impl Blocks {
-    /// Compiles the kernels.
-    pub fn new(gpu: &GpuContext) -> Result<Self> {
-        let get = |e| gpu.pipelines().get::<Params>(&shader!("disk/unet"), e, &[]);
-        Ok(Self {
-            pool: get("pool")?,
-            upsample: get("upsample")?,
-            stats: get("stats")?,
-            normalize: get("normalize")?,
-        })
-    }
-
     fn resample(
         &self,
         kernel: &Arc<Kernel>,

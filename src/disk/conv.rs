@@ -7,7 +7,7 @@ use std::sync::Arc;
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::{Error, Result};
-use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
+use crate::gpu::{kernels, read, write, GpuContext, Kernel, Recorder};
 use crate::shader;
 use crate::tensors::Tensor;
 
@@ -162,18 +162,16 @@ pub struct Conv {
 impl Conv {
     /// Compiles the kernel for `tile`.
     pub fn new(gpu: &GpuContext, tile: Tile) -> Result<Self> {
-        let entry = match (tile.channels, tile.rows) {
-            (8, 4) => "conv_c8_r4",
-            (8, 8) => "conv_c8_r8",
-            _ => {
-                return Err(Error::InvalidInput(format!(
-                    "no convolution kernel for tile {tile:?}"
-                )))
-            }
-        };
-        let kernel =
-            gpu.pipelines()
-                .get::<Params>(&shader!("disk/conv"), entry, &[("TY", tile.rows)])?;
+        if tile.channels != 8 || !matches!(tile.rows, 4 | 8) {
+            return Err(Error::InvalidInput(format!(
+                "no convolution kernel for tile {tile:?}"
+            )));
+        }
+        let kernel = gpu.pipelines().get::<Params>(
+            &shader!("disk/conv"),
+            "conv_c8",
+            &[("TY", tile.rows)],
+        )?;
         Ok(Self { kernel, tile })
     }
 
@@ -325,9 +323,11 @@ impl ConvSingle {
     }
 }
 
-/// The convolution at a list of pixels: output channels `0..dim` at each kept keypoint.
-pub struct Describe {
-    kernel: Arc<Kernel>,
+kernels! {
+    /// The convolution at a list of pixels: output channels `0..dim` at each kept keypoint.
+    pub struct Describe from "disk/conv" with Params {
+        kernel: "describe",
+    }
 }
 
 impl Describe {
@@ -335,15 +335,6 @@ impl Describe {
     const CHANNELS: u32 = 16;
     /// Keypoints per invocation.
     const POINTS: u32 = 8;
-
-    /// Compiles the kernel.
-    pub fn new(gpu: &GpuContext) -> Result<Self> {
-        Ok(Self {
-            kernel: gpu
-                .pipelines()
-                .get::<Params>(&shader!("disk/conv"), "describe", &[])?,
-        })
-    }
 
     /// Records `desc[i][0..dim] = conv(concat(inputs))[0..dim]` at pixel `index[i]` (a raster
     /// index into a `w`-wide image) for `i < state[3]`, at most `cap` points.

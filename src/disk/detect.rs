@@ -2,13 +2,10 @@
 //! `heatmap_to_keypoints`): strict-maximum NMS above a threshold, a radix select of the
 //! k-th largest score, the kept maxima in raster order, and the descriptors' normalisation.
 
-use std::sync::Arc;
-
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
-use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
-use crate::shader;
+use crate::gpu::{kernels, read, write, GpuContext, Recorder};
 
 use super::act::Act;
 
@@ -126,35 +123,20 @@ pub struct Outputs<'a> {
     pub dim: u32,
 }
 
-/// The compiled kernels.
-pub struct Detect {
-    nms: Arc<Kernel>,
-    select: Arc<Kernel>,
-    hist: Arc<Kernel>,
-    count: Arc<Kernel>,
-    scan: Arc<Kernel>,
-    emit: Arc<Kernel>,
-    finish: Arc<Kernel>,
+kernels! {
+    /// The compiled kernels.
+    pub struct Detect from "disk/detect" with Params {
+        nms: "nms",
+        select: "select_byte",
+        hist: "hist_byte",
+        count: "count",
+        scan: "scan",
+        emit: "emit",
+        finish: "finish",
+    }
 }
 
 impl Detect {
-    /// Compiles the kernels.
-    pub fn new(gpu: &GpuContext) -> Result<Self> {
-        let get = |e| {
-            gpu.pipelines()
-                .get::<Params>(&shader!("disk/detect"), e, &[])
-        };
-        Ok(Self {
-            nms: get("nms")?,
-            select: get("select_byte")?,
-            hist: get("hist_byte")?,
-            count: get("count")?,
-            scan: get("scan")?,
-            emit: get("emit")?,
-            finish: get("finish")?,
-        })
-    }
-
     fn params(s: &Selection, heat: &Act) -> Params {
         let g = heat.geom;
         let (segs_x, n_segs) = s.n_segs();

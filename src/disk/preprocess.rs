@@ -3,13 +3,9 @@
 //! `kornia.geometry.transform.resize(img, side, side="long", antialias=True)`, and land in
 //! the U-Net's zero-padded input.
 
-use std::sync::Arc;
-
 use bytemuck::{Pod, Zeroable};
 
-use crate::error::Result;
-use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
-use crate::shader;
+use crate::gpu::{kernels, read, write, Recorder};
 
 use super::act::Act;
 
@@ -104,27 +100,16 @@ impl Resampling {
     }
 }
 
-/// The compiled kernels.
-pub struct Preprocess {
-    unpack: Arc<Kernel>,
-    blur: Arc<Kernel>,
-    resize: Arc<Kernel>,
+kernels! {
+    /// The compiled kernels.
+    pub struct Preprocess from "disk/preprocess" with Params {
+        unpack: "unpack",
+        blur: "blur",
+        resize: "resize",
+    }
 }
 
 impl Preprocess {
-    /// Compiles the kernels.
-    pub fn new(gpu: &GpuContext) -> Result<Self> {
-        let get = |e| {
-            gpu.pipelines()
-                .get::<Params>(&shader!("disk/preprocess"), e, &[])
-        };
-        Ok(Self {
-            unpack: get("unpack")?,
-            blur: get("blur")?,
-            resize: get("resize")?,
-        })
-    }
-
     /// Records `image` (3 channels, the padded U-Net input) from packed RGB bytes `rgb`
     /// resampled by `r`. `planes` are two scratch planes of `src` size (unused for an
     /// identity), `taps` holds [`Resampling::taps`].

@@ -14,6 +14,7 @@ mod shader;
 pub use buffer::{size_class, Readback, STORAGE};
 pub use context::{AdapterSummary, ContextOptions, GpuContext};
 pub use loop_budget::{measure_loops, probe_loops, LoopProbe, PROBE_ITERATIONS};
+pub(crate) use pipeline::kernels;
 pub use pipeline::{BindKind, Binding, Kernel, PipelineCache};
 pub use profiler::Profiler;
 pub use recorder::{read, write, Access, Bind, Recorder, RecorderState};

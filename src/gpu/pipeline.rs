@@ -62,6 +62,46 @@ impl Kernel {
     }
 }
 
+/// Declares a struct holding entry points of one shader, compiled by its `new(gpu)` (or taken
+/// from the device's [`PipelineCache`]) with the uniform mirror `P` checked against the WGSL:
+///
+/// ```ignore
+/// kernels! {
+///     /// The scan and gather kernels.
+///     pub struct Compact from "compact" with Params {
+///         scan: "scan",
+///         gather: "gather",
+///     }
+/// }
+/// ```
+///
+/// Each field is an `Arc<Kernel>` named as the dispatch code calls it, set to the entry point
+/// after the colon; the struct's methods go in an `impl` block of their own.
+macro_rules! kernels {
+    (
+        $(#[$meta:meta])*
+        $vis:vis struct $name:ident from $file:literal with $params:ty {
+            $($field:ident: $entry:literal),+ $(,)?
+        }
+    ) => {
+        $(#[$meta])*
+        $vis struct $name {
+            $($field: ::std::sync::Arc<$crate::gpu::Kernel>,)+
+        }
+
+        impl $name {
+            /// Compiles the kernels, or takes them from the device's pipeline cache.
+            pub fn new(gpu: &$crate::gpu::GpuContext) -> $crate::error::Result<Self> {
+                let src = $crate::shader!($file);
+                Ok(Self {
+                    $($field: gpu.pipelines().get::<$params>(&src, $entry, &[])?,)+
+                })
+            }
+        }
+    };
+}
+pub(crate) use kernels;
+
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
 struct Key {
     file: &'static str,

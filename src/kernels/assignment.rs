@@ -1,13 +1,9 @@
 //! `shaders/assignment.wgsl`: row/column log-sum-exps and argmaxes of the double
 //! log-softmax assignment, chunk by chunk.
 
-use std::sync::Arc;
-
 use bytemuck::{Pod, Zeroable};
 
-use crate::error::Result;
-use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
-use crate::shader;
+use crate::gpu::{kernels, read, write, Recorder};
 
 /// Mirrors `Params` in `shaders/assignment.wgsl`.
 #[repr(C)]
@@ -47,31 +43,18 @@ pub struct AssignmentBuffers<'a> {
     pub col_best: (&'a wgpu::Buffer, &'a wgpu::Buffer),
 }
 
-/// The assignment kernels.
-pub struct Assignment {
-    row_lse: Arc<Kernel>,
-    col_lse: Arc<Kernel>,
-    row_max: Arc<Kernel>,
-    col_max: Arc<Kernel>,
-    scores: Arc<Kernel>,
+kernels! {
+    /// The assignment kernels.
+    pub struct Assignment from "assignment" with AssignmentChunk {
+        row_lse: "row_lse_pass",
+        col_lse: "col_lse_pass",
+        row_max: "row_max_pass",
+        col_max: "col_max_pass",
+        scores: "scores_pass",
+    }
 }
 
 impl Assignment {
-    /// Compiles (or fetches) the kernels.
-    pub fn new(gpu: &GpuContext) -> Result<Self> {
-        let get = |e| {
-            gpu.pipelines()
-                .get::<AssignmentChunk>(&shader!("assignment"), e, &[])
-        };
-        Ok(Self {
-            row_lse: get("row_lse_pass")?,
-            col_lse: get("col_lse_pass")?,
-            row_max: get("row_max_pass")?,
-            col_max: get("col_max_pass")?,
-            scores: get("scores_pass")?,
-        })
-    }
-
     /// Loop iterations of the worst row-pass invocation over `n` columns (the log-sum-exp
     /// pass reads its row twice; Mesa 22.3.6's count, see `self_attention::loop_iterations`).
     pub fn row_loop_iterations(n: u32) -> u64 {

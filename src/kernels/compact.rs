@@ -1,12 +1,8 @@
 //! `shaders/compact.wgsl`: prefix sum over the keep mask and gather of the survivors.
 
-use std::sync::Arc;
-
 use bytemuck::{Pod, Zeroable};
 
-use crate::error::Result;
-use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
-use crate::shader;
+use crate::gpu::{kernels, read, write, Recorder};
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
@@ -30,29 +26,16 @@ pub struct CompactBuffers<'a> {
     pub prune: &'a wgpu::Buffer,
 }
 
-/// The scan and gather kernels.
-pub struct Compact {
-    scan: Arc<Kernel>,
-    gather: Arc<Kernel>,
-    init: Arc<Kernel>,
+kernels! {
+    /// The scan and gather kernels.
+    pub struct Compact from "compact" with Params {
+        scan: "scan",
+        gather: "gather",
+        init: "init",
+    }
 }
 
 impl Compact {
-    /// Compiles (or fetches) the kernels.
-    pub fn new(gpu: &GpuContext) -> Result<Self> {
-        Ok(Self {
-            scan: gpu
-                .pipelines()
-                .get::<Params>(&shader!("compact"), "scan", &[])?,
-            gather: gpu
-                .pipelines()
-                .get::<Params>(&shader!("compact"), "gather", &[])?,
-            init: gpu
-                .pipelines()
-                .get::<Params>(&shader!("compact"), "init", &[])?,
-        })
-    }
-
     /// Loop iterations of the scan's worst invocation over `n` points: each of its 256
     /// invocations reads a run of n / 256 twice (Mesa 22.3.6's count).
     pub fn scan_loop_iterations(n: u32) -> u64 {

@@ -1,13 +1,9 @@
 //! `shaders/confidence.wgsl`: token confidence, matchability, the keep mask and the counts
 //! the host reads back.
 
-use std::sync::Arc;
-
 use bytemuck::{Pod, Zeroable};
 
-use crate::error::Result;
-use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
-use crate::shader;
+use crate::gpu::{kernels, read, write, Recorder};
 
 /// Mirrors `Params` in `shaders/confidence.wgsl`.
 #[repr(C)]
@@ -52,21 +48,14 @@ pub struct ConfidenceBuffers<'a> {
     pub counts: &'a wgpu::Buffer,
 }
 
-/// The confidence kernel.
-pub struct Confidence {
-    kernel: Arc<Kernel>,
+kernels! {
+    /// The confidence kernel.
+    pub struct Confidence from "confidence" with Thresholds {
+        kernel: "main",
+    }
 }
 
 impl Confidence {
-    /// Compiles (or fetches) the kernel.
-    pub fn new(gpu: &GpuContext) -> Result<Self> {
-        Ok(Self {
-            kernel: gpu
-                .pipelines()
-                .get::<Thresholds>(&shader!("confidence"), "main", &[])?,
-        })
-    }
-
     /// Records one image.
     pub fn record(&self, rec: &mut Recorder, t: &Thresholds, b: &ConfidenceBuffers) {
         let binds = [

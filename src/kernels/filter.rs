@@ -1,13 +1,9 @@
 //! `shaders/filter.wgsl`: mutual nearest neighbours above the threshold, scattered back to
 //! original indices.
 
-use std::sync::Arc;
-
 use bytemuck::{Pod, Zeroable};
 
-use crate::error::Result;
-use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
-use crate::shader;
+use crate::gpu::{kernels, read, write, Recorder};
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
@@ -32,22 +28,15 @@ pub struct FilterSide<'a> {
     pub out: (&'a wgpu::Buffer, &'a wgpu::Buffer),
 }
 
-/// The filter kernels.
-pub struct Filter {
-    init: Arc<Kernel>,
-    filter: Arc<Kernel>,
+kernels! {
+    /// The filter kernels.
+    pub struct Filter from "filter" with Params {
+        init: "init",
+        filter: "filter_side",
+    }
 }
 
 impl Filter {
-    /// Compiles (or fetches) the kernels.
-    pub fn new(gpu: &GpuContext) -> Result<Self> {
-        let get = |e| gpu.pipelines().get::<Params>(&shader!("filter"), e, &[]);
-        Ok(Self {
-            init: get("init")?,
-            filter: get("filter_side")?,
-        })
-    }
-
     /// Sets all `n_orig` outputs to unmatched.
     pub fn init(
         &self,

@@ -1,12 +1,8 @@
 //! `shaders/mlp.wgsl`: LayerNorm + GELU between the update MLP's two linear layers.
 
-use std::sync::Arc;
-
 use bytemuck::{Pod, Zeroable};
 
-use crate::error::Result;
-use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
-use crate::shader;
+use crate::gpu::{kernels, read, write, Recorder};
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
@@ -16,21 +12,14 @@ struct Params {
     _pad: [u32; 2],
 }
 
-/// The LayerNorm + GELU kernel.
-pub struct LayerNormGelu {
-    kernel: Arc<Kernel>,
+kernels! {
+    /// The LayerNorm + GELU kernel.
+    pub struct LayerNormGelu from "mlp" with Params {
+        kernel: "layernorm_gelu",
+    }
 }
 
 impl LayerNormGelu {
-    /// Compiles (or fetches) the kernel.
-    pub fn new(gpu: &GpuContext) -> Result<Self> {
-        Ok(Self {
-            kernel: gpu
-                .pipelines()
-                .get::<Params>(&shader!("mlp"), "layernorm_gelu", &[])?,
-        })
-    }
-
     /// `h = GELU(LayerNorm(h) · γ + β)` in place over `n` rows of 512.
     pub fn record(
         &self,

@@ -1,12 +1,8 @@
 //! `shaders/rotary.wgsl`: positional encoding of the keypoints and its rotary application.
 
-use std::sync::Arc;
-
 use bytemuck::{Pod, Zeroable};
 
-use crate::error::Result;
-use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
-use crate::shader;
+use crate::gpu::{kernels, read, write, Recorder};
 use crate::weights::HEADS;
 
 #[repr(C)]
@@ -18,25 +14,15 @@ struct Params {
     height: f32,
 }
 
-/// The `encode` and `split` kernels.
-pub struct Rotary {
-    encode: Arc<Kernel>,
-    split: Arc<Kernel>,
+kernels! {
+    /// The `encode` and `split` kernels.
+    pub struct Rotary from "rotary" with Params {
+        encode: "encode",
+        split: "split",
+    }
 }
 
 impl Rotary {
-    /// Compiles (or fetches) both kernels.
-    pub fn new(gpu: &GpuContext) -> Result<Self> {
-        Ok(Self {
-            encode: gpu
-                .pipelines()
-                .get::<Params>(&shader!("rotary"), "encode", &[])?,
-            split: gpu
-                .pipelines()
-                .get::<Params>(&shader!("rotary"), "split", &[])?,
-        })
-    }
-
     #[allow(clippy::too_many_arguments)]
     /// `enc [n, 32] × (cos, sin)` from keypoints `[n, pos_dims]` in pixels of an image of
     /// `size` (W, H), with `wr` `[32, pos_dims]`.
