@@ -70,6 +70,13 @@ fn layer(gpu: &GpuContext, out: usize, inp: usize, seed: u64) -> (Linear, Vec<f3
     )
 }
 
+/// Random rows `width` wide for both images' points, seeds `seed` and `seed + 1`.
+fn per_image(n: [usize; 2], width: usize, seed: u64) -> Vec<Vec<f32>> {
+    (0..2)
+        .map(|i| random(n[i] * width, seed + i as u64))
+        .collect()
+}
+
 /// f32 sums of 256-512 products of values in [-1, 1] (results up to ~30) against f64: a wrong
 /// column, row, image or bias is off by ~1.
 const PRODUCT_TOL: f32 = 1e-4;
@@ -80,12 +87,10 @@ fn projection_with_rotary_and_message_columns() {
     let k = TiledProduct::new(&g).unwrap();
     for (s, n) in SHAPES.iter().enumerate() {
         let cap = n[0].max(n[1]);
-        let x: Vec<Vec<f32>> = (0..2)
-            .map(|i| random(n[i] * 256, 10 + 2 * s as u64 + i as u64))
-            .collect();
+        let x = per_image(*n, 256, 10 + 2 * s as u64);
         let xb: Vec<wgpu::Buffer> = (0..2).map(|i| g.upload("x", &x[i]).unwrap()).collect();
         // q | k | v with every pair of q and k turned by its point's angle.
-        let theta: Vec<Vec<f32>> = (0..2).map(|i| random(n[i] * 32, 30 + i as u64)).collect();
+        let theta = per_image(*n, 32, 30);
         let enc: Vec<Vec<f32>> = theta
             .iter()
             .map(|t| {
@@ -134,7 +139,7 @@ fn projection_with_rotary_and_message_columns() {
             );
         }
         // [x | m] as one K = 512 product (the update MLP's first layer).
-        let m: Vec<Vec<f32>> = (0..2).map(|i| random(n[i] * 256, 50 + i as u64)).collect();
+        let m = per_image(*n, 256, 50);
         let mb = both(&g, "m", [&m[0], &m[1]], 256, cap);
         let (fc0, w0, b0) = layer(&g, 512, 512, 60);
         let h = g.storage("h", (2 * cap * 512 * 4) as u64).unwrap();
@@ -183,13 +188,11 @@ fn scratch_products_and_the_residual() {
     for (s, n) in SHAPES.iter().enumerate() {
         let cap = n[0].max(n[1]) + 3;
         let rows = [n[0] as u32, n[1] as u32];
-        let a: Vec<Vec<f32>> = (0..2)
-            .map(|i| random(n[i] * 512, 70 + 2 * s as u64 + i as u64))
-            .collect();
+        let a = per_image(*n, 512, 70 + 2 * s as u64);
         let ab = both(&g, "a", [&a[0], &a[1]], 512, cap);
         let (fc1, w, b) = layer(&g, 256, 512, 80);
         let y = g.storage("y", (2 * cap * 256 * 4) as u64).unwrap();
-        let x: Vec<Vec<f32>> = (0..2).map(|i| random(n[i] * 256, 90 + i as u64)).collect();
+        let x = per_image(*n, 256, 90);
         let xb: Vec<wgpu::Buffer> = (0..2).map(|i| g.upload("x", &x[i]).unwrap()).collect();
         let a_rows = Rows {
             buffer: &ab,
@@ -239,9 +242,7 @@ fn attention_within_and_across_images() {
     for (s, n) in SHAPES.iter().enumerate() {
         let cap = n[0].max(n[1]);
         // [q | k | v] per row, 768 wide; cross-attention reads qk at 0 and v at 256.
-        let p: Vec<Vec<f32>> = (0..2)
-            .map(|i| random(n[i] * 768, 100 + 2 * s as u64 + i as u64))
-            .collect();
+        let p = per_image(*n, 768, 100 + 2 * s as u64);
         let proj = both(&g, "proj", [&p[0], &p[1]], 768, cap);
         let out = g.storage("out", (2 * cap * 256 * 4) as u64).unwrap();
         let cols = |i: usize, c: usize| -> Vec<f32> {

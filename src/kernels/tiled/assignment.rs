@@ -1,13 +1,9 @@
 //! `shaders/tiled/assignment.wgsl`: the assignment head's row and column statistics from
 //! per-block partials, without the similarity matrix.
 
-use std::sync::Arc;
-
 use bytemuck::{Pod, Zeroable};
 
-use crate::error::Result;
-use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
-use crate::shader;
+use crate::gpu::{kernels, read, write, Recorder};
 
 use super::TILE;
 
@@ -37,29 +33,17 @@ pub struct TiledAssignmentBuffers<'a> {
     pub best: [(&'a wgpu::Buffer, &'a wgpu::Buffer); 2],
 }
 
-/// The compiled passes.
-pub struct TiledAssignment {
-    lse_partials: Arc<Kernel>,
-    lse_reduce: Arc<Kernel>,
-    best_partials: Arc<Kernel>,
-    best_reduce: Arc<Kernel>,
+kernels! {
+    /// The compiled passes.
+    pub struct TiledAssignment from "tiled/assignment" with Params {
+        lse_partials: "lse_partials",
+        lse_reduce: "lse_reduce",
+        best_partials: "best_partials",
+        best_reduce: "best_reduce",
+    }
 }
 
 impl TiledAssignment {
-    /// Compiles (or fetches) the passes.
-    pub fn new(gpu: &GpuContext) -> Result<Self> {
-        let get = |entry| {
-            gpu.pipelines()
-                .get::<Params>(&shader!("tiled/assignment"), entry, &[])
-        };
-        Ok(Self {
-            lse_partials: get("lse_partials")?,
-            lse_reduce: get("lse_reduce")?,
-            best_partials: get("best_partials")?,
-            best_reduce: get("best_reduce")?,
-        })
-    }
-
     /// Bytes of the per-row and per-column partials for `m × n` points.
     pub fn partial_bytes(m: u32, n: u32) -> [u64; 2] {
         [
