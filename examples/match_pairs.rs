@@ -1,10 +1,14 @@
 //! Matches many image pairs with DISK + LightGlue and writes a COLMAP database (cargo
-//! feature `colmap`), as hloc's `match_features` + `import_features/matches` would.
+//! feature `colmap`), as hloc's `match_features` + `import_features/matches` would, and/or
+//! hloc's own `features.h5` and `matches.h5` (feature `hdf5`, module `hloc`).
 //!
 //! ```sh
 //! cargo run --release --features colmap --example match_pairs -- \
 //!     --images DIR --pairs pairs.txt --database out.db [--json DIR] [--features DIR] [--shard i/n]
 //! cargo run --release --features colmap --example match_pairs -- merge --database all.db a.db b.db
+//! cargo run --release --features colmap,hdf5 --example match_pairs -- \
+//!     --images DIR --pairs pairs.txt --h5 OUT [--database out.db] [--h5-half]
+//! cargo run --release --features colmap,hdf5 --example match_pairs -- merge --h5 all a b
 //! ```
 //!
 //! Then COLMAP verifies and maps: `colmap matches_importer --database_path out.db
@@ -14,9 +18,11 @@
 //! - Pairs: `--pairs FILE` in hloc's format (`name0 name1` per line, names relative to
 //!   `--images`; blank lines and `#` comments skipped), `--exhaustive` (every two images), or
 //!   `--sequential K` (each image with the next K, by name).
-//! - Resumable: a rerun skips the pairs already in the database; writes are committed in
+//! - Resumable: a rerun skips the pairs already in every output; writes are committed in
 //!   batches, so a job killed at any moment leaves the database as of its last commit and a
-//!   rerun completes it. The job's settings are recorded and a rerun with others is refused.
+//!   rerun completes it. The h5 files are written only at those commits and closed in
+//!   between (HDF5 has no journal). The job's settings are recorded and a rerun with others
+//!   is refused.
 //! - `--shard i/n` takes the i-th of n contiguous blocks of the pair list; image ids are
 //!   the ranks of the names in the whole list's images, so shards agree and `merge` joins
 //!   them (matching images by name, renumbering where ids collide).
@@ -42,6 +48,8 @@ mod model_args;
 
 use clap::{Parser, Subcommand};
 use lightglue_wgpu::colmap::{colmap_keypoints, pair_id, Camera, Database};
+#[cfg(feature = "hdf5")]
+use lightglue_wgpu::hloc::{self, HlocFiles, ImageEntry, PairData, PairEntry, Precision};
 use lightglue_wgpu::image_io::{self, LoadOptions};
 use lightglue_wgpu::pipeline::{FeatureStore, ImageFeatures, Pipeline, PipelineConfig};
 use lightglue_wgpu::pretrained::Pretrained;
@@ -61,12 +69,16 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    /// Join shard databases into one (images matched by name).
+    /// Join shard databases (or shard `--h5` folders) into one (images matched by name).
     Merge {
-        /// The database to write (created, or added to).
-        #[arg(long)]
-        database: PathBuf,
-        /// The databases to join.
+        /// The database to write (created, or added to); the inputs are databases.
+        #[arg(long, group = "merge_out")]
+        database: Option<PathBuf>,
+        /// The h5 folder to write (created, or added to); the inputs are h5 folders.
+        #[cfg(feature = "hdf5")]
+        #[arg(long, value_name = "DIR", group = "merge_out")]
+        h5: Option<PathBuf>,
+        /// The databases (or folders) to join.
         #[arg(required = true)]
         inputs: Vec<PathBuf>,
     },
@@ -89,6 +101,14 @@ struct JobArgs {
     /// The COLMAP database to write (created, or resumed).
     #[arg(long)]
     database: Option<PathBuf>,
+    /// Write hloc's features.h5 and matches.h5 into this folder (created, or resumed).
+    #[cfg(feature = "hdf5")]
+    #[arg(long, value_name = "DIR")]
+    h5: Option<PathBuf>,
+    /// Store features.h5's floats as float16 (hloc's `as_half`, its Python default).
+    #[cfg(feature = "hdf5")]
+    #[arg(long, requires = "h5")]
+    h5_half: bool,
     /// Also write each pair's report (JSON) here, as `NAME0_NAME1.json` ('/' → '-').
     #[arg(long, value_name = "DIR")]
     json: Option<PathBuf>,
@@ -117,7 +137,22 @@ const WINDOW: usize = 64;
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match cli.command {
-        Some(Command::Merge { database, inputs }) => merge(&database, &inputs).map(|_| true),
+        #[cfg(feature = "hdf5")]
+        Some(Command::Merge {
+            h5: Some(dir),
+            inputs,
+            ..
+        }) => merge_h5(&dir, &inputs).map(|_| true),
+        Some(Command::Merge {
+            database, inputs, ..
+        }) => match database {
+            Some(db) => merge(&db, &inputs).map(|_| true),
+            None => Err(if cfg!(feature = "hdf5") {
+                "merge needs --database OUT.db or --h5 DIR".into()
+            } else {
+                "merge needs --database OUT.db".into()
+            }),
+        },
         None => run(&cli.job),
     };
     match r {
@@ -149,6 +184,26 @@ fn merge(out: &Path, inputs: &[PathBuf]) -> Res<()> {
             } else {
                 String::new()
             }
+        );
+    }
+    println!("wrote {}", out.display());
+    Ok(())
+}
+
+/// Joins shard h5 folders: the output takes the first input's settings when it is new.
+#[cfg(feature = "hdf5")]
+fn merge_h5(out: &Path, inputs: &[PathBuf]) -> Res<()> {
+    let (first, settings) = HlocFiles::existing(&inputs[0]).map_err(|e| e.to_string())?;
+    let files = HlocFiles::open(out, first.precision(), &settings).map_err(|e| e.to_string())?;
+    for p in inputs {
+        let s = files.merge_from(p).map_err(|e| e.to_string())?;
+        println!(
+            "{}: {} images, {} pairs added ({} images, {} pairs already there)",
+            p.display(),
+            s.images,
+            s.pairs,
+            s.images_present,
+            s.pairs_present
         );
     }
     println!("wrote {}", out.display());
@@ -393,16 +448,250 @@ impl Progress {
     }
 }
 
+/// The COLMAP database output, and what it already holds.
+struct DbOut {
+    db: Database,
+    path: PathBuf,
+    /// Image ids by name: the database's for names it has, else the canonical one when free.
+    ids: HashMap<String, u32>,
+    with_keypoints: HashSet<u32>,
+    done: HashSet<i64>,
+}
+
+impl DbOut {
+    fn open(
+        path: &Path,
+        settings: &BTreeMap<String, String>,
+        canonical: &BTreeMap<String, u32>,
+    ) -> Res<Self> {
+        let e = |e: lightglue_wgpu::colmap::DbError| e.to_string();
+        let mut db = Database::open(path).map_err(e)?;
+        db.begin().map_err(e)?;
+        db.check_job_settings(settings).map_err(e)?;
+        db.commit().map_err(e)?;
+        let done = db.matched_pairs().map_err(e)?;
+        let mut ids: HashMap<String, u32> = HashMap::new();
+        let mut taken: HashSet<u32> = HashSet::new();
+        for r in db.images().map_err(e)? {
+            taken.insert(r.image_id);
+            ids.insert(r.name, r.image_id);
+        }
+        let mut next_free = taken
+            .iter()
+            .max()
+            .copied()
+            .unwrap_or(0)
+            .max(canonical.len() as u32)
+            + 1;
+        for (n, &c) in canonical {
+            if !ids.contains_key(n) {
+                let id = if taken.contains(&c) {
+                    next_free += 1;
+                    next_free - 1
+                } else {
+                    c
+                };
+                taken.insert(id);
+                ids.insert(n.clone(), id);
+            }
+        }
+        let with_keypoints = db.images_with_keypoints().map_err(e)?;
+        Ok(Self {
+            db,
+            path: path.to_path_buf(),
+            ids,
+            with_keypoints,
+            done,
+        })
+    }
+
+    fn has(&self, a: &str, b: &str) -> bool {
+        self.done.contains(&pair_id(self.ids[a], self.ids[b]))
+    }
+
+    fn image(&mut self, name: &str, f: &ImageFeatures, cam: &Camera) -> Res<()> {
+        let e = |e: lightglue_wgpu::colmap::DbError| e.to_string();
+        let id = self.ids[name];
+        let kp = colmap_keypoints(&f.keypoints);
+        if self.with_keypoints.contains(&id) {
+            if self.db.keypoints(id).map_err(e)?.as_ref() != Some(&kp) {
+                return Err(format!(
+                    "{}: the keypoints of {name} there differ from this run's extraction (other settings or another device); use a new database",
+                    self.path.display()
+                ));
+            }
+            return Ok(());
+        }
+        if self.db.image_id(name).map_err(e)?.is_none() {
+            self.db.add_image(id, name, cam).map_err(e)?;
+        }
+        self.db.write_keypoints(id, &kp).map_err(e)
+    }
+
+    fn pair(&mut self, a: &str, b: &str, m: &Matches) -> Res<()> {
+        if self.has(a, b) {
+            return Ok(());
+        }
+        self.db
+            .write_matches(self.ids[a], self.ids[b], &m.matches)
+            .map_err(|e| e.to_string())
+    }
+}
+
+/// hloc's h5 files, with this batch's images and pairs held until the next commit: HDF5
+/// has no transactions, so the files are written (and closed) only where the database
+/// commits, and a job killed in between leaves both as of the last commit.
+#[cfg(feature = "hdf5")]
+struct H5Out {
+    files: HlocFiles,
+    done: HashSet<(String, String)>,
+    resize: Option<u32>,
+    images: Vec<(String, Arc<ImageFeatures>)>,
+    pairs: Vec<(String, String, PairData)>,
+}
+
+#[cfg(feature = "hdf5")]
+impl H5Out {
+    fn flush(&mut self) -> Res<()> {
+        let images: Vec<ImageEntry> = self
+            .images
+            .iter()
+            .map(|(n, f)| {
+                let u = hloc::keypoint_uncertainty(f.image_size, self.resize);
+                (n.as_str(), f.as_ref(), u)
+            })
+            .collect();
+        let pairs: Vec<PairEntry> = self
+            .pairs
+            .iter()
+            .map(|(a, b, d)| (a.as_str(), b.as_str(), d))
+            .collect();
+        self.files
+            .write_batch(&images, &pairs)
+            .map_err(|e| e.to_string())?;
+        self.images.clear();
+        self.pairs.clear();
+        Ok(())
+    }
+}
+
+/// Where the job writes: a COLMAP database, hloc's h5 files, or both. A pair is done when
+/// every output has it, and each output is written only what it lacks.
+struct Outputs {
+    db: Option<DbOut>,
+    #[cfg(feature = "hdf5")]
+    h5: Option<H5Out>,
+}
+
+impl Outputs {
+    fn has(&self, a: &str, b: &str) -> bool {
+        #[cfg(feature = "hdf5")]
+        if let Some(h) = &self.h5 {
+            if !h.done.contains(&(a.to_string(), b.to_string())) {
+                return false;
+            }
+        }
+        self.db.as_ref().is_none_or(|d| d.has(a, b))
+    }
+
+    /// The outputs' paths, for messages.
+    fn names(&self) -> String {
+        let names = self.db.iter().map(|d| d.path.display().to_string());
+        #[cfg(feature = "hdf5")]
+        let names = names.chain(self.h5.iter().flat_map(|h| {
+            [hloc::FEATURES_FILE, hloc::MATCHES_FILE]
+                .map(|f| h.files.dir().join(f).display().to_string())
+        }));
+        names.collect::<Vec<_>>().join(", ")
+    }
+
+    fn begin(&mut self) -> Res<()> {
+        match &mut self.db {
+            Some(d) => d.db.begin().map_err(|e| e.to_string()),
+            None => Ok(()),
+        }
+    }
+
+    /// Commits the database's transaction, then writes the h5 files' batch.
+    fn commit(&mut self) -> Res<()> {
+        if let Some(d) = &mut self.db {
+            d.db.commit().map_err(|e| e.to_string())?;
+        }
+        #[cfg(feature = "hdf5")]
+        if let Some(h) = &mut self.h5 {
+            h.flush()?;
+        }
+        Ok(())
+    }
+
+    /// After a fatal error: what the database was written is kept (each row is whole).
+    fn abandon(&mut self) {
+        if let Some(d) = &mut self.db {
+            drop(d.db.commit());
+        }
+    }
+
+    fn image(&mut self, name: &str, f: &Arc<ImageFeatures>, cam: &Camera) -> Res<()> {
+        if let Some(d) = &mut self.db {
+            d.image(name, f, cam)?;
+        }
+        #[cfg(feature = "hdf5")]
+        if let Some(h) = &mut self.h5 {
+            h.images.push((name.to_string(), f.clone()));
+        }
+        Ok(())
+    }
+
+    fn pair(&mut self, a: &str, b: &str, m: &Matches) -> Res<()> {
+        if let Some(d) = &mut self.db {
+            d.pair(a, b, m)?;
+        }
+        #[cfg(feature = "hdf5")]
+        if let Some(h) = &mut self.h5 {
+            if !h.done.contains(&(a.to_string(), b.to_string())) {
+                let data = PairData::of(&m.matches0, &m.scores0);
+                h.pairs.push((a.to_string(), b.to_string(), data));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Rejects each pair whose hloc key another pair of the list already has (each
+/// reported); returns how many.
+#[cfg(feature = "hdf5")]
+fn reject_key_collisions(pairs: &mut Vec<(String, String)>) -> usize {
+    let bad = hloc::key_collisions(pairs);
+    for (i, key, j) in &bad {
+        let ((a, b), (c, d)) = (&pairs[*i], &pairs[*j]);
+        eprintln!("match_pairs: pair {a} {b} has hloc's key {key}, as pair {c} {d}; pair skipped");
+    }
+    let drop: HashSet<usize> = bad.iter().map(|b| b.0).collect();
+    let mut k = 0;
+    pairs.retain(|_| {
+        k += 1;
+        !drop.contains(&(k - 1))
+    });
+    drop.len()
+}
+
 /// Runs the job; `Ok(false)` when some pairs failed or were rejected.
 fn run(args: &JobArgs) -> Res<bool> {
     let images = args
         .images
         .as_ref()
         .ok_or("--images DIR is required (or use `match_pairs merge`)")?;
-    let db_path = args
-        .database
-        .as_ref()
-        .ok_or("--database OUT.db is required")?;
+    #[cfg(feature = "hdf5")]
+    let h5_dir = args.h5.as_ref();
+    #[cfg(not(feature = "hdf5"))]
+    let h5_dir: Option<&PathBuf> = None;
+    if args.database.is_none() && h5_dir.is_none() {
+        return Err(if cfg!(feature = "hdf5") {
+            "--database OUT.db or --h5 DIR (or both) is required".into()
+        } else {
+            "--database OUT.db is required".into()
+        });
+    }
     if args.pairs.is_none() && !args.exhaustive && args.sequential.is_none() {
         return Err("one of --pairs FILE, --exhaustive or --sequential K is required".into());
     }
@@ -414,15 +703,25 @@ fn run(args: &JobArgs) -> Res<bool> {
     }
     let shard = args.shard.as_deref().map(parse_shard).transpose()?;
     let (all_pairs, rejected) = build_pairs(args, images)?;
+    #[cfg(feature = "hdf5")]
+    let (all_pairs, rejected) = {
+        let mut all_pairs = all_pairs;
+        let r = match h5_dir {
+            Some(_) => reject_key_collisions(&mut all_pairs),
+            None => 0,
+        };
+        (all_pairs, rejected + r)
+    };
 
     // Image ids: the rank of each name among all the job's images, so that shards agree.
-    let mut universe: Vec<&String> = all_pairs.iter().flat_map(|(a, b)| [a, b]).collect();
-    universe.sort();
-    universe.dedup();
-    let canonical: HashMap<String, u32> = universe
+    let canonical: BTreeMap<String, u32> = all_pairs
         .iter()
+        .flat_map(|(a, b)| [a, b])
+        .map(|n| (n.clone(), 0))
+        .collect::<BTreeMap<_, _>>()
+        .into_keys()
         .enumerate()
-        .map(|(i, n)| ((*n).clone(), i as u32 + 1))
+        .map(|(i, n)| (n, i as u32 + 1))
         .collect();
     let pairs: Vec<(String, String)> = match shard {
         Some((i, n)) => {
@@ -454,43 +753,38 @@ fn run(args: &JobArgs) -> Res<bool> {
     .map(|(k, v)| (k.to_string(), v))
     .collect();
 
-    let mut db = Database::open(db_path).map_err(|e| e.to_string())?;
-    db.begin().map_err(|e| e.to_string())?;
-    db.check_job_settings(&settings)
-        .map_err(|e| e.to_string())?;
-    db.commit().map_err(|e| e.to_string())?;
-    let done = db.matched_pairs().map_err(|e| e.to_string())?;
-    // Ids: the database's for names it has; the canonical one for a new name when free.
-    let mut ids: HashMap<String, u32> = HashMap::new();
-    let mut taken: HashSet<u32> = HashSet::new();
-    for r in db.images().map_err(|e| e.to_string())? {
-        taken.insert(r.image_id);
-        ids.insert(r.name, r.image_id);
+    let mut outputs = Outputs {
+        db: args
+            .database
+            .as_ref()
+            .map(|p| DbOut::open(p, &settings, &canonical))
+            .transpose()?,
+        #[cfg(feature = "hdf5")]
+        h5: None,
+    };
+    #[cfg(feature = "hdf5")]
+    if let Some(dir) = h5_dir {
+        // hloc's feature files hold OpenCV's keypoints; the +0.5 is COLMAP's.
+        let mut settings = settings.clone();
+        settings.insert("keypoints".into(), "opencv".into());
+        let precision = if args.h5_half {
+            Precision::Float16
+        } else {
+            Precision::Float32
+        };
+        let files = HlocFiles::open(dir, precision, &settings).map_err(|e| e.to_string())?;
+        let done = files.present(&pairs).map_err(|e| e.to_string())?;
+        outputs.h5 = Some(H5Out {
+            files,
+            done,
+            resize: disk.resize,
+            images: Vec::new(),
+            pairs: Vec::new(),
+        });
     }
-    let mut next_free = taken
-        .iter()
-        .max()
-        .copied()
-        .unwrap_or(0)
-        .max(universe.len() as u32)
-        + 1;
-    for n in &universe {
-        if !ids.contains_key(*n) {
-            let c = canonical[*n];
-            let id = if taken.contains(&c) {
-                next_free += 1;
-                next_free - 1
-            } else {
-                c
-            };
-            taken.insert(id);
-            ids.insert((*n).clone(), id);
-        }
-    }
-    let with_keypoints = db.images_with_keypoints().map_err(|e| e.to_string())?;
     let remaining: Vec<(String, String)> = pairs
         .iter()
-        .filter(|(a, b)| !done.contains(&pair_id(ids[a], ids[b])))
+        .filter(|(a, b)| !outputs.has(a, b))
         .cloned()
         .collect();
     let skipped = pairs.len() - remaining.len();
@@ -501,7 +795,7 @@ fn run(args: &JobArgs) -> Res<bool> {
             .map(|(i, n)| format!(" in shard {i}/{n} (of {})", all_pairs.len()))
             .unwrap_or_default(),
         if skipped > 0 {
-            format!(", {skipped} already in {}", db_path.display())
+            format!(", {skipped} already in {}", outputs.names())
         } else {
             String::new()
         },
@@ -510,7 +804,7 @@ fn run(args: &JobArgs) -> Res<bool> {
     if remaining.is_empty() {
         println!(
             "0 pairs matched, 0 failed, {rejected} input lines rejected; {} unchanged",
-            db_path.display()
+            outputs.names()
         );
         return Ok(rejected == 0);
     }
@@ -717,32 +1011,14 @@ fn run(args: &JobArgs) -> Res<bool> {
         let (mut matched, mut failed, mut written) = (0usize, 0usize, 0usize);
         let mut since_commit = (0usize, Instant::now());
         let mut uses = uses;
-        let fatal = |db: &mut Database, e: String| -> String {
-            // Nothing of a broken batch is kept; what was committed stays.
-            drop(db.commit());
-            e
-        };
-        db.begin().map_err(|e| e.to_string())?;
+        outputs.begin()?;
         for msg in rx {
             match msg {
                 Msg::Image { name, result } => match result {
                     Ok((f, cam)) => {
-                        let id = ids[&name];
-                        let kp = colmap_keypoints(&f.keypoints);
-                        if with_keypoints.contains(&id) {
-                            let old = db.keypoints(id).map_err(|e| e.to_string())?;
-                            if old.as_ref() != Some(&kp) {
-                                let e = format!(
-                                    "{}: the keypoints of {name} there differ from this run's extraction (other settings or another device); use a new database",
-                                    db_path.display()
-                                );
-                                return Err(fatal(&mut db, e));
-                            }
-                        } else {
-                            if db.image_id(&name).map_err(|e| e.to_string())?.is_none() {
-                                db.add_image(id, &name, &cam).map_err(|e| e.to_string())?;
-                            }
-                            db.write_keypoints(id, &kp).map_err(|e| e.to_string())?;
+                        if let Err(e) = outputs.image(&name, &f, &cam) {
+                            outputs.abandon();
+                            return Err(e);
                         }
                     }
                     Err(e) => progress.say(&format!("match_pairs: {e}")),
@@ -751,8 +1027,7 @@ fn run(args: &JobArgs) -> Res<bool> {
                     let (a, b) = &remaining[index];
                     match result {
                         Ok((m, _)) => {
-                            db.write_matches(ids[a], ids[b], &m.matches)
-                                .map_err(|e| e.to_string())?;
+                            outputs.pair(a, b, &m)?;
                             matched += 1;
                             written += 1;
                             since_commit.0 += 1;
@@ -792,14 +1067,14 @@ fn run(args: &JobArgs) -> Res<bool> {
                     if since_commit.0 >= BATCH_PAIRS
                         || since_commit.1.elapsed().as_secs_f64() >= BATCH_SECS
                     {
-                        db.commit().map_err(|e| e.to_string())?;
-                        db.begin().map_err(|e| e.to_string())?;
+                        outputs.commit()?;
+                        outputs.begin()?;
                         since_commit = (0, Instant::now());
                     }
                 }
             }
         }
-        db.commit().map_err(|e| e.to_string())?;
+        outputs.commit()?;
         Ok((matched, failed))
     });
     progress.finish();
@@ -813,6 +1088,6 @@ fn run(args: &JobArgs) -> Res<bool> {
         device.adapter,
         device.backend
     );
-    println!("wrote {}", db_path.display());
+    println!("wrote {}", outputs.names());
     Ok(failed == 0 && rejected == 0)
 }

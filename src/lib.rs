@@ -13,7 +13,8 @@
 //! - [`pipeline`]: images → DISK features → matches for many pairs, a feature store and
 //!   the feature files; [`image_io`]: images read upright by their EXIF orientation;
 //!   [`viz`]: the match picture; `report`: the pair report's JSON schema (feature
-//!   `serde`); `colmap` (feature `colmap`): COLMAP databases.
+//!   `serde`); `colmap` (feature `colmap`): COLMAP databases; `hloc` (feature `hdf5`):
+//!   hloc's `features.h5` and `matches.h5`.
 //!
 //! ```no_run
 //! use lightglue_wgpu::{Disk, DiskConfig, GpuContext, Matcher, MatcherConfig, Weights};
@@ -41,6 +42,8 @@ pub mod disk;
 mod error;
 #[doc(hidden)]
 pub mod gpu;
+#[cfg(feature = "hdf5")]
+pub mod hloc;
 pub mod image_io;
 #[doc(hidden)]
 pub mod kernels;

@@ -1,6 +1,8 @@
 //! The `match_pairs` job end to end (cargo feature `colmap`): the COLMAP database read back,
-//! resume after an abort, shards merged, bad input. GPU tests: they fail, never skip,
-//! without an adapter (the job exits 1 naming mesa-vulkan-drivers).
+//! resume after an abort, shards merged, bad input. With feature `hdf5` the same runs also
+//! write hloc's h5 files, which are read back, resumed and merged alongside the database.
+//! GPU tests: they fail, never skip, without an adapter (the job exits 1 naming
+//! mesa-vulkan-drivers).
 
 mod common;
 
@@ -15,8 +17,36 @@ use lightglue_wgpu::pipeline::ImageFeatures;
 /// Builds the example (this profile, these features) and returns its path.
 fn binary() -> &'static Path {
     static BIN: OnceLock<PathBuf> = OnceLock::new();
-    BIN.get_or_init(|| common::example("match_pairs", &["colmap"]))
+    let features: &[&str] = if cfg!(feature = "hdf5") {
+        &["colmap", "hdf5"]
+    } else {
+        &["colmap"]
+    };
+    BIN.get_or_init(|| common::example("match_pairs", features))
 }
+
+/// What an `--h5` folder holds (nothing to compare without the feature).
+#[cfg(feature = "hdf5")]
+type H5 = lightglue_wgpu::hloc::H5Contents;
+#[cfg(not(feature = "hdf5"))]
+type H5 = ();
+
+/// `--h5 DIR` with the feature, nothing without.
+fn h5_args(dir: &Path) -> Vec<String> {
+    if cfg!(feature = "hdf5") {
+        vec!["--h5".into(), s(dir).into()]
+    } else {
+        Vec::new()
+    }
+}
+
+#[cfg(feature = "hdf5")]
+fn h5_contents(dir: &Path) -> H5 {
+    let (files, _) = lightglue_wgpu::hloc::HlocFiles::existing(dir).unwrap();
+    files.contents().unwrap()
+}
+#[cfg(not(feature = "hdf5"))]
+fn h5_contents(_: &Path) -> H5 {}
 
 /// A fresh directory for one test.
 fn scratch(name: &str) -> PathBuf {
@@ -77,9 +107,9 @@ fn contents(db: &Path) -> Contents {
     Database::open(db).unwrap().contents().unwrap()
 }
 
-/// The uninterrupted sequential run over the synthetic images (shared by two tests).
-fn baseline() -> &'static (PathBuf, Contents) {
-    static BASE: OnceLock<(PathBuf, Contents)> = OnceLock::new();
+/// The uninterrupted sequential run over the synthetic images (shared by three tests).
+fn baseline() -> &'static (PathBuf, Contents, H5) {
+    static BASE: OnceLock<(PathBuf, Contents, H5)> = OnceLock::new();
     static LOCK: Mutex<()> = Mutex::new(());
     let _g = LOCK.lock().unwrap_or_else(|p| p.into_inner());
     BASE.get_or_init(|| {
@@ -87,6 +117,7 @@ fn baseline() -> &'static (PathBuf, Contents) {
         let images = synthetic_images(&dir);
         let db = dir.join("full.db");
         let t = std::time::Instant::now();
+        let h5 = h5_args(&dir.join("h5"));
         let mut args = vec![
             "--images",
             s(&images),
@@ -96,13 +127,14 @@ fn baseline() -> &'static (PathBuf, Contents) {
             s(&db),
         ];
         args.extend(SMALL);
+        args.extend(h5.iter().map(String::as_str));
         ok(&run(&args, &[]));
         eprintln!("baseline: {:.1} s", t.elapsed().as_secs_f64());
         let c = contents(&db);
         // 4 images, each with the next 2: 3 + 2 + 1 pairs... (a,b) (a,c) (b,c) (b,d) (c,d).
         assert_eq!(c.images.len(), 4);
         assert_eq!(c.matches.len(), 5);
-        (images, c)
+        (images, c, h5_contents(&dir.join("h5")))
     })
 }
 
@@ -121,24 +153,24 @@ fn database_reads_back_what_was_written() {
     let pairs = dir.join("pairs.txt");
     std::fs::write(&pairs, "# a comment\nsacre_coeur2.jpg sacre_coeur1.jpg\n\n").unwrap();
     let (db, json, feats) = (dir.join("o.db"), dir.join("json"), dir.join("features"));
+    let h5 = h5_args(&dir.join("h5"));
     let t = std::time::Instant::now();
-    ok(&run(
-        &[
-            "--images",
-            s(&images),
-            "--pairs",
-            s(&pairs),
-            "--database",
-            s(&db),
-            "--json",
-            s(&json),
-            "--features",
-            s(&feats),
-            "--max-keypoints",
-            "512",
-        ],
-        &[],
-    ));
+    let mut args = vec![
+        "--images",
+        s(&images),
+        "--pairs",
+        s(&pairs),
+        "--database",
+        s(&db),
+        "--json",
+        s(&json),
+        "--features",
+        s(&feats),
+        "--max-keypoints",
+        "512",
+    ];
+    args.extend(h5.iter().map(String::as_str));
+    ok(&run(&args, &[]));
     eprintln!(
         "sacre_coeur at 512 keypoints: {:.1} s",
         t.elapsed().as_secs_f64()
@@ -242,24 +274,29 @@ fn database_reads_back_what_was_written() {
         .collect();
     let want: Vec<u32> = matches.iter().flat_map(|m| [m[1], m[0]]).collect();
     assert_eq!(got, want, "columns swapped: image 1's index first");
+    #[cfg(feature = "hdf5")]
+    {
+        use lightglue_wgpu::hloc::{keypoint_uncertainty, Precision};
+        let c = h5_contents(&dir.join("h5"));
+        for name in ["sacre_coeur1.jpg", "sacre_coeur2.jpg"] {
+            let f = ImageFeatures::read(feats.join(format!("{name}.safetensors"))).unwrap();
+            let (got, p, u) = &c.features[name];
+            assert_eq!(
+                got, &f,
+                "{name}: features.h5 holds the feature file's values"
+            );
+            assert_eq!(*p, Precision::Float32);
+            assert_eq!(*u, keypoint_uncertainty(f.image_size, Some(1024)));
+        }
+        let pair = &c.matches["sacre_coeur2.jpg/sacre_coeur1.jpg"];
+        assert_eq!(pair.matches(), matches, "matches.h5: the pair as given");
+        assert_eq!(c.matches.len(), 1);
+    }
     // A rerun finds everything done and changes nothing.
-    let before = contents(&db);
-    let out = run(
-        &[
-            "--images",
-            s(&images),
-            "--pairs",
-            s(&pairs),
-            "--database",
-            s(&db),
-            "--max-keypoints",
-            "512",
-        ],
-        &[],
-    );
-    let err = ok(&out);
+    let before = (contents(&db), h5_contents(&dir.join("h5")));
+    let err = ok(&run(&args, &[]));
     assert!(err.contains("1 already in"), "{err}");
-    assert_eq!(contents(&db), before);
+    assert!((contents(&db), h5_contents(&dir.join("h5"))) == before);
     // Other settings are refused.
     let out = run(
         &[
@@ -281,9 +318,10 @@ fn database_reads_back_what_was_written() {
 /// uninterrupted run, ids and all.
 #[test]
 fn resume_after_an_abort_equals_an_uninterrupted_run() {
-    let (images, full) = baseline();
+    let (images, full, full_h5) = baseline();
     let dir = scratch("resume");
     let db = dir.join("resumed.db");
+    let h5 = h5_args(&dir.join("h5"));
     let mut args = vec![
         "--images",
         s(images),
@@ -293,6 +331,7 @@ fn resume_after_an_abort_equals_an_uninterrupted_run() {
         s(&db),
     ];
     args.extend(SMALL);
+    args.extend(h5.iter().map(String::as_str));
     let out = run(&args, &[("LIGHTGLUE_WGPU_ABORT_AFTER_PAIRS", "2")]);
     assert!(!out.status.success(), "the hook aborts");
     let partial = contents(&db);
@@ -308,18 +347,23 @@ fn resume_after_an_abort_equals_an_uninterrupted_run() {
         "{err}"
     );
     assert_eq!(&contents(&db), full);
+    assert!(
+        h5_contents(&dir.join("h5")) == *full_h5,
+        "h5 files as uninterrupted"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Shards 0/2 and 1/2, merged, equal the unsharded run; merging again adds nothing.
 #[test]
 fn shards_merged_equal_the_unsharded_run() {
-    let (images, full) = baseline();
+    let (images, full, full_h5) = baseline();
     let dir = scratch("shards");
     let mut dbs = Vec::new();
     for i in 0..2 {
         let db = dir.join(format!("s{i}.db"));
         let shard = format!("{i}/2");
+        let h5 = h5_args(&dir.join(format!("h5-{i}")));
         let mut args = vec![
             "--images",
             s(images),
@@ -333,6 +377,7 @@ fn shards_merged_equal_the_unsharded_run() {
             "1",
         ];
         args.extend(SMALL);
+        args.extend(h5.iter().map(String::as_str));
         ok(&run(&args, &[]));
         dbs.push(db);
     }
@@ -349,6 +394,13 @@ fn shards_merged_equal_the_unsharded_run() {
     assert_eq!(&contents(&merged), full);
     ok(&run(&["merge", "--database", s(&merged), s(&dbs[0])], &[]));
     assert_eq!(&contents(&merged), full);
+    if cfg!(feature = "hdf5") {
+        let (h0, h1, hm) = (dir.join("h5-0"), dir.join("h5-1"), dir.join("h5-merged"));
+        for _ in 0..2 {
+            ok(&run(&["merge", "--h5", s(&hm), s(&h1), s(&h0)], &[]));
+            assert!(h5_contents(&hm) == *full_h5, "merged h5 files as unsharded");
+        }
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -414,5 +466,32 @@ fn bad_input_is_reported_and_the_rest_completes() {
         ]
     );
     assert!(!c.images.contains_key("text.jpg") && !c.images.contains_key("truncated.jpg"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// hloc's files alone (no database): the same features and pairs as the baseline's, and a
+/// pair given the other way round is found there and not matched again.
+#[cfg(feature = "hdf5")]
+#[test]
+fn h5_alone_holds_what_the_full_run_holds() {
+    let (images, _, full_h5) = baseline();
+    let dir = scratch("h5only");
+    let (pairs, h5) = (dir.join("pairs.txt"), dir.join("h5"));
+    std::fs::write(&pairs, "a.jpg b.png\nc.jpg sub/d.jpg\n").unwrap();
+    let mut args = vec!["--images", s(images), "--pairs", s(&pairs), "--h5", s(&h5)];
+    args.extend(SMALL);
+    ok(&run(&args, &[]));
+    let c = h5_contents(&h5);
+    assert_eq!(c.features, full_h5.features, "every image of the two pairs");
+    let keys = ["a.jpg/b.png", "c.jpg/sub-d.jpg"];
+    let want: std::collections::BTreeMap<_, _> = keys
+        .iter()
+        .map(|k| (k.to_string(), full_h5.matches[*k].clone()))
+        .collect();
+    assert_eq!(c.matches, want);
+    std::fs::write(&pairs, "b.png a.jpg\n").unwrap();
+    let err = ok(&run(&args, &[]));
+    assert!(err.contains("1 already in"), "{err}");
+    assert!(h5_contents(&h5) == c);
     let _ = std::fs::remove_dir_all(&dir);
 }
