@@ -57,9 +57,9 @@ use lightglue_wgpu::report::{self, ConfigReport, DeviceReport, ImageReport, Pair
 use lightglue_wgpu::{GpuContext, Matches};
 use model_args::ModelArgs;
 
-/// Match image pairs with DISK + LightGlue into a COLMAP database.
+/// Match image pairs with DISK + LightGlue into a COLMAP database and/or hloc's h5 files.
 #[derive(Parser, Debug)]
-#[command(name = "match_pairs", version, args_conflicts_with_subcommands = true)]
+#[command(name = env!("CARGO_BIN_NAME"), version, args_conflicts_with_subcommands = true)]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
@@ -134,7 +134,8 @@ const BATCH_SECS: f64 = 2.0;
 /// How far (in pairs) extraction runs ahead of the oldest unfinished pair.
 const WINDOW: usize = 64;
 
-fn main() -> ExitCode {
+/// The job's entry point (also that of the `lightglue-match-pairs` binary, feature `cli`).
+pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match cli.command {
         #[cfg(feature = "hdf5")]

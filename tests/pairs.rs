@@ -29,7 +29,8 @@ fn binary() -> &'static Path {
 #[cfg(feature = "hdf5")]
 type H5 = lightglue_wgpu::hloc::H5Contents;
 #[cfg(not(feature = "hdf5"))]
-type H5 = ();
+#[derive(Debug, PartialEq)]
+struct H5;
 
 /// `--h5 DIR` with the feature, nothing without.
 fn h5_args(dir: &Path) -> Vec<String> {
@@ -46,7 +47,9 @@ fn h5_contents(dir: &Path) -> H5 {
     files.contents().unwrap()
 }
 #[cfg(not(feature = "hdf5"))]
-fn h5_contents(_: &Path) -> H5 {}
+fn h5_contents(_: &Path) -> H5 {
+    H5
+}
 
 /// A fresh directory for one test.
 fn scratch(name: &str) -> PathBuf {
