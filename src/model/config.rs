@@ -158,3 +158,20 @@ impl MatcherConfig {
         self.width_confidence > 0.0
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::KernelChoice;
+
+    #[test]
+    fn kernel_choices_parse_as_the_environment_spells_them() {
+        assert_eq!("gpu".parse(), Ok(KernelChoice::Gpu));
+        assert_eq!(" CPU ".parse(), Ok(KernelChoice::Cpu));
+        assert_eq!("auto".parse(), Ok(KernelChoice::Auto));
+        let e = "fast".parse::<KernelChoice>().unwrap_err();
+        assert!(e.contains("gpu, cpu or auto"), "{e}");
+        for k in [KernelChoice::Auto, KernelChoice::Gpu, KernelChoice::Cpu] {
+            assert_eq!(k.name().parse(), Ok(k));
+        }
+    }
+}
