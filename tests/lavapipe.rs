@@ -170,6 +170,22 @@ fn loop_models_are_the_measured_counts() {
             ),
         });
     }
+    // The tiled (gpu) attention, for a caller who asks for those kernels on such a driver:
+    // one block of 32 queries against n keys of the same image.
+    for (bk, n) in [(32u32, 1000u32), (32, 2048), (16, 1000), (16, 2048)] {
+        cases.push(Case {
+            kernel: "tiled.attention",
+            size: format!("n={n}, BK={bk}"),
+            model: lightglue_wgpu::kernels::tiled::attention::loop_iterations(bk, n),
+            measured: measure(
+                "main",
+                shader!("tiled/attention"),
+                &[("BK", bk)],
+                &[32, 32, n, n, 0, 192, 0, 0, 0, 64, 128, f(0.125)],
+                ((n as u64 * 768 * 4) >> 20) + 1,
+            ),
+        });
+    }
     for n in [4096u32, 65_536] {
         cases.push(Case {
             kernel: "compact.scan",

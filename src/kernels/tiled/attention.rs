@@ -53,15 +53,29 @@ pub struct TiledAttention {
     bk: u32,
 }
 
-/// Loop iterations of one invocation over `keys` keys in tiles of `bk`, counting every loop of
-/// the shader as if none were unrolled (an upper bound of what a driver's loop budget sees):
-/// the query load and the final sum over 8 invocations, then per tile the staging loop, the
-/// scores (`bk / 8` keys of 16 vec4), the running max, the exps and the value update.
+/// Loop iterations of one invocation over `keys` keys in tiles of `bk`, as Mesa 22.3.6's
+/// lavapipe counts them against its loop budget (`gpu::measure_loops`, measured again by
+/// `tests/lavapipe.rs`): with 16-key tiles LLVM unrolls every inner loop, with 32 it keeps
+/// some. Other tiles get an upper bound that counts every loop of the shader as if none were
+/// unrolled: the query load and the final sum over 8 invocations, then per tile the staging
+/// loop, the scores (`bk / 8` keys of 16 vec4), the running max, the exps and the value update.
 pub fn loop_iterations(bk: u32, keys: u32) -> u64 {
-    let (bk, own, d4) = (bk as u64, bk as u64 / 8, 16);
-    let per_tile =
-        1 + (1 + (bk * d4).div_ceil(256)) + (1 + own * (1 + d4)) + (1 + bk) + (1 + own) + (1 + bk);
-    (1 + d4) + (1 + 8) + per_tile * keys.div_ceil(bk as u32) as u64
+    let tiles = keys.div_ceil(bk.max(1)) as u64;
+    let (per_tile, fixed) = match bk {
+        16 => (3, 2),
+        32 => (42, 4),
+        _ => {
+            let (bk, own, d4) = (bk as u64, bk as u64 / 8, 16);
+            let per_tile = 1
+                + (1 + (bk * d4).div_ceil(256))
+                + (1 + own * (1 + d4))
+                + (1 + bk)
+                + (1 + own)
+                + (1 + bk);
+            (per_tile, (1 + d4) + (1 + 8))
+        }
+    };
+    per_tile * tiles + fixed
 }
 
 impl TiledAttention {
@@ -127,11 +141,13 @@ mod tests {
 
     #[test]
     fn loops_grow_with_key_tiles() {
-        assert_eq!(loop_iterations(16, 16), 26 + 75);
-        assert_eq!(loop_iterations(16, 17), 26 + 2 * 75);
-        assert_eq!(loop_iterations(32, 32), 26 + 144);
-        // Mesa 22.3.6's budget of 65,535 holds about 14,000 keys in tiles of 16.
-        assert!(loop_iterations(16, 13_968) <= 65_535);
-        assert!(loop_iterations(16, 13_969) > 65_535);
+        assert_eq!(loop_iterations(16, 1000), 3 * 63 + 2);
+        assert_eq!(loop_iterations(32, 2048), 42 * 64 + 4);
+        assert_eq!(loop_iterations(32, 2049), 42 * 65 + 4);
+        // Mesa 22.3.6's budget of 65,535 holds 49,920 keys in tiles of 32.
+        assert!(loop_iterations(32, 49_920) <= 65_535);
+        assert!(loop_iterations(32, 49_921) > 65_535);
+        // Unmeasured tiles: every loop counted.
+        assert_eq!(loop_iterations(8, 8), 26 + (1 + 2 + 18 + 9 + 2 + 9));
     }
 }
