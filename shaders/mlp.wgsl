@@ -2,13 +2,16 @@
 // Linear(512, 512) -> LayerNorm(512, eps 1e-5, affine) -> GELU (exact, erf) -> Linear(512, 256).
 // The two linear layers run on linear.wgsl; this kernel is LayerNorm + GELU, in place.
 //
-// h: [n, 512]. One invocation per row.
+// h: [n, 512]. `layernorm_gelu`: one invocation per row (the layered kernels: a CPU adapter
+// wants long loops per lane). `layernorm_gelu_rows`: one workgroup per row, both images, with
+// neighbouring lanes on neighbouring vec4s and the row statistics reduced in workgroup memory
+// (the tiled kernels: a GPU wants coalesced loads).
 
 struct Params {
-    n: u32,
+    n: u32,        // rows (of image 0, for layernorm_gelu_rows)
     eps: f32,
-    _pad0: u32,
-    _pad1: u32,
+    n1: u32,       // rows of image 1 (layernorm_gelu_rows)
+    image4: u32,   // offset of image 1's rows in h, in vec4 (layernorm_gelu_rows)
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -48,4 +51,37 @@ fn layernorm_gelu(@builtin(global_invocation_id) gid: vec3<u32>) {
         let y = (h[base + c] - mean) * inv * gamma[c] + beta[c];
         h[base + c] = 0.5 * y * (1.0 + erf4(y * 0.70710678118654752));
     }
+}
+
+var<workgroup> partial: array<f32, W4>;
+
+// The sum of `v` over the workgroup's W4 invocations, returned to each. Uniform control flow.
+fn row_sum(lid: u32, v: f32) -> f32 {
+    partial[lid] = v;
+    workgroupBarrier();
+    for (var s = W4 / 2u; s > 0u; s >>= 1u) {
+        if (lid < s) {
+            partial[lid] += partial[lid + s];
+        }
+        workgroupBarrier();
+    }
+    let total = partial[0];
+    workgroupBarrier();
+    return total;
+}
+
+// Workgroup (row, image): invocation lid owns columns 4·lid .. 4·lid + 3 of the row.
+@compute @workgroup_size(128)
+fn layernorm_gelu_rows(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wg: vec3<u32>) {
+    // Uniform per workgroup: rows past this image's points have nothing to do.
+    if (wg.x >= select(p.n, p.n1, wg.y == 1u)) {
+        return;
+    }
+    let at = wg.y * p.image4 + wg.x * W4 + lid;
+    let v = h[at];
+    let mean = row_sum(lid, v.x + v.y + v.z + v.w) / 512.0;
+    let d = v - mean;
+    let inv = inverseSqrt(row_sum(lid, dot(d, d)) / 512.0 + p.eps);
+    let y = d * inv * gamma[lid] + beta[lid];
+    h[at] = 0.5 * y * (1.0 + erf4(y * 0.70710678118654752));
 }

@@ -12,6 +12,7 @@ use common::{gpu, max_abs_diff, random};
 use lightglue_wgpu::cpu;
 use lightglue_wgpu::gpu::{GpuContext, Recorder, RecorderState};
 use lightglue_wgpu::kernels::linear::Linear;
+use lightglue_wgpu::kernels::mlp::LayerNormGelu;
 use lightglue_wgpu::kernels::tiled::assignment::{TiledAssignment, TiledAssignmentBuffers};
 use lightglue_wgpu::kernels::tiled::attention::{Heads, TiledAttention};
 use lightglue_wgpu::kernels::tiled::product::{Projection, Rows, TiledProduct};
@@ -227,6 +228,45 @@ fn scratch_products_and_the_residual() {
             assert!(
                 e < PRODUCT_TOL,
                 "{n:?} image {i}: residual off by {e} at {at}"
+            );
+        }
+    }
+}
+
+#[test]
+fn layernorm_gelu_per_row_for_both_images() {
+    let g = gpu();
+    let k = LayerNormGelu::new(&g).unwrap();
+    let gamma = random(512, 400);
+    let beta = random(512, 401);
+    let (gb, bb) = (
+        g.upload("gamma", &gamma).unwrap(),
+        g.upload("beta", &beta).unwrap(),
+    );
+    for (s, n) in SHAPES.iter().enumerate() {
+        let cap = n[0].max(n[1]);
+        // Rows with an offset and a spread, as the first layer's outputs have.
+        let h: Vec<Vec<f32>> = per_image(*n, 512, 410 + 2 * s as u64)
+            .into_iter()
+            .map(|v| {
+                v.iter()
+                    .enumerate()
+                    .map(|(i, x)| 3.0 * x + (i % 7) as f32 - 2.0)
+                    .collect()
+            })
+            .collect();
+        let hb = both(&g, "h", [&h[0], &h[1]], 512, cap);
+        let rows = [n[0] as u32, n[1] as u32];
+        submit(&g, |rec| {
+            k.record_images(rec, &gb, &bb, (&hb, (cap * 512) as u32), rows)
+        });
+        let got = read_both(&g, &hb, *n, 512, cap);
+        for i in 0..2 {
+            let want = cpu::mlp::layernorm_gelu(&h[i], &gamma, &beta, 1e-5);
+            let (e, at) = max_abs_diff(&got[i], &want);
+            assert!(
+                e < 1e-5,
+                "{n:?} image {i}: LayerNorm + GELU off by {e} at {at}"
             );
         }
     }

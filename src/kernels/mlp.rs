@@ -9,13 +9,15 @@ use crate::gpu::{kernels, read, write, Recorder};
 struct Params {
     n: u32,
     eps: f32,
-    _pad: [u32; 2],
+    n1: u32,
+    image4: u32,
 }
 
 kernels! {
     /// The LayerNorm + GELU kernel.
     pub struct LayerNormGelu from "mlp" with Params {
         kernel: "layernorm_gelu",
+        rows: "layernorm_gelu_rows",
     }
 }
 
@@ -32,13 +34,44 @@ impl LayerNormGelu {
         let params = Params {
             n,
             eps: 1e-5,
-            _pad: [0; 2],
+            n1: 0,
+            image4: 0,
         };
         rec.dispatch(
             &self.kernel,
             &params,
             &[read("gamma", gamma), read("beta", beta), write("h", h)],
             self.kernel.groups([n, 1, 1]),
+        );
+    }
+
+    /// [`Self::record`] for both images' rows of one buffer, image 1's `image` floats after
+    /// image 0's, with a workgroup per row (the tiled kernels' layout and a GPU's access
+    /// pattern).
+    pub fn record_images(
+        &self,
+        rec: &mut Recorder,
+        gamma: &wgpu::Buffer,
+        beta: &wgpu::Buffer,
+        (h, image): (&wgpu::Buffer, u32),
+        n: [u32; 2],
+    ) {
+        assert!(
+            image.is_multiple_of(4),
+            "{}: vec4 alignment",
+            self.rows.name
+        );
+        let params = Params {
+            n: n[0],
+            eps: 1e-5,
+            n1: n[1],
+            image4: image / 4,
+        };
+        rec.dispatch(
+            &self.rows,
+            &params,
+            &[read("gamma", gamma), read("beta", beta), write("h", h)],
+            [n[0].max(n[1]), 2, 1],
         );
     }
 }

@@ -273,9 +273,9 @@ impl Ffn {
                 rows: n,
             },
         );
-        // Image 0's rows past its points are scratch: normalising them is harmless.
+        let hidden = (&s.hidden, s.rows * 2 * D);
         k.layernorm_gelu
-            .record(rec, &self.gamma, &self.beta, &s.hidden, s.rows + n[1]);
+            .record_images(rec, &self.gamma, &self.beta, hidden, n);
         t.product
             .to_states(rec, s.rows(&s.hidden, 2 * D), &self.fc1, states(ws), n);
     }
