@@ -286,6 +286,7 @@ fn main() {
                 "case": case.name, "source": case.source, "kernels": kernels,
                 "dispatches_per_layer": per_layer(|w| w.0), "passes_per_layer": per_layer(|w| w.1),
                 "largest_buffer_bytes": last.largest_buffer_bytes,
+                "speculative_layers": last.speculative_layers, "discarded_layers": last.discarded_layers,
                 "points": [case.kpts[0].len(), case.kpts[1].len()], "adaptive": mode,
                 "median_ms": wall.as_secs_f64() * 1e3, "reps": reps,
                 "gflop": fl / 1e9, "gflops": fl / wall.as_secs_f64() / 1e9,
@@ -312,10 +313,12 @@ fn main() {
                 (matcher.workspace_bytes() + weight_bytes) as f64 / (1 << 20) as f64
             );
             println!(
-                "      per layer: {} dispatches in {} passes; largest buffer {:.1} MiB",
+                "      per layer: {} dispatches in {} passes; largest buffer {:.1} MiB; {} layers recorded ahead of the counts, {} discarded",
                 per_layer(|w| w.0),
                 per_layer(|w| w.1),
-                last.largest_buffer_bytes as f64 / (1 << 20) as f64
+                last.largest_buffer_bytes as f64 / (1 << 20) as f64,
+                last.speculative_layers,
+                last.discarded_layers
             );
             let total_gpu: f64 = prof.gpu_ms.values().map(|v| v.0).sum();
             println!(

@@ -6,9 +6,13 @@
 struct Params {
     n: u32,
     start: u32,   // init: initial prune counter
-    _pad0: u32,
+    carry: u32,   // gather: 1 moves every point, in place of the survivors (no pruning)
     _pad1: u32,
 }
+
+// pos[i]: survivors before point i, or DROPPED when the point is pruned, so that the gather
+// needs no keep mask (and stays within WebGPU's default of 8 storage buffers).
+const DROPPED: u32 = 0xffffffffu;
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> keep: array<u32>;            // [n]
@@ -37,27 +41,38 @@ fn scan(@builtin(local_invocation_index) lid: u32) {
     }
     var acc = workgroup_scan(lid, vec2<u32>(total, 0u)).x;
     for (var i = start; i < end; i++) {
-        pos[i] = acc;
+        pos[i] = select(DROPPED, acc, keep[i] != 0u);
         acc += keep[i];
     }
 }
 
-@compute @workgroup_size(64)
-fn gather(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
-    if (i >= p.n || keep[i] == 0u) {
+// 16 points per workgroup, 16 invocations per point on neighbouring vec4s of its row. With
+// `carry`, every point moves to the same row of the other buffers: the speculative layer
+// (src/model/matcher.rs) never writes the states of the layer before it.
+@compute @workgroup_size(16, 16)
+fn gather(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
+    let i = wg.x * 16u + lid.y;
+    if (i >= p.n) {
         return;
     }
-    let d = pos_in[i];
-    for (var c = 0u; c < 64u; c++) {
+    var d = i;
+    if (p.carry == 0u) {
+        d = pos_in[i];
+        if (d == DROPPED) {
+            return;
+        }
+    }
+    for (var c = lid.x; c < 64u; c += 16u) {
         x_out[d * 64u + c] = x_in[i * 64u + c];
     }
-    for (var c = 0u; c < 16u; c++) {
-        enc_out[d * 16u + c] = enc_in[i * 16u + c];
+    enc_out[d * 16u + lid.x] = enc_in[i * 16u + lid.x];
+    if (lid.x == 0u) {
+        let o = ind_in[i];
+        ind_out[d] = o;
+        if (p.carry == 0u) {
+            prune[o] += 1u;
+        }
     }
-    let o = ind_in[i];
-    ind_out[d] = o;
-    prune[o] += 1u;
 }
 
 

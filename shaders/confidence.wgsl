@@ -14,16 +14,16 @@ struct Params {
     lambda: f32,          // λ_ℓ
     keep_above: f32,      // 1 - width_confidence
     image: u32,           // this image's entry of counts
-    _pad0: u32,
+    slot: u32,            // main_live: the points are live[slot][image]
     _pad1: u32,
     _pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x: array<vec4<f32>>;        // [n, 256]
-@group(0) @binding(2) var<storage, read> w_conf: array<vec4<f32>>;   // [256]
-@group(0) @binding(3) var<storage, read> w_match: array<vec4<f32>>;  // [256]
-@group(0) @binding(4) var<storage, read> biases: array<f32>;         // (b_c, b_m)
+// [w_c (256) | w_m (256) | b_c, b_m, 0, 0]: one buffer, so that main_live stays within
+// WebGPU's default of 8 storage buffers.
+@group(0) @binding(2) var<storage, read> weights: array<vec4<f32>>;
 @group(0) @binding(5) var<storage, read_write> conf: array<f32>;     // [n]
 @group(0) @binding(6) var<storage, read_write> matchability: array<f32>; // [n]
 @group(0) @binding(7) var<storage, read_write> keep: array<u32>;     // [n]
@@ -35,24 +35,37 @@ struct ImageCounts {
 }
 
 @group(0) @binding(8) var<storage, read_write> counts: array<ImageCounts, 2>;
+@group(0) @binding(9) var<storage, read> live: array<vec4<u32>>;   // main_live
 
 #import shared/math
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
-    if (i >= p.n) {
-        return;
+    if (gid.x < p.n) {
+        classify(gid.x);
     }
+}
+
+// The tiled kernels' variant: the live points are counted on the GPU (src/gpu/counts.rs), so
+// a layer is recorded before the host knows how many the pruning kept.
+@compute @workgroup_size(64)
+fn main_live(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x < live[p.slot][p.image]) {
+        classify(gid.x);
+    }
+}
+
+fn classify(i: u32) {
     var a = vec4<f32>(0.0);
     var b = vec4<f32>(0.0);
     for (var d = 0u; d < 64u; d++) {
         let xv = x[i * 64u + d];
-        a += xv * w_conf[d];
-        b += xv * w_match[d];
+        a += xv * weights[d];
+        b += xv * weights[64u + d];
     }
-    let c = sigmoid(a.x + a.y + a.z + a.w + biases[0]);
-    let s = sigmoid(b.x + b.y + b.z + b.w + biases[1]);
+    let biases = weights[128];
+    let c = sigmoid(a.x + a.y + a.z + a.w + biases.x);
+    let s = sigmoid(b.x + b.y + b.z + b.w + biases.y);
     conf[i] = c;
     matchability[i] = s;
     var k = s > p.keep_above;

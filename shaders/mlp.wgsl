@@ -8,9 +8,9 @@
 // (the tiled kernels: a GPU wants coalesced loads).
 
 struct Params {
-    n: u32,        // rows (of image 0, for layernorm_gelu_rows)
+    n: u32,        // rows (layernorm_gelu)
     eps: f32,
-    n1: u32,       // rows of image 1 (layernorm_gelu_rows)
+    slot: u32,     // layernorm_gelu_rows: rows of both images are live[slot]
     image4: u32,   // offset of image 1's rows in h, in vec4 (layernorm_gelu_rows)
 }
 
@@ -18,6 +18,7 @@ struct Params {
 @group(0) @binding(1) var<storage, read> gamma: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> beta: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read_write> h: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read> live: array<vec4<u32>>;   // layernorm_gelu_rows
 
 const W4: u32 = 128u;  // 512 / 4
 
@@ -74,7 +75,7 @@ fn row_sum(lid: u32, v: f32) -> f32 {
 @compute @workgroup_size(128)
 fn layernorm_gelu_rows(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wg: vec3<u32>) {
     // Uniform per workgroup: rows past this image's points have nothing to do.
-    if (wg.x >= select(p.n, p.n1, wg.y == 1u)) {
+    if (wg.x >= live[p.slot][wg.y]) {
         return;
     }
     let at = wg.y * p.image4 + wg.x * W4 + lid;

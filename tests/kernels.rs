@@ -774,11 +774,12 @@ fn confidence_matches_reference() {
             );
         }
         let xb = g.upload("x", &x).unwrap();
-        let (wc, wm, bb) = (
-            g.upload("w_conf", &w_conf).unwrap(),
-            g.upload("w_match", &w_match).unwrap(),
-            g.upload("biases", &biases).unwrap(),
-        );
+        let weights = g
+            .upload(
+                "weights",
+                &confidence::pack_weights(&w_conf, &w_match, biases),
+            )
+            .unwrap();
         let (cb, sb, kb) = (
             sentinel(&g, "conf", n),
             sentinel(&g, "match", n),
@@ -792,11 +793,12 @@ fn confidence_matches_reference() {
                 lambda: t.lambda,
                 keep_above: t.keep_above,
                 image: counter,
-                _pad: [0; 3],
+                slot: 0,
+                _pad: [0; 2],
             };
             let bufs = ConfidenceBuffers {
                 x: &xb,
-                weights: (&wc, &wm, &bb),
+                weights: &weights,
                 out: (&cb, &sb, &kb),
                 counts: &counts,
             };

@@ -190,9 +190,24 @@ fn run(name: &str, cfg: MatcherConfig) -> (TensorFile, Matches) {
     let pair = load_pair(&f);
     let matcher = Matcher::new(&gpu(), &weights_for(&f), cfg).unwrap();
     let t = std::time::Instant::now();
-    let m = matcher
-        .match_features(&pair.features(0), &pair.features(1))
+    let (m, stats) = matcher
+        .match_profiled(&pair.features(0), &pair.features(1), false)
         .unwrap();
+    // The gpu kernels record each layer before the counts of the one before come back: every
+    // layer after the first, and one more that an exit discards.
+    let early = m.stop_layer < matcher.config().n_layers;
+    let (ahead, discarded) = match matcher.kernels() {
+        KernelChoice::Gpu if matcher.config().early_exit() || matcher.config().pruning() => {
+            let discarded = early as u32;
+            ((m.stop_layer as u32 - 1) + discarded, discarded)
+        }
+        _ => (0, 0),
+    };
+    assert_eq!(
+        (stats.speculative_layers, stats.discarded_layers),
+        (ahead, discarded),
+        "{name}: layers recorded ahead of the counts, and discarded"
+    );
     eprintln!(
         "{name} [{} kernels]: {:.2} s, stop {}",
         matcher.kernels().name(),
@@ -302,4 +317,35 @@ fn chunked_similarity_matches_official() {
             MatcherConfig::default().with_similarity_chunk_bytes(chunk),
         );
     }
+}
+
+/// Pruning every point of an image stops the forward after that pruning, as the official
+/// code does, with no matches and each point's prune counter counting it; the gpu kernels,
+/// which record the next layer before they know that nothing is left, give the same.
+#[test]
+fn pruning_everything_stops() {
+    let f = fixture("disk_synth_tiny_32");
+    let pair = load_pair(&f);
+    let mut cfg = MatcherConfig::default();
+    cfg.depth_confidence = -1.0;
+    // σ(matchability) > 1 − 1e-9 = 1 in f32: nothing is kept.
+    cfg.width_confidence = 1e-9;
+    let mut outputs = Vec::new();
+    for kernels in KERNELS {
+        let matcher =
+            Matcher::new(&gpu(), &weights_for(&f), cfg.clone().with_kernels(kernels)).unwrap();
+        let (m, stats) = matcher
+            .match_profiled(&pair.features(0), &pair.features(1), false)
+            .unwrap();
+        assert_eq!(m.stop_layer, 2, "{kernels:?}: pruned after layer 0");
+        assert!(m.matches.is_empty() && m.matches0.iter().all(|&v| v == -1));
+        assert!(m.prune0.iter().chain(&m.prune1).all(|&p| p == 1));
+        let ahead = (matcher.kernels() == KernelChoice::Gpu) as u32;
+        assert_eq!(
+            (stats.speculative_layers, stats.discarded_layers),
+            (ahead, 0)
+        );
+        outputs.push(m);
+    }
+    assert_eq!(outputs[0], outputs[1]);
 }

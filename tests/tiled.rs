@@ -10,7 +10,7 @@ mod common;
 
 use common::{gpu, max_abs_diff, random};
 use lightglue_wgpu::cpu;
-use lightglue_wgpu::gpu::{GpuContext, Recorder, RecorderState};
+use lightglue_wgpu::gpu::{GpuContext, GpuCounts, Recorder, RecorderState, Source};
 use lightglue_wgpu::kernels::linear::Linear;
 use lightglue_wgpu::kernels::mlp::LayerNormGelu;
 use lightglue_wgpu::kernels::tiled::assignment::{TiledAssignment, TiledAssignmentBuffers};
@@ -48,6 +48,23 @@ fn read_both(
         all[..n[0] * width].to_vec(),
         all[cap * width..][..n[1] * width].to_vec(),
     ]
+}
+
+/// Both images' row counts in slot 0 of GPU counts, as the matcher keeps its live points,
+/// with the grids of every tiled kernel.
+fn live(gpu: &GpuContext, n: [usize; 2]) -> GpuCounts {
+    let grids = vec![
+        TiledProduct::grid(768),
+        TiledProduct::grid(512),
+        TiledProduct::grid(256),
+        TiledAttention::GRID,
+        LayerNormGelu::GRID,
+    ];
+    let counts = GpuCounts::new(gpu, grids, 1).unwrap();
+    submit(gpu, |rec| {
+        counts.update(rec, 0, 0, n.map(|v| Source::Host(v as u32)), None)
+    });
+    counts
 }
 
 fn submit(gpu: &GpuContext, f: impl FnOnce(&mut Recorder)) {
@@ -103,7 +120,8 @@ fn projection_with_rotary_and_message_columns() {
         let eb: Vec<wgpu::Buffer> = (0..2).map(|i| g.upload("enc", &enc[i]).unwrap()).collect();
         let (qkv, w, b) = layer(&g, 768, 256, 40);
         let y = g.storage("y", (2 * cap * 768 * 4) as u64).unwrap();
-        let rows = [n[0] as u32, n[1] as u32];
+        let counts = live(&g, *n);
+        let rows = counts.slot(0, [n[0] as u32, n[1] as u32]);
         submit(&g, |rec| {
             k.project(
                 rec,
@@ -188,7 +206,8 @@ fn scratch_products_and_the_residual() {
     let k = TiledProduct::new(&g).unwrap();
     for (s, n) in SHAPES.iter().enumerate() {
         let cap = n[0].max(n[1]) + 3;
-        let rows = [n[0] as u32, n[1] as u32];
+        let counts = live(&g, *n);
+        let rows = counts.slot(0, [n[0] as u32, n[1] as u32]);
         let a = per_image(*n, 512, 70 + 2 * s as u64);
         let ab = both(&g, "a", [&a[0], &a[1]], 512, cap);
         let (fc1, w, b) = layer(&g, 256, 512, 80);
@@ -210,9 +229,9 @@ fn scratch_products_and_the_residual() {
                     stride: 256,
                     image: (cap * 256) as u32,
                 },
-                rows,
+                &rows,
             );
-            k.to_states(rec, a_rows, &fc1, [&xb[0], &xb[1]], rows);
+            k.to_states(rec, a_rows, &fc1, [&xb[0], &xb[1]], &rows);
         });
         let got = read_both(&g, &y, *n, 256, cap);
         for i in 0..2 {
@@ -256,9 +275,10 @@ fn layernorm_gelu_per_row_for_both_images() {
             })
             .collect();
         let hb = both(&g, "h", [&h[0], &h[1]], 512, cap);
-        let rows = [n[0] as u32, n[1] as u32];
+        let counts = live(&g, *n);
+        let rows = counts.slot(0, [n[0] as u32, n[1] as u32]);
         submit(&g, |rec| {
-            k.record_images(rec, &gb, &bb, (&hb, (cap * 512) as u32), rows)
+            k.record_images(rec, &gb, &bb, (&hb, (cap * 512) as u32), &rows)
         });
         let got = read_both(&g, &hb, *n, 512, cap);
         for i in 0..2 {
@@ -298,15 +318,15 @@ fn attention_within_and_across_images() {
             k: kk,
             v,
         };
-        let nq = [n[0] as u32, n[1] as u32];
+        let counts = live(&g, *n);
+        let rows = counts.slot(0, [n[0] as u32, n[1] as u32]);
         submit(&g, |rec| {
             k.record(
                 rec,
                 &heads(0, 256, 512),
                 false,
                 (&out, (cap * 256) as u32),
-                nq,
-                nq,
+                &rows,
             )
         });
         let got = read_both(&g, &out, *n, 256, cap);
@@ -329,8 +349,7 @@ fn attention_within_and_across_images() {
                 &heads(0, 0, 256),
                 true,
                 (&out, (cap * 256) as u32),
-                nq,
-                [nq[1], nq[0]],
+                &rows,
             )
         });
         let got = read_both(&g, &out, *n, 256, cap);
@@ -479,7 +498,7 @@ fn gpu_kernels_agree_with_cpu_kernels_beyond_4096_points() {
 /// The `gpu` variant's shape of work: a full-mode layer is 12 dispatches in one compute pass,
 /// and no buffer grows as M×N.
 #[test]
-fn a_full_layer_is_twelve_dispatches_in_one_pass() {
+fn a_layer_is_one_pass_of_twelve_dispatches_in_full_mode() {
     let g = gpu();
     let f = common::fixture("disk_synth_tiny_32");
     let pair = common::Pair::load(&f);
@@ -489,6 +508,24 @@ fn a_full_layer_is_twelve_dispatches_in_one_pass() {
         .match_profiled(&pair.features(0), &pair.features(1), false)
         .unwrap();
     assert_eq!(stats.layer_work, vec![(12, 1); 9]);
+    // Adaptive: the two confidence kernels; from layer 1 on, each image's compaction (scan
+    // and gather) and the update of the live counts before the layer. Still one pass.
+    let adaptive = Matcher::new(
+        &g,
+        &common::disk_lightglue(),
+        MatcherConfig::default().with_kernels(KernelChoice::Gpu),
+    )
+    .unwrap();
+    let (m2, stats) = adaptive
+        .match_profiled(&pair.features(0), &pair.features(1), false)
+        .unwrap();
+    let mut want = vec![(14, 1)];
+    want.resize(m2.stop_layer + stats.discarded_layers as usize, (19, 1));
+    if m2.stop_layer == 9 {
+        // The last layer counts nothing.
+        *want.last_mut().unwrap() = (17, 1);
+    }
+    assert_eq!(stats.layer_work, want);
     let small = m.largest_buffer_bytes(2048, 2048).unwrap();
     let big = m.largest_buffer_bytes(4096, 4096).unwrap();
     eprintln!("largest buffer: {small} bytes at 2048², {big} at 4096²");

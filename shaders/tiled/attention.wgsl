@@ -16,13 +16,14 @@
 //
 // proj: both images' projections, image 1 `image4` vec4 after image 0, rows `stride4` apart,
 // q / k / v at vec4 columns q_col4 / k_col4 / v_col4 (+ 16·head). out: [2, ·, 256] likewise.
-// Workgroup (x, y, z) = (block of 32 queries, head, query image).
+// Workgroup (x, y, z) = (block of 32 queries, head, query image). The images' points are slot
+// `slot` of `live` (src/gpu/counts.rs), which the pruning updates on the GPU.
 
 struct Params {
-    nq0: u32,        // queries of image 0 (z = 0) and image 1 (z = 1)
-    nq1: u32,
-    nk0: u32,        // keys of the key image for z = 0 and z = 1
-    nk1: u32,
+    slot: u32,       // live[slot] = (points of image 0, of image 1)
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
     cross: u32,      // 0: keys of the query's image; 1: of the other image
     stride4: u32,
     image4: u32,
@@ -36,6 +37,7 @@ struct Params {
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> proj: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read_write> out: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> live: array<vec4<u32>>;
 
 const BK: u32 = 16u;          // keys per staged tile
 const QUERIES: u32 = 32u;     // queries per workgroup
@@ -54,9 +56,9 @@ const OWN: u32 = BK / LANES;  // keys of a tile whose score and exp an invocatio
 fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wg: vec3<u32>) {
     let img = wg.z;
     let h = wg.y;
-    let nq = select(p.nq0, p.nq1, img == 1u);
-    let nk = select(p.nk0, p.nk1, img == 1u);
     let kimg = select(img, 1u - img, p.cross == 1u);
+    let nq = live[p.slot][img];
+    let nk = live[p.slot][kimg];
     let q0 = wg.x * QUERIES;
     // Uniform per workgroup: blocks past this image's queries have nothing to do.
     if (q0 >= nq) {

@@ -3,11 +3,12 @@
 // Y to scratch (the attention's output projection, the message of eq. 2); `to_states` adds it
 // to the images' states (the update MLP's last layer, the residual x += MLP([x | m]) of eq. 1).
 //
-// Workgroup (x, y, z) = (block of columns, block of rows, image).
+// Workgroup (x, y, z) = (block of columns, block of rows, image); the images' live points are
+// slot `slot` of `live` (src/gpu/counts.rs).
 
 struct Params {
-    rows0: u32,
-    rows1: u32,
+    slot: u32,
+    _pad0: u32,
     cols: u32,
     k4: u32,          // inner dimension / 4
     a_stride4: u32,   // row stride of A, in vec4
@@ -23,6 +24,7 @@ struct Params {
 @group(0) @binding(4) var<storage, read_write> y: array<f32>;    // to_scratch
 @group(0) @binding(5) var<storage, read_write> x0: array<f32>;   // to_states: [n0, 256]
 @group(0) @binding(6) var<storage, read_write> x1: array<f32>;   // to_states: [n1, 256]
+@group(0) @binding(7) var<storage, read> live: array<vec4<u32>>;
 
 #import shared/tiles
 
@@ -45,7 +47,7 @@ struct Tile {
 
 fn block(lid: u32, wg: vec3<u32>) -> Tile {
     var t: Tile;
-    let rows = select(p.rows0, p.rows1, wg.z == 1u);
+    let rows = live[p.slot][wg.z];
     let row0 = wg.y * TILE;
     // Uniform per workgroup: the blocks past this image's points have nothing to do.
     if (row0 >= rows) {

@@ -6,11 +6,12 @@
 // [q | k | v] with head h of each at columns h·64.., and the pair (2j, 2j+1) of a head turns by
 // the angle θ_j of the point, (a, b) -> (a cos - b sin, b cos + a sin).
 //
-// Workgroup (x, y, z) = (block of columns, block of rows, image).
+// Workgroup (x, y, z) = (block of columns, block of rows, image). The images' live points are
+// slot `slot` of `live` (src/gpu/counts.rs), which the pruning updates on the GPU.
 
 struct Params {
-    rows0: u32,       // points of image 0
-    rows1: u32,       // points of image 1
+    slot: u32,        // live[slot] = (points of image 0, of image 1)
+    _pad2: u32,
     cols: u32,        // outputs (rows of W)
     k4: u32,          // inner dimension / 4 (64 for x alone, 128 for [x | m])
     y_stride: u32,    // row stride of Y, in floats
@@ -26,19 +27,23 @@ struct Params {
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x0: array<vec4<f32>>;    // [n0, 256]
 @group(0) @binding(2) var<storage, read> x1: array<vec4<f32>>;    // [n1, 256]
-@group(0) @binding(3) var<storage, read> m: array<vec4<f32>>;     // columns 256.. of A
+// A product takes m or the rotary encodings, never both: they share bindings, which keeps
+// the kernel within WebGPU's default of 8 storage buffers.
+//   aux0: m, columns 256.. of A (k4 > 64); or image 0's encodings [n0, 32] of (cos θ, sin θ)
+//   aux1: image 1's encodings
+@group(0) @binding(3) var<storage, read> aux0: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read> w: array<vec4<f32>>;     // [cols, 4·k4]
 @group(0) @binding(5) var<storage, read> b: array<f32>;           // [cols]
-@group(0) @binding(6) var<storage, read> enc0: array<vec2<f32>>;  // [n0, 32] (cos θ, sin θ)
-@group(0) @binding(7) var<storage, read> enc1: array<vec2<f32>>;  // [n1, 32]
-@group(0) @binding(8) var<storage, read_write> y: array<f32>;
+@group(0) @binding(6) var<storage, read> aux1: array<vec4<f32>>;
+@group(0) @binding(7) var<storage, read_write> y: array<f32>;
+@group(0) @binding(8) var<storage, read> live: array<vec4<u32>>;
 
 #import shared/constants
 #import shared/tiles
 
 fn load_a(img: u32, row: u32, k4: u32) -> vec4<f32> {
     if (k4 >= ROW4) {
-        return m[img * p.m_image4 + row * p.m_stride4 + k4 - ROW4];
+        return aux0[img * p.m_image4 + row * p.m_stride4 + k4 - ROW4];
     }
     if (img == 0u) {
         return x0[row * ROW4 + k4];
@@ -50,17 +55,18 @@ fn load_w(col: u32, k4: u32) -> vec4<f32> {
     return w[col * p.k4 + k4];
 }
 
-fn angle(img: u32, row: u32, j: u32) -> vec2<f32> {
+// (cos θ, sin θ) of pairs j and j + 1 (j even) of a point.
+fn angles(img: u32, row: u32, j: u32) -> vec4<f32> {
     if (img == 0u) {
-        return enc0[row * 32u + j];
+        return aux0[row * 16u + j / 2u];
     }
-    return enc1[row * 32u + j];
+    return aux1[row * 16u + j / 2u];
 }
 
 @compute @workgroup_size(256)
 fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wg: vec3<u32>) {
     let img = wg.z;
-    let rows = select(p.rows0, p.rows1, img == 1u);
+    let rows = live[p.slot][img];
     let row0 = wg.y * TILE;
     let col0 = wg.x * TILE;
     // Uniform per workgroup: the blocks past this image's points have nothing to do.
@@ -85,8 +91,9 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wg: ve
         if (c0 < p.rot_cols) {
             // Columns c0 .. c0 + 3 are two rotary pairs of one head: j = (c0 % 64) / 2.
             let j = (c0 % 64u) / 2u;
-            let e0 = angle(img, row, j);
-            let e1 = angle(img, row, j + 1u);
+            let e = angles(img, row, j);
+            let e0 = e.xy;
+            let e1 = e.zw;
             v = vec4<f32>(
                 v.x * e0.x - v.y * e0.y,
                 v.y * e0.x + v.x * e0.y,

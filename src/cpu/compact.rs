@@ -11,13 +11,16 @@ pub const STATE: usize = 256;
 /// Encoding width (floats per point: 32 × (cos, sin)).
 pub const ENC: usize = 64;
 
+/// `pos` of a point the pruning drops (`DROPPED` in the shader).
+pub const DROPPED: u32 = u32::MAX;
+
 /// Entry point `scan`: the exclusive prefix sum of the keep mask (`pos[i]` = survivors
-/// before `i`), i.e. where survivor `i` lands.
+/// before `i`), i.e. where survivor `i` lands, and [`DROPPED`] for the others.
 pub fn scan(keep: &[u32]) -> Vec<u32> {
     let mut acc = 0;
     keep.iter()
         .map(|&k| {
-            let p = acc;
+            let p = if k != 0 { acc } else { DROPPED };
             acc += k;
             p
         })

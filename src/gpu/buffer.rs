@@ -128,13 +128,26 @@ impl Readback {
 
     /// Maps and reads the staging buffer, blocking the thread until the GPU is done.
     pub fn wait<T: Pod>(&self, gpu: &GpuContext) -> Result<Vec<T>> {
+        self.wait_for(gpu, None)
+    }
+
+    /// [`Readback::wait`] for the copy recorded in submission `index`: later submissions may
+    /// still run (the matcher's next layer, recorded before this readback).
+    pub fn wait_for<T: Pod>(
+        &self,
+        gpu: &GpuContext,
+        index: Option<wgpu::SubmissionIndex>,
+    ) -> Result<Vec<T>> {
         let state = self.start_map();
         // Another thread polling the same device may be the one that runs our callback, a
         // moment after our own poll returned; give it time once the GPU is idle.
         let mut idle_since: Option<std::time::Instant> = None;
         let result = loop {
             gpu.device()
-                .poll(wgpu::PollType::wait_indefinitely())
+                .poll(wgpu::PollType::Wait {
+                    submission_index: index.clone(),
+                    timeout: None,
+                })
                 .map_err(|e| Error::Gpu {
                     context: "waiting for the GPU".into(),
                     source: Box::new(e),
@@ -155,10 +168,21 @@ impl Readback {
     /// for the GPU, and the buffer-map callback wakes the future, so an executor (or a render
     /// loop that polls once per frame) keeps running, and nothing spins, while the GPU works.
     pub async fn wait_async<T: Pod>(&self, gpu: &GpuContext) -> Result<Vec<T>> {
+        self.wait_async_for(gpu, None).await
+    }
+
+    /// [`Readback::wait_async`] for the copy recorded in submission `index` (see
+    /// [`Readback::wait_for`]).
+    pub async fn wait_async_for<T: Pod>(
+        &self,
+        gpu: &GpuContext,
+        index: Option<wgpu::SubmissionIndex>,
+    ) -> Result<Vec<T>> {
         let state = self.start_map();
         let result = MapFuture {
             gpu: gpu.clone(),
             state,
+            index,
         }
         .await;
         self.finish(result)
@@ -220,6 +244,7 @@ struct MapState {
 struct MapFuture {
     gpu: GpuContext,
     state: Arc<Mutex<MapState>>,
+    index: Option<wgpu::SubmissionIndex>,
 }
 
 impl Future for MapFuture {
@@ -236,11 +261,16 @@ impl Future for MapFuture {
         s.waker = Some(cx.waker().clone());
         if !std::mem::replace(&mut s.polling, true) {
             // On native nothing drives wgpu's callbacks but polls of the device: one thread
-            // blocks until the work submitted so far is done; the map callback then wakes us.
+            // blocks until the copy's submission is done; the map callback then wakes us.
             let device = self.gpu.device().clone();
             let state = self.state.clone();
+            let submission_index = self.index.clone();
             std::thread::spawn(move || {
-                if let Err(e) = device.poll(wgpu::PollType::wait_indefinitely()) {
+                let wait = wgpu::PollType::Wait {
+                    submission_index,
+                    timeout: None,
+                };
+                if let Err(e) = device.poll(wait) {
                     let mut s = state.lock().expect("readback state");
                     s.result.get_or_insert(Err(e.to_string()));
                     if let Some(w) = s.waker.take() {

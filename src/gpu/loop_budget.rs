@@ -143,7 +143,7 @@ pub fn measure_loops(
     block[..n].copy_from_slice(&given[..n]);
     let mut cache = RecorderState::default();
     let mut rec = Recorder::new(gpu, &mut cache, "measure loops");
-    rec.dispatch_bytes(&kernel, &block, &binds, groups);
+    rec.dispatch_bytes(&kernel, &block, &binds, super::Grid::Groups(groups));
     rec.submit()?;
     let meter = &buffers[storage
         .iter()

@@ -5,6 +5,7 @@
 mod buffer;
 mod compose;
 mod context;
+mod counts;
 mod loop_budget;
 mod pipeline;
 mod profiler;
@@ -13,9 +14,10 @@ mod shader;
 
 pub use buffer::{size_class, Readback, STORAGE};
 pub use context::{AdapterSummary, ContextOptions, GpuContext};
+pub use counts::{Counter, Counts, GpuCounts, GridRule, Source, ENTRIES};
 pub use loop_budget::{measure_loops, probe_loops, LoopProbe, PROBE_ITERATIONS};
 pub(crate) use pipeline::kernels;
 pub use pipeline::{BindKind, Binding, Kernel, PipelineCache};
 pub use profiler::Profiler;
-pub use recorder::{read, write, Access, Bind, Recorder, RecorderState};
+pub use recorder::{read, write, Access, Bind, Grid, Recorder, RecorderState};
 pub use shader::{specialize, validate, ShaderSource};

@@ -186,7 +186,30 @@ struct Pending {
     kernel: std::sync::Arc<Kernel>,
     buffers: Vec<wgpu::Buffer>,
     offset: u32,
-    groups: [u32; 3],
+    groups: Groups,
+}
+
+/// Workgroups of a recorded dispatch.
+enum Groups {
+    Fixed([u32; 3]),
+    Indirect(wgpu::Buffer, u64),
+}
+
+/// How many workgroups a dispatch runs.
+#[derive(Clone, Copy, Debug)]
+pub enum Grid<'a> {
+    /// Known when recording.
+    Groups([u32; 3]),
+    /// Read by the GPU from `args` at `offset` (three u32) when the dispatch runs; `most` is
+    /// what it can be at most, checked against the device's limits.
+    Indirect {
+        /// The arguments' buffer (`INDIRECT` usage).
+        args: &'a wgpu::Buffer,
+        /// Byte offset of (x, y, z).
+        offset: u64,
+        /// Upper bound of (x, y, z).
+        most: [u32; 3],
+    },
 }
 
 impl<'a> Recorder<'a> {
@@ -234,7 +257,23 @@ impl<'a> Recorder<'a> {
         binds: &[Bind],
         groups: [u32; 3],
     ) {
-        self.dispatch_bytes(kernel, bytemuck::bytes_of(params), binds, groups)
+        self.dispatch_bytes(
+            kernel,
+            bytemuck::bytes_of(params),
+            binds,
+            Grid::Groups(groups),
+        )
+    }
+
+    /// [`Recorder::dispatch`] over a [`Grid`], which may be read by the GPU.
+    pub fn dispatch_on<P: Pod>(
+        &mut self,
+        kernel: &std::sync::Arc<Kernel>,
+        params: &P,
+        binds: &[Bind],
+        grid: Grid,
+    ) {
+        self.dispatch_bytes(kernel, bytemuck::bytes_of(params), binds, grid)
     }
 
     /// [`Recorder::dispatch`] with the uniform block as bytes (for generated kernels).
@@ -243,7 +282,7 @@ impl<'a> Recorder<'a> {
         kernel: &std::sync::Arc<Kernel>,
         params: &[u8],
         binds: &[Bind],
-        groups: [u32; 3],
+        grid: Grid,
     ) {
         if self.error.is_some() {
             return;
@@ -259,13 +298,17 @@ impl<'a> Recorder<'a> {
                 return;
             }
         };
-        if groups.contains(&0) {
+        let (groups, most) = match grid {
+            Grid::Groups(g) => (Groups::Fixed(g), g),
+            Grid::Indirect { args, offset, most } => (Groups::Indirect(args.clone(), offset), most),
+        };
+        if most.contains(&0) {
             return;
         }
         let limit = self.gpu.limits().max_compute_workgroups_per_dimension;
-        if groups.iter().any(|&g| g > limit) {
+        if most.iter().any(|&g| g > limit) {
             self.error = Some(Error::TooLarge(format!(
-                "{}: {groups:?} workgroups, this device dispatches at most {limit} per dimension",
+                "{}: {most:?} workgroups, this device dispatches at most {limit} per dimension",
                 kernel.name
             )));
             return;
@@ -365,7 +408,12 @@ impl<'a> Recorder<'a> {
             for (p, group) in &pending[i..end] {
                 pass.set_pipeline(&p.kernel.pipeline);
                 pass.set_bind_group(0, group, &[base + p.offset]);
-                pass.dispatch_workgroups(p.groups[0], p.groups[1], p.groups[2]);
+                match &p.groups {
+                    Groups::Fixed([x, y, z]) => pass.dispatch_workgroups(*x, *y, *z),
+                    Groups::Indirect(args, offset) => {
+                        pass.dispatch_workgroups_indirect(args, *offset)
+                    }
+                }
             }
             self.dispatches += (end - i) as u32;
             self.passes += 1;

@@ -9,7 +9,8 @@ use crate::gpu::{kernels, read, write, Recorder};
 struct Params {
     n: u32,
     start: u32,
-    _pad: [u32; 2],
+    carry: u32,
+    _pad: u32,
 }
 
 /// One image's compaction: from the current buffers to the spare ones.
@@ -47,7 +48,8 @@ impl Compact {
         let params = Params {
             n,
             start: 0,
-            _pad: [0; 2],
+            carry: 0,
+            _pad: 0,
         };
         // One workgroup scans the whole mask.
         rec.dispatch(
@@ -56,8 +58,22 @@ impl Compact {
             &[read("keep", b.keep), write("pos", b.pos)],
             [1, 1, 1],
         );
+        self.gather(rec, &params, b);
+    }
+
+    /// Moves all `n` points to the same rows of `to` (no pruning, prune counters unchanged).
+    pub fn carry(&self, rec: &mut Recorder, n: u32, b: &CompactBuffers) {
+        let params = Params {
+            n,
+            start: 0,
+            carry: 1,
+            _pad: 0,
+        };
+        self.gather(rec, &params, b);
+    }
+
+    fn gather(&self, rec: &mut Recorder, params: &Params, b: &CompactBuffers) {
         let binds = [
-            read("keep", b.keep),
             read("x_in", b.from.0),
             read("enc_in", b.from.1),
             read("ind_in", b.from.2),
@@ -67,7 +83,9 @@ impl Compact {
             write("ind_out", b.to.2),
             write("prune", b.prune),
         ];
-        rec.dispatch(&self.gather, &params, &binds, self.gather.groups([n, 1, 1]));
+        // 16 points per workgroup (16 invocations per point).
+        let groups = [params.n.div_ceil(16), 1, 1];
+        rec.dispatch(&self.gather, params, &binds, groups);
     }
 
     /// Identity index map over `n` points and prune counters set to `start`.
@@ -82,7 +100,8 @@ impl Compact {
         let params = Params {
             n,
             start,
-            _pad: [0; 2],
+            carry: 0,
+            _pad: 0,
         };
         rec.dispatch(
             &self.init,

@@ -3,7 +3,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use crate::gpu::{kernels, read, write, Recorder};
+use crate::gpu::{kernels, read, write, Counts, GridRule, Recorder};
 
 /// Mirrors `Params` in `shaders/confidence.wgsl`.
 #[repr(C)]
@@ -19,8 +19,10 @@ pub struct Thresholds {
     pub keep_above: f32,
     /// Which image's [`ImageCounts`] to add to.
     pub image: u32,
+    /// [`Confidence::record_live`]: the slot of the live counts.
+    pub slot: u32,
     /// Padding.
-    pub _pad: [u32; 3],
+    pub _pad: [u32; 2],
 }
 
 /// One image's counts of a layer (`ImageCounts` in `shaders/confidence.wgsl`).
@@ -40,18 +42,28 @@ pub type LayerCounts = [ImageCounts; 2];
 pub struct ConfidenceBuffers<'a> {
     /// States `[n, 256]`.
     pub x: &'a wgpu::Buffer,
-    /// Classifier weights: confidence `[256]`, matchability `[256]`, biases `[2]`.
-    pub weights: (&'a wgpu::Buffer, &'a wgpu::Buffer, &'a wgpu::Buffer),
+    /// Classifier weights as [`pack_weights`] lays them out.
+    pub weights: &'a wgpu::Buffer,
     /// Outputs: confidence, matchability (both σ), keep mask.
     pub out: (&'a wgpu::Buffer, &'a wgpu::Buffer, &'a wgpu::Buffer),
     /// The layer's [`LayerCounts`], added to atomically.
     pub counts: &'a wgpu::Buffer,
 }
 
+/// The classifier weights as the kernel reads them: `[w_c | w_m | b_c, b_m, 0, 0]`.
+pub fn pack_weights(w_conf: &[f32], w_match: &[f32], biases: [f32; 2]) -> Vec<f32> {
+    assert!(
+        w_conf.len() == 256 && w_match.len() == 256,
+        "256-wide classifiers"
+    );
+    [w_conf, w_match, &[biases[0], biases[1], 0.0, 0.0]].concat()
+}
+
 kernels! {
     /// The confidence kernel.
     pub struct Confidence from "confidence" with Thresholds {
         kernel: "main",
+        live: "main_live",
     }
 }
 
@@ -60,14 +72,42 @@ impl Confidence {
     pub fn record(&self, rec: &mut Recorder, t: &Thresholds, b: &ConfidenceBuffers) {
         let binds = [
             read("x", b.x),
-            read("w_conf", b.weights.0),
-            read("w_match", b.weights.1),
-            read("biases", b.weights.2),
+            read("weights", b.weights),
             write("conf", b.out.0),
             write("matchability", b.out.1),
             write("keep", b.out.2),
             write("counts", b.counts),
         ];
         rec.dispatch(&self.kernel, t, &binds, self.kernel.groups([t.n, 1, 1]));
+    }
+
+    /// The grid of [`Self::record_live`] for `image`.
+    pub const fn grid(image: u32) -> GridRule {
+        GridRule::of(image, [0, 1, 1], 0, 64)
+    }
+
+    /// [`Self::record`] over the live points of `t.image` in `live` (`t.n` and `t.slot` are
+    /// not read: the slot is `live`'s).
+    pub fn record_live(
+        &self,
+        rec: &mut Recorder,
+        t: &Thresholds,
+        b: &ConfidenceBuffers,
+        live: &Counts,
+    ) {
+        let binds = [
+            read("x", b.x),
+            read("weights", b.weights),
+            write("conf", b.out.0),
+            write("matchability", b.out.1),
+            write("keep", b.out.2),
+            write("counts", b.counts),
+            read("live", live.buffer),
+        ];
+        let t = Thresholds {
+            slot: live.slot,
+            ..*t
+        };
+        rec.dispatch_on(&self.live, &t, &binds, live.grid(Self::grid(t.image)));
     }
 }

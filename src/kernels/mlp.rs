@@ -2,14 +2,14 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use crate::gpu::{kernels, read, write, Recorder};
+use crate::gpu::{kernels, read, write, Counts, GridRule, Recorder};
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct Params {
     n: u32,
     eps: f32,
-    n1: u32,
+    slot: u32,
     image4: u32,
 }
 
@@ -34,7 +34,7 @@ impl LayerNormGelu {
         let params = Params {
             n,
             eps: 1e-5,
-            n1: 0,
+            slot: 0,
             image4: 0,
         };
         rec.dispatch(
@@ -45,16 +45,19 @@ impl LayerNormGelu {
         );
     }
 
-    /// [`Self::record`] for both images' rows of one buffer, image 1's `image` floats after
-    /// image 0's, with a workgroup per row (the tiled kernels' layout and a GPU's access
-    /// pattern).
+    /// The grid of [`Self::record_images`]: a workgroup per row of either image.
+    pub const GRID: GridRule = GridRule::largest([0, 2, 1], 0, 1);
+
+    /// [`Self::record`] for the live rows of both images (`live`) in one buffer, image 1's
+    /// `image` floats after image 0's, with a workgroup per row (the tiled kernels' layout
+    /// and a GPU's access pattern).
     pub fn record_images(
         &self,
         rec: &mut Recorder,
         gamma: &wgpu::Buffer,
         beta: &wgpu::Buffer,
         (h, image): (&wgpu::Buffer, u32),
-        n: [u32; 2],
+        live: &Counts,
     ) {
         assert!(
             image.is_multiple_of(4),
@@ -62,16 +65,17 @@ impl LayerNormGelu {
             self.rows.name
         );
         let params = Params {
-            n: n[0],
+            n: 0,
             eps: 1e-5,
-            n1: n[1],
+            slot: live.slot,
             image4: image / 4,
         };
-        rec.dispatch(
-            &self.rows,
-            &params,
-            &[read("gamma", gamma), read("beta", beta), write("h", h)],
-            [n[0].max(n[1]), 2, 1],
-        );
+        let binds = [
+            read("gamma", gamma),
+            read("beta", beta),
+            write("h", h),
+            read("live", live.buffer),
+        ];
+        rec.dispatch_on(&self.rows, &params, &binds, live.grid(Self::GRID));
     }
 }

@@ -6,7 +6,7 @@
 use std::sync::Mutex;
 
 use crate::error::{Error, Result};
-use crate::gpu::{GpuContext, Profiler, Readback, Recorder, RecorderState};
+use crate::gpu::{Counter, GpuContext, Profiler, Readback, Recorder, RecorderState, Source};
 use crate::kernels::confidence::{ImageCounts, LayerCounts, Thresholds};
 use crate::kernels::linear::Linear;
 use crate::kernels::MatView;
@@ -16,8 +16,8 @@ use super::config::{KernelChoice, MatcherConfig};
 use super::decisions::{confidence_threshold, keep_threshold, should_exit, should_prune};
 use super::features::{Features, GpuFeatures, LayerTrace, Matches, Trace};
 use super::units::{
-    loop_demands, record_prune, use_tiled, AssignmentHead, CrossAttentionUnit, Kernels,
-    SelfAttentionUnit, TokenConfidence,
+    loop_demands, record_carry, record_prune, use_tiled, AssignmentHead, CrossAttentionUnit,
+    Kernels, Points, SelfAttentionUnit, TokenConfidence,
 };
 use super::workspace::Workspace;
 
@@ -84,6 +84,40 @@ impl<'t> Run<'t> {
     }
 }
 
+/// What every layer of one call records.
+struct Plan<'c> {
+    cfg: &'c MatcherConfig,
+    /// Whether layers that may stop or prune count their confident and kept points.
+    counts: bool,
+}
+
+/// Where the host is in the layers: the layer whose counts come next, its points, the slot
+/// of the tiled kernels' live counts, and the prunings done per image.
+struct Depth {
+    layer: usize,
+    n: [u32; 2],
+    slot: u32,
+    compactions: [u32; 2],
+}
+
+/// What starts a layer after one that may stop or prune.
+#[derive(Clone, Copy)]
+struct Moves {
+    /// Points of the layer before.
+    prev: [u32; 2],
+    /// Per image: pruned (compacted) into the other buffers.
+    prune: [bool; 2],
+    /// Every image not pruned is moved too (a layer recorded ahead of its counts).
+    carry: bool,
+}
+
+/// A submitted layer.
+struct Recorded {
+    index: wgpu::SubmissionIndex,
+    /// Whether it counts its confident and kept points for the host.
+    decides: bool,
+}
+
 /// Where the time of one call went.
 #[derive(Clone, Debug, Default)]
 pub struct RunStats {
@@ -101,6 +135,11 @@ pub struct RunStats {
     pub layer_work: Vec<(u32, u32)>,
     /// Bytes of the largest GPU buffer of the workspace used.
     pub largest_buffer_bytes: u64,
+    /// Layers recorded and submitted before the counts of the layer before them came back
+    /// (the tiled kernels, in adaptive mode).
+    pub speculative_layers: u32,
+    /// Speculative layers thrown away by an exit (0 or 1).
+    pub discarded_layers: u32,
 }
 
 impl Matcher {
@@ -471,7 +510,12 @@ impl Matcher {
 
     /// Fig. 3: layers of self- and cross-attention; after each, the confidence classifier
     /// decides whether to stop, and confidently unmatchable points are pruned.
-    #[allow(clippy::too_many_arguments)]
+    ///
+    /// With the tiled kernels the host records and submits layer ℓ + 1 before layer ℓ's
+    /// counts come back, so the GPU never waits for the host: the pruning counts the live
+    /// points on the GPU and the kernels take their sizes from there. Layer ℓ + 1 starts by
+    /// moving the states into the other buffers (pruned or not), so an exit after ℓ only
+    /// discards it: the assignment reads layer ℓ's buffers, which it never wrote.
     async fn forward(
         &self,
         ws: &mut Workspace,
@@ -483,77 +527,221 @@ impl Matcher {
         let wait = &run.wait;
         let mut trace = run.trace.as_deref_mut();
         let cfg = &run.config;
+        let stats = &mut run.stats;
+        let speculate = self.kernels.tiled.is_some() && trace.is_none();
         let total = counts[0] + counts[1];
-        let mut n = counts;
-        let mut prune_next = [false; 2];
-        let mut kept = [0u32; 2];
+        let mut at = Depth {
+            layer: 0,
+            n: counts,
+            slot: 0,
+            compactions: [0; 2],
+        };
         let mut stop = cfg.n_layers;
         let mut emptied = false;
 
-        self.encode_inputs(cfg, ws, binds, n, sizes, run.query)?;
+        self.encode_inputs(cfg, ws, binds, counts, sizes, run.query)?;
         if let Some(t) = trace.as_deref_mut() {
             for i in 0..2 {
                 let (x, enc, _) = ws.img[i].live();
-                t.input[i] = self.gpu.read(x, 0, n[i] as usize * DIM)?;
-                t.encoding[i] = self.gpu.read(enc, 0, n[i] as usize * 64)?;
+                t.input[i] = self.gpu.read(x, 0, counts[i] as usize * DIM)?;
+                t.encoding[i] = self.gpu.read(enc, 0, counts[i] as usize * 64)?;
             }
         }
-        for layer in 0..cfg.n_layers {
-            let mut rec = Recorder::new(&self.gpu, binds, "layer");
-            // Cleared before the layer's first dispatch, so that the layer stays one pass.
-            rec.clear(&ws.scratch.counts);
-            for i in 0..2 {
-                if prune_next[i] {
-                    record_prune(&self.kernels, &mut rec, &ws.img[i], n[i]);
-                    ws.img[i].cur = 1 - ws.img[i].cur;
-                    n[i] = kept[i];
+        let plan = &Plan {
+            cfg,
+            counts: cfg.early_exit() || cfg.pruning() || trace.is_some(),
+        };
+        let mut current = self.record_layer(plan, ws, binds, &mut at.slot, 0, counts, None)?;
+        stats.layer_work.push(binds.last_submission());
+        loop {
+            let (layer, n) = (at.layer, at.n);
+            stats.points.push(n);
+            if let Some(t) = trace.as_deref_mut() {
+                t.layers.push(self.trace_layer(ws, n, current.decides)?);
+            }
+            let next = layer + 1;
+            // What starts the next layer after one that may stop or prune: pruning where the
+            // rules say so and, when recorded ahead of the counts, a move of the other image.
+            let moves = current.decides.then(|| Moves {
+                prev: n,
+                prune: [0, 1].map(|i| should_prune(cfg, layer, n[i])),
+                carry: speculate,
+            });
+            let ahead = if speculate && moves.is_some() && next < cfg.n_layers {
+                let l = self.record_layer(plan, ws, binds, &mut at.slot, next, n, moves);
+                stats.layer_work.push(binds.last_submission());
+                stats.speculative_layers += 1;
+                Some(l?)
+            } else {
+                None
+            };
+            let mut kept = n;
+            if current.decides {
+                let waited = std::time::Instant::now();
+                let rb = &ws.counts_rb[layer % 2];
+                let c: Vec<ImageCounts> =
+                    read(&self.gpu, rb, Some(current.index.clone()), wait).await?;
+                stats.readback_wait += waited.elapsed();
+                let unconfident = c[0].unconfident + c[1].unconfident;
+                if should_exit(cfg, layer, unconfident, total) {
+                    stop = layer + 1;
+                    if ahead.is_some() {
+                        self.discard_ahead(ws, &mut at.slot);
+                        stats.discarded_layers += 1;
+                    }
+                    break;
+                }
+                let prune = moves.map_or([false; 2], |m| m.prune);
+                for i in 0..2 {
+                    if prune[i] {
+                        kept[i] = c[i].kept;
+                        at.compactions[i] += 1;
+                    }
                 }
             }
-            if n[0] == 0 || n[1] == 0 {
-                // Everything of one image was pruned: the official code stops here.
-                rec.submit()?;
-                stop = layer + 1;
+            if next == cfg.n_layers {
+                break;
+            }
+            let recorded = ahead.is_some();
+            let moves = moves.map(|m| Moves {
+                carry: recorded,
+                ..m
+            });
+            if kept.contains(&0) {
+                // Everything of one image was pruned: the official code stops here, after
+                // the pruning (its counters count).
+                if !recorded {
+                    self.record_moves_only(ws, binds, &mut at.slot, moves)?;
+                }
+                stop = next + 1;
                 emptied = true;
                 break;
             }
-            let l = &self.layers[layer];
-            run.stats.points.push(n);
-            l.self_attention.record(&self.kernels, &mut rec, ws, n);
-            l.cross_attention.record(&self.kernels, &mut rec, ws, n);
-            let decide = l
-                .confidence
-                .as_ref()
-                // The last layer run never exits or prunes (official `check_if_stop`).
-                .filter(|_| layer + 1 < cfg.n_layers)
-                .filter(|_| cfg.early_exit() || cfg.pruning() || trace.is_some());
-            if let Some(conf) = decide {
-                self.record_counts(cfg, conf, &mut rec, ws, layer, n);
-            }
-            rec.submit()?;
-            run.stats.layer_work.push(binds.last_submission());
-            if let Some(t) = trace.as_deref_mut() {
-                t.layers.push(self.trace_layer(ws, n, decide.is_some())?);
-            }
-            let Some(_) = decide else { continue };
-            let waited = std::time::Instant::now();
-            let c: Vec<ImageCounts> = read(&self.gpu, &ws.counts_rb, wait).await?;
-            run.stats.readback_wait += waited.elapsed();
-            let unconfident = c[0].unconfident + c[1].unconfident;
-            if should_exit(cfg, layer, unconfident, total) {
-                stop = layer + 1;
-                break;
-            }
-            for i in 0..2 {
-                prune_next[i] = should_prune(cfg, layer, n[i]);
-                kept[i] = c[i].kept;
-            }
+            current = match ahead {
+                Some(l) => l,
+                None => {
+                    let l = self.record_layer(plan, ws, binds, &mut at.slot, next, kept, moves)?;
+                    stats.layer_work.push(binds.last_submission());
+                    l
+                }
+            };
+            at.layer = next;
+            at.n = kept;
         }
-        if emptied {
-            return self.finish(cfg, ws, binds, counts, stop, None, wait).await;
+        let live = (!emptied).then_some(at.n);
+        let out = self
+            .finish(cfg, ws, binds, counts, stop, live, &at, wait)
+            .await?;
+        match live {
+            Some(n) => self.trace_scores(ws, binds, n, trace, out),
+            None => Ok(out),
         }
-        self.finish(cfg, ws, binds, counts, stop, Some(n), wait)
-            .await
-            .and_then(|m| self.trace_scores(ws, binds, n, trace, m))
+    }
+
+    /// Records and submits layer `layer` over at most `n` points per image (exactly `n` for
+    /// the layered kernels): first `moves`, from the layer before, then both attention units
+    /// and, where the layer may stop or prune, the confidence counts.
+    #[allow(clippy::too_many_arguments)]
+    fn record_layer(
+        &self,
+        plan: &Plan,
+        ws: &mut Workspace,
+        binds: &mut RecorderState,
+        slot: &mut u32,
+        layer: usize,
+        n: [u32; 2],
+        moves: Option<Moves>,
+    ) -> Result<Recorded> {
+        let mut rec = Recorder::new(&self.gpu, binds, "layer");
+        self.record_moves(&mut rec, ws, slot, moves);
+        let l = &self.layers[layer];
+        let p = Points {
+            n,
+            live: ws.tiled.as_ref().map(|t| t.live.slot(*slot, n)),
+        };
+        l.self_attention.record(&self.kernels, &mut rec, ws, p);
+        l.cross_attention.record(&self.kernels, &mut rec, ws, p);
+        let decide = l
+            .confidence
+            .as_ref()
+            // The last layer run never exits or prunes (official `check_if_stop`).
+            .filter(|_| layer + 1 < plan.cfg.n_layers && plan.counts);
+        if let Some(conf) = decide {
+            self.record_counts(plan.cfg, conf, &mut rec, ws, layer, p);
+        }
+        Ok(Recorded {
+            index: rec.submit()?,
+            decides: decide.is_some(),
+        })
+    }
+
+    /// The pruning of an image emptied by it, without a layer after it.
+    fn record_moves_only(
+        &self,
+        ws: &mut Workspace,
+        binds: &mut RecorderState,
+        slot: &mut u32,
+        moves: Option<Moves>,
+    ) -> Result<()> {
+        let mut rec = Recorder::new(&self.gpu, binds, "layer");
+        self.record_moves(&mut rec, ws, slot, moves);
+        rec.submit().map(drop)
+    }
+
+    /// The start of a layer: each image's points pruned or (ahead of the counts) moved into
+    /// its other buffers, and for the tiled kernels the live counts of the new layer; the
+    /// layer's counters start from zero.
+    fn record_moves(
+        &self,
+        rec: &mut Recorder,
+        ws: &mut Workspace,
+        slot: &mut u32,
+        moves: Option<Moves>,
+    ) {
+        let k = &self.kernels;
+        let Some(m) = moves else {
+            // Cleared before the layer's first dispatch, so that the layer stays one pass.
+            rec.clear(&ws.scratch.counts);
+            return;
+        };
+        if ws.tiled.is_none() {
+            rec.clear(&ws.scratch.counts);
+        }
+        for i in 0..2 {
+            if m.prune[i] {
+                record_prune(k, rec, &ws.img[i], m.prev[i]);
+            } else if m.carry {
+                record_carry(k, rec, &ws.img[i], m.prev[i]);
+            } else {
+                continue;
+            }
+            ws.img[i].cur = 1 - ws.img[i].cur;
+        }
+        if let Some(t) = &ws.tiled {
+            let from = *slot;
+            *slot = 1 - from;
+            let how = m
+                .prune
+                .map(|p| if p { Source::Counted } else { Source::Keep });
+            // The confidence kernel's (unconfident, kept) pairs: kept is word 2·i + 1; all
+            // four words are zeroed for the new layer.
+            let counter = Counter {
+                buffer: &ws.scratch.counts,
+                stride: 2,
+                offset: 1,
+                clear: 4,
+            };
+            t.live.update(rec, from, *slot, how, Some(&counter));
+        }
+    }
+
+    /// Back to the buffers and counts of the layer before a discarded speculative layer
+    /// (which moved both images).
+    fn discard_ahead(&self, ws: &mut Workspace, slot: &mut u32) {
+        for img in &mut ws.img {
+            img.cur = 1 - img.cur;
+        }
+        *slot = 1 - *slot;
     }
 
     /// Confidence and matchability of the live points, and the (unconfident, kept) counts of
@@ -565,21 +753,23 @@ impl Matcher {
         rec: &mut Recorder,
         ws: &Workspace,
         layer: usize,
-        n: [u32; 2],
+        p: Points,
     ) {
         for i in 0..2 {
             let t = Thresholds {
-                n: n[i],
+                n: p.n[i],
                 use_confidence: cfg.early_exit() as u32,
                 lambda: confidence_threshold(layer, cfg.n_layers),
                 keep_above: keep_threshold(cfg),
                 image: 0,
-                _pad: [0; 3],
+                slot: 0,
+                _pad: [0; 2],
             };
-            conf.record(&self.kernels, rec, ws, i, t);
+            conf.record(&self.kernels, rec, ws, i, p, t);
         }
         let bytes = std::mem::size_of::<LayerCounts>() as u64;
-        rec.copy(&ws.scratch.counts, 0, ws.counts_rb.staging(), 0, bytes);
+        let staging = ws.counts_rb[layer % 2].staging();
+        rec.copy(&ws.scratch.counts, 0, staging, 0, bytes);
     }
 
     /// Input projection, positional encodings, index maps and counters; image 0's states and
@@ -633,6 +823,10 @@ impl Matcher {
                 sizes[i],
             );
         }
+        if let Some(t) = &ws.tiled {
+            // The tiled kernels take the live points from slot 0 until the first pruning.
+            t.live.update(&mut rec, 0, 0, n.map(Source::Host), None);
+        }
         rec.submit()?;
         Ok(())
     }
@@ -666,6 +860,7 @@ impl Matcher {
         counts: [u32; 2],
         stop: usize,
         live: Option<[u32; 2]>,
+        at: &Depth,
         wait: &Wait,
     ) -> Result<Matches> {
         let k = &self.kernels;
@@ -677,7 +872,11 @@ impl Matcher {
         }
         if let Some(n) = live {
             let head = &self.layers[stop - 1].assignment;
-            head.record(k, &mut rec, ws, n, None);
+            let p = Points {
+                n,
+                live: ws.tiled.as_ref().map(|t| t.live.slot(at.slot, n)),
+            };
+            head.record(k, &mut rec, ws, p, None);
             AssignmentHead::filter(k, &mut rec, ws, n, cfg.filter_threshold);
         }
         let (m, n) = (counts[0] as u64, counts[1] as u64);
@@ -689,8 +888,21 @@ impl Matcher {
                 off += len * 4;
             }
         }
-        rec.submit()?;
-        let raw: Vec<u32> = read(&self.gpu, &ws.out_rb, wait).await?;
+        let index = rec.submit()?;
+        let mut raw: Vec<u32> = read(&self.gpu, &ws.out_rb, Some(index), wait).await?;
+        if cfg.pruning() {
+            // A point takes part in one layer more with each pruning it survives; a discarded
+            // speculative layer's compaction counted one that never happened.
+            let (m, n) = (m as usize, n as usize);
+            for (range, done) in [
+                (2 * m..3 * m, at.compactions[0]),
+                (3 * m + 2 * n..3 * m + 3 * n, at.compactions[1]),
+            ] {
+                for v in &mut raw[range] {
+                    *v = (*v).min(1 + done);
+                }
+            }
+        }
         let (m, n) = (m as usize, n as usize);
         let seg = |start: usize, len: usize| &raw[start..start + len];
         let as_i32 = |s: &[u32]| s.iter().map(|&v| v as i32).collect::<Vec<_>>();
@@ -753,19 +965,29 @@ impl Matcher {
         }
         let out = self.gpu.storage("log_assignment", rows * cols * 4)?;
         let mut rec = Recorder::new(&self.gpu, binds, "log_assignment");
-        self.layers[m.stop_layer - 1]
-            .assignment
-            .record(&self.kernels, &mut rec, ws, n, Some(&out));
+        self.layers[m.stop_layer - 1].assignment.record(
+            &self.kernels,
+            &mut rec,
+            ws,
+            Points { n, live: None },
+            Some(&out),
+        );
         rec.submit()?;
         *slot = self.gpu.read(&out, 0, (rows * cols) as usize)?;
         Ok(m)
     }
 }
 
-async fn read<T: bytemuck::Pod>(gpu: &GpuContext, rb: &Readback, wait: &Wait) -> Result<Vec<T>> {
+/// The readback of the copy submitted in `index`.
+async fn read<T: bytemuck::Pod>(
+    gpu: &GpuContext,
+    rb: &Readback,
+    index: Option<wgpu::SubmissionIndex>,
+    wait: &Wait,
+) -> Result<Vec<T>> {
     match wait {
-        Wait::Block => rb.wait(gpu),
-        Wait::Async => rb.wait_async(gpu).await,
+        Wait::Block => rb.wait_for(gpu, index),
+        Wait::Async => rb.wait_async_for(gpu, index).await,
     }
 }
 

@@ -4,10 +4,10 @@
 #![allow(clippy::needless_range_loop)]
 
 use crate::error::{Error, Result};
-use crate::gpu::{GpuContext, Recorder};
+use crate::gpu::{Counts, GpuContext, GridRule, Recorder};
 use crate::kernels::assignment::{Assignment, AssignmentBuffers, AssignmentChunk};
 use crate::kernels::compact::{Compact, CompactBuffers};
-use crate::kernels::confidence::{Confidence, ConfidenceBuffers, Thresholds};
+use crate::kernels::confidence::{pack_weights, Confidence, ConfidenceBuffers, Thresholds};
 use crate::kernels::cross_attention::{CrossAttention, CrossChunk};
 use crate::kernels::filter::{Filter, FilterSide};
 use crate::kernels::linear::{Linear, LinearKernel, Product};
@@ -255,7 +255,7 @@ impl Ffn {
         k: &Kernels,
         rec: &mut Recorder,
         ws: &Workspace,
-        n: [u32; 2],
+        live: &Counts,
     ) {
         let Fc0::Whole(fc0) = &self.fc0 else {
             unreachable!("the tiled kernels take the first layer whole")
@@ -270,14 +270,14 @@ impl Ffn {
                 layer: fc0,
                 rotary: None,
                 y: s.rows(&s.hidden, 2 * D),
-                rows: n,
+                rows: *live,
             },
         );
         let hidden = (&s.hidden, s.rows * 2 * D);
         k.layernorm_gelu
-            .record_images(rec, &self.gamma, &self.beta, hidden, n);
+            .record_images(rec, &self.gamma, &self.beta, hidden, live);
         t.product
-            .to_states(rec, s.rows(&s.hidden, 2 * D), &self.fc1, states(ws), n);
+            .to_states(rec, s.rows(&s.hidden, 2 * D), &self.fc1, states(ws), live);
     }
 }
 
@@ -338,10 +338,10 @@ impl SelfAttentionUnit {
     }
 
     /// Updates both images' live states in place.
-    pub fn record(&self, k: &Kernels, rec: &mut Recorder, ws: &Workspace, n: [u32; 2]) {
-        let Some(t) = &k.tiled else {
+    pub fn record(&self, k: &Kernels, rec: &mut Recorder, ws: &Workspace, p: Points) {
+        let (Some(t), Some(live)) = (&k.tiled, p.live) else {
             for i in 0..2 {
-                self.record_image(k, rec, ws, &ws.img[i], n[i]);
+                self.record_image(k, rec, ws, &ws.img[i], p.n[i]);
             }
             return;
         };
@@ -353,7 +353,7 @@ impl SelfAttentionUnit {
             out_proj: &self.out_proj,
             ffn: &self.ffn,
         }
-        .record(t, k, rec, ws, n);
+        .record(t, k, rec, ws, &live);
     }
 
     fn record_image(
@@ -405,7 +405,7 @@ struct TiledUnit<'a> {
 }
 
 impl TiledUnit<'_> {
-    fn record(&self, t: &Tiled, k: &Kernels, rec: &mut Recorder, ws: &Workspace, n: [u32; 2]) {
+    fn record(&self, t: &Tiled, k: &Kernels, rec: &mut Recorder, ws: &Workspace, live: &Counts) {
         let s = tiled_scratch(ws);
         rec.stage("projections");
         let enc = [ws.img[0].live().1, ws.img[1].live().1];
@@ -417,20 +417,18 @@ impl TiledUnit<'_> {
                 layer: self.proj,
                 rotary: self.rotary.then_some(enc),
                 y: s.rows(&s.proj, 3 * D),
-                rows: n,
+                rows: *live,
             },
         );
         rec.stage(self.stage);
         let (q, key, v) = self.heads;
-        let cross = !self.rotary;
-        let keys = if cross { [n[1], n[0]] } else { n };
         let out = (&s.attn, s.rows * D);
         t.attention
-            .record(rec, &s.heads(q, key, v), cross, out, n, keys);
+            .record(rec, &s.heads(q, key, v), !self.rotary, out, live);
         rec.stage("projections");
         let (attn, msg) = (s.rows(&s.attn, D), s.rows(&s.msg, D));
-        t.product.to_scratch(rec, attn, self.out_proj, msg, n);
-        self.ffn.record_tiled(t, k, rec, ws, n);
+        t.product.to_scratch(rec, attn, self.out_proj, msg, live);
+        self.ffn.record_tiled(t, k, rec, ws, live);
     }
 }
 
@@ -474,11 +472,13 @@ impl CrossAttentionUnit {
     }
 
     /// Updates both images' live states.
-    pub fn record(&self, k: &Kernels, rec: &mut Recorder, ws: &Workspace, n: [u32; 2]) {
-        match (&k.tiled, &self.proj) {
-            (Some(t), CrossProjections::Stacked(qkv)) => self.record_tiled(t, qkv, k, rec, ws, n),
-            (None, CrossProjections::Split { to_qk, to_v }) => {
-                self.record_layered(to_qk, to_v, k, rec, ws, n)
+    pub fn record(&self, k: &Kernels, rec: &mut Recorder, ws: &Workspace, p: Points) {
+        match (&k.tiled, &self.proj, p.live) {
+            (Some(t), CrossProjections::Stacked(qkv), Some(live)) => {
+                self.record_tiled(t, qkv, k, rec, ws, &live)
+            }
+            (None, CrossProjections::Split { to_qk, to_v }, _) => {
+                self.record_layered(to_qk, to_v, k, rec, ws, p.n)
             }
             _ => unreachable!("weights laid out for the other kernels"),
         }
@@ -491,7 +491,7 @@ impl CrossAttentionUnit {
         k: &Kernels,
         rec: &mut Recorder,
         ws: &Workspace,
-        n: [u32; 2],
+        live: &Counts,
     ) {
         // Image z's qk against the other image's qk and v: both directions, no M×N matrix.
         TiledUnit {
@@ -502,7 +502,7 @@ impl CrossAttentionUnit {
             out_proj: &self.to_out,
             ffn: &self.ffn,
         }
-        .record(t, k, rec, ws, n);
+        .record(t, k, rec, ws, live);
     }
 
     fn record_layered(
@@ -602,9 +602,10 @@ impl AssignmentHead {
         k: &Kernels,
         rec: &mut Recorder,
         ws: &Workspace,
-        n: [u32; 2],
+        p: Points,
         scores: Option<&wgpu::Buffer>,
     ) {
+        let n = p.n;
         for (img, &count) in ws.img.iter().zip(&n) {
             let x = MatView::full(img.live().0, D);
             if k.tiled.is_none() {
@@ -627,7 +628,7 @@ impl AssignmentHead {
             );
         }
         let [a, b] = &ws.img;
-        if let Some(t) = &k.tiled {
+        if let (Some(t), Some(live)) = (&k.tiled, p.live) {
             let s = tiled_scratch(ws);
             // The attention output is free once the layers are done: it holds m here.
             let mproj = s.rows(&s.attn, D);
@@ -639,7 +640,7 @@ impl AssignmentHead {
                     layer: &self.final_proj,
                     rotary: None,
                     y: mproj,
-                    rows: n,
+                    rows: live,
                 },
             );
             let bufs = TiledAssignmentBuffers {
@@ -730,9 +731,7 @@ impl AssignmentHead {
 /// Token confidence classifier of one layer (eq. 9), with the layer's matchability for the
 /// pruning rule (eq. 13).
 pub(crate) struct TokenConfidence {
-    w_conf: wgpu::Buffer,
-    w_match: wgpu::Buffer,
-    biases: wgpu::Buffer,
+    weights: wgpu::Buffer,
 }
 
 impl TokenConfidence {
@@ -750,14 +749,13 @@ impl TokenConfidence {
         );
         let c = conf.unwrap_or(&zeros);
         Ok(Self {
-            w_conf: gpu.upload(&format!("token_confidence.{layer}.weight"), &c.0.data)?,
-            w_match: gpu.upload(
-                &format!("log_assignment.{layer}.matchability.weight"),
-                &m.matchability.0.data,
-            )?,
-            biases: gpu.upload(
-                &format!("confidence.{layer}.biases"),
-                &[c.1.data[0], m.matchability.1.data[0]],
+            weights: gpu.upload(
+                &format!("token_confidence.{layer}+log_assignment.{layer}.matchability"),
+                &pack_weights(
+                    &c.0.data,
+                    &m.matchability.0.data,
+                    [c.1.data[0], m.matchability.1.data[0]],
+                ),
             )?,
         })
     }
@@ -770,24 +768,26 @@ impl TokenConfidence {
         rec: &mut Recorder,
         ws: &Workspace,
         img: usize,
+        p: Points,
         t: Thresholds,
     ) {
         let b = &ws.img[img];
         rec.stage("confidence");
         let bufs = ConfidenceBuffers {
             x: b.live().0,
-            weights: (&self.w_conf, &self.w_match, &self.biases),
+            weights: &self.weights,
             out: (&b.conf, &b.matchability, &b.keep),
             counts: &ws.scratch.counts,
         };
-        k.confidence.record(
-            rec,
-            &Thresholds {
-                image: img as u32,
-                ..t
-            },
-            &bufs,
-        );
+        let t = Thresholds {
+            n: p.n[img],
+            image: img as u32,
+            ..t
+        };
+        match (&k.tiled, p.live) {
+            (Some(_), Some(live)) => k.confidence.record_live(rec, &t, &bufs, &live),
+            _ => k.confidence.record(rec, &t, &bufs),
+        }
     }
 }
 
@@ -795,14 +795,48 @@ impl TokenConfidence {
 /// caller flips `cur` afterwards.
 pub(crate) fn record_prune(k: &Kernels, rec: &mut Recorder, img: &ImageBuffers, n: u32) {
     rec.stage("compaction");
-    let bufs = CompactBuffers {
+    k.compact.record(rec, n, &compact_buffers(img));
+}
+
+/// Records the move of image `img`'s `n` live points, unpruned, into its spare buffers (so
+/// that a speculative layer leaves the states of the layer before it intact); the caller
+/// flips `cur` afterwards.
+pub(crate) fn record_carry(k: &Kernels, rec: &mut Recorder, img: &ImageBuffers, n: u32) {
+    rec.stage("compaction");
+    k.compact.carry(rec, n, &compact_buffers(img));
+}
+
+fn compact_buffers(img: &ImageBuffers) -> CompactBuffers<'_> {
+    CompactBuffers {
         keep: &img.keep,
         pos: &img.pos,
         from: img.live(),
         to: img.spare(),
         prune: &img.prune,
-    };
-    k.compact.record(rec, n, &bufs);
+    }
+}
+
+/// The live points of a layer as the kernels take them: `n` on the host (exact for the
+/// layered kernels; for the tiled kernels an upper bound) and, for the tiled kernels, the
+/// exact counts on the GPU, which a layer recorded ahead of the host's readback reads.
+#[derive(Clone, Copy)]
+pub(crate) struct Points<'a> {
+    pub n: [u32; 2],
+    pub live: Option<Counts<'a>>,
+}
+
+/// Every grid the tiled kernels dispatch over the live points (what the GPU counts compute
+/// indirect arguments for).
+pub(crate) fn tiled_grids() -> Vec<GridRule> {
+    vec![
+        TiledProduct::grid(3 * D),
+        TiledProduct::grid(2 * D),
+        TiledProduct::grid(D),
+        TiledAttention::GRID,
+        LayerNormGelu::GRID,
+        Confidence::grid(0),
+        Confidence::grid(1),
+    ]
 }
 
 #[cfg(test)]

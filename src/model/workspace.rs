@@ -1,7 +1,7 @@
 //! GPU buffers for one size class of inputs, allocated once and reused across calls.
 
 use crate::error::Result;
-use crate::gpu::{size_class, GpuContext, Readback, RecorderState};
+use crate::gpu::{size_class, GpuContext, GpuCounts, Readback, RecorderState};
 use crate::kernels::confidence::LayerCounts;
 use crate::kernels::tiled::attention::Heads;
 use crate::kernels::tiled::product::Rows;
@@ -120,6 +120,9 @@ pub(crate) struct TiledScratch {
     pub hidden: wgpu::Buffer,
     /// Per-row and per-column partials of the assignment head.
     pub partials: [wgpu::Buffer; 2],
+    /// Both images' live points, in two slots (a layer's and the next one's), and the
+    /// kernels' dispatch sizes for them.
+    pub live: GpuCounts,
 }
 
 impl TiledScratch {
@@ -141,6 +144,7 @@ impl TiledScratch {
                 gpu.storage("tiled.row_partials", pr)?,
                 gpu.storage("tiled.col_partials", pc)?,
             ],
+            live: GpuCounts::new(gpu, super::units::tiled_grids(), 2)?,
         })
     }
 
@@ -175,7 +179,9 @@ pub(crate) struct Workspace {
     /// Present for the tiled kernels, which use it instead of most of `scratch`.
     pub tiled: Option<TiledScratch>,
     pub binds: RecorderState,
-    pub counts_rb: Readback,
+    /// Layer counts, alternating: layer ℓ's copy goes to `[ℓ % 2]` while the host may still
+    /// be reading layer ℓ − 1's.
+    pub counts_rb: [Readback; 2],
     pub out_rb: Readback,
     /// Bytes of GPU memory held (sum of the buffers' sizes).
     pub bytes: u64,
@@ -238,12 +244,19 @@ impl Workspace {
             scratch: s,
             tiled,
             binds: RecorderState::default(),
-            counts_rb: Readback::new(gpu, "counts", std::mem::size_of::<LayerCounts>() as u64),
+            counts_rb: [0, 1].map(|i| {
+                Readback::new(
+                    gpu,
+                    &format!("counts.{i}"),
+                    std::mem::size_of::<LayerCounts>() as u64,
+                )
+            }),
             out_rb: Readback::new(gpu, "outputs", out_bytes),
             bytes: 0,
         };
         ws.bytes = ws.buffers().iter().map(|b| b.size()).sum::<u64>()
-            + ws.counts_rb.size()
+            + ws.counts_rb.iter().map(Readback::size).sum::<u64>()
+            + ws.tiled.as_ref().map_or(0, |t| t.live.bytes())
             + ws.out_rb.size();
         Ok(ws)
     }

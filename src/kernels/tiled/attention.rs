@@ -6,7 +6,7 @@ use std::sync::Arc;
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
-use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
+use crate::gpu::{read, write, Counts, GpuContext, GridRule, Kernel, Recorder};
 use crate::shader;
 use crate::weights::HEADS;
 
@@ -14,8 +14,8 @@ use crate::weights::HEADS;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable)]
 struct Params {
-    nq: [u32; 2],
-    nk: [u32; 2],
+    slot: u32,
+    _pad: [u32; 3],
     cross: u32,
     stride4: u32,
     image4: u32,
@@ -79,6 +79,9 @@ pub fn loop_iterations(bk: u32, keys: u32) -> u64 {
 }
 
 impl TiledAttention {
+    /// The grid: (blocks of queries, head, query image).
+    pub const GRID: GridRule = GridRule::largest([0, HEADS as u32, 2], 0, QUERIES);
+
     /// Compiles the kernel with the largest key tile the device's workgroup memory holds:
     /// 32 keys need 25 KiB, 16 fit WebGPU's default 16 KiB.
     pub fn new(gpu: &GpuContext) -> Result<Self> {
@@ -102,24 +105,23 @@ impl TiledAttention {
         loop_iterations(self.bk, keys)
     }
 
-    /// `out[img] = softmax(q kᵀ / 8) v` per head for the `nq[img]` queries of each image, over
-    /// the keys of the same image (self) or of the other one (cross, `nk` = the other's
-    /// points). `out` holds both images' `[·, 256]` rows, image 1 `out_image` floats later.
+    /// `out[img] = softmax(q kᵀ / 8) v` per head for the live queries of each image, over the
+    /// keys of the same image (self) or of the other one (cross). `out` holds both images'
+    /// `[·, 256]` rows, image 1 `out_image` floats later.
     pub fn record(
         &self,
         rec: &mut Recorder,
         h: &Heads,
         cross: bool,
         out: (&wgpu::Buffer, u32),
-        nq: [u32; 2],
-        nk: [u32; 2],
+        live: &Counts,
     ) {
         for v in [h.stride, h.image, h.q, h.k, h.v, out.1] {
             assert!(v.is_multiple_of(4), "{}: vec4 alignment", self.kernel.name);
         }
         let params = Params {
-            nq,
-            nk,
+            slot: live.slot,
+            _pad: [0; 3],
             cross: cross as u32,
             stride4: h.stride / 4,
             image4: h.image / 4,
@@ -129,9 +131,12 @@ impl TiledAttention {
             v_col4: h.v / 4,
             scale: 0.125,
         };
-        let groups = [nq[0].max(nq[1]).div_ceil(QUERIES), HEADS as u32, 2];
-        let binds = [read("proj", h.proj), write("out", out.0)];
-        rec.dispatch(&self.kernel, &params, &binds, groups);
+        let binds = [
+            read("proj", h.proj),
+            write("out", out.0),
+            read("live", live.buffer),
+        ];
+        rec.dispatch_on(&self.kernel, &params, &binds, live.grid(Self::GRID));
     }
 }
 

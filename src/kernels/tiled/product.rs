@@ -7,7 +7,7 @@ use std::sync::Arc;
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
-use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
+use crate::gpu::{read, write, Counts, GpuContext, GridRule, Kernel, Recorder};
 use crate::kernels::linear::Linear;
 use crate::shader;
 
@@ -17,7 +17,8 @@ use super::TILE;
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable)]
 struct ProjectParams {
-    rows: [u32; 2],
+    slot: u32,
+    _pad2: u32,
     cols: u32,
     k4: u32,
     y_stride: u32,
@@ -33,7 +34,8 @@ struct ProjectParams {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable)]
 struct LinearParams {
-    rows: [u32; 2],
+    slot: u32,
+    _pad0: u32,
     cols: u32,
     k4: u32,
     a_stride4: u32,
@@ -67,7 +69,7 @@ pub struct Projection<'a> {
     /// Where the outputs go.
     pub y: Rows<'a>,
     /// Live points of each image.
-    pub rows: [u32; 2],
+    pub rows: Counts<'a>,
 }
 
 /// The compiled product kernels.
@@ -79,11 +81,12 @@ pub struct TiledProduct {
     unused: wgpu::Buffer,
 }
 
-fn groups(cols: u32, rows: [u32; 2]) -> [u32; 3] {
-    [cols.div_ceil(TILE), rows[0].max(rows[1]).div_ceil(TILE), 2]
-}
-
 impl TiledProduct {
+    /// The grid of a product with `cols` outputs: (blocks of columns, blocks of rows, image).
+    pub const fn grid(cols: u32) -> GridRule {
+        GridRule::largest([cols.div_ceil(TILE), 0, 2], 1, TILE)
+    }
+
     /// Compiles (or fetches from the cache) the kernels.
     pub fn new(gpu: &GpuContext) -> Result<Self> {
         let cache = gpu.pipelines();
@@ -106,9 +109,18 @@ impl TiledProduct {
             stride: 0,
             image: 0,
         });
-        let enc = p.rotary.unwrap_or([&self.unused, &self.unused]);
+        assert!(
+            p.m.is_none() || p.rotary.is_none(),
+            "{}: m and the encodings share bindings",
+            self.project.name
+        );
+        let aux = match p.rotary {
+            Some(enc) => enc,
+            None => [m.buffer, &self.unused],
+        };
         let params = ProjectParams {
-            rows: p.rows,
+            slot: p.rows.slot,
+            _pad2: 0,
             cols: l.out_features,
             k4: k / 4,
             y_stride: p.y.stride,
@@ -122,32 +134,29 @@ impl TiledProduct {
         let binds = [
             read("x0", p.x[0]),
             read("x1", p.x[1]),
-            read("m", m.buffer),
+            read("aux0", aux[0]),
             read("w", l.weight()),
             read("b", l.bias().unwrap_or(&self.unused)),
-            read("enc0", enc[0]),
-            read("enc1", enc[1]),
+            read("aux1", aux[1]),
             write("y", p.y.buffer),
+            read("live", p.rows.buffer),
         ];
-        rec.dispatch(
-            &self.project,
-            &params,
-            &binds,
-            groups(l.out_features, p.rows),
-        );
+        let grid = p.rows.grid(Self::grid(l.out_features));
+        rec.dispatch_on(&self.project, &params, &binds, grid);
     }
 
     /// Records `y[img] = a[img] Wᵀ + b` for both images, into scratch rows.
-    pub fn to_scratch(&self, rec: &mut Recorder, a: Rows, layer: &Linear, y: Rows, rows: [u32; 2]) {
+    pub fn to_scratch(&self, rec: &mut Recorder, a: Rows, layer: &Linear, y: Rows, rows: &Counts) {
         let params = self.params(a, layer, y, rows);
         let binds = [
             read("a", a.buffer),
             read("w", layer.weight()),
             read("b", layer.bias().expect("tiled products have a bias")),
             write("y", y.buffer),
+            read("live", rows.buffer),
         ];
-        let g = groups(layer.out_features, rows);
-        rec.dispatch(&self.to_scratch, &params, &binds, g);
+        let grid = rows.grid(Self::grid(layer.out_features));
+        rec.dispatch_on(&self.to_scratch, &params, &binds, grid);
     }
 
     /// Records `x[img] += a[img] Wᵀ + b` for both images' `[n, 256]` states.
@@ -157,7 +166,7 @@ impl TiledProduct {
         a: Rows,
         layer: &Linear,
         x: [&wgpu::Buffer; 2],
-        rows: [u32; 2],
+        rows: &Counts,
     ) {
         assert_eq!(
             layer.out_features, 256,
@@ -176,19 +185,21 @@ impl TiledProduct {
             read("b", layer.bias().expect("tiled products have a bias")),
             write("x0", x[0]),
             write("x1", x[1]),
+            read("live", rows.buffer),
         ];
-        let g = groups(layer.out_features, rows);
-        rec.dispatch(&self.to_states, &params, &binds, g);
+        let grid = rows.grid(Self::grid(layer.out_features));
+        rec.dispatch_on(&self.to_states, &params, &binds, grid);
     }
 
-    fn params(&self, a: Rows, layer: &Linear, y: Rows, rows: [u32; 2]) -> LinearParams {
+    fn params(&self, a: Rows, layer: &Linear, y: Rows, rows: &Counts) -> LinearParams {
         assert!(
             a.stride.is_multiple_of(4) && a.image.is_multiple_of(4),
             "{}: rows must be vec4-aligned",
             self.to_scratch.name
         );
         LinearParams {
-            rows,
+            slot: rows.slot,
+            _pad0: 0,
             cols: layer.out_features,
             k4: layer.in_features / 4,
             a_stride4: a.stride / 4,
