@@ -21,7 +21,6 @@ fn swapped_buffers_are_a_named_error() {
     let (keep, pos, x, enc, ind) = (buf("keep"), buf("pos"), buf("x"), buf("enc"), buf("ind"));
     let (x2, enc2, ind2, prune) = (buf("x2"), buf("enc2"), buf("ind2"), buf("prune"));
     let good = [
-        read("keep", &keep),
         read("x_in", &x),
         read("enc_in", &enc),
         read("ind_in", &ind),
@@ -57,20 +56,21 @@ fn swapped_buffers_are_a_named_error() {
     };
     // An input and an output swapped: the output is bound read-only.
     let mut swapped = good;
-    swapped[1] = read("x_in", &x2);
-    swapped[5] = write("x_out", &x);
+    swapped[0] = read("x_in", &x2);
+    swapped[4] = write("x_out", &x);
     run(&swapped).unwrap(); // swapped buffers under the right names are the caller's choice…
     let mut swapped_names = good;
-    swapped_names[1] = read("x_out", &x);
-    swapped_names[5] = write("x_in", &x2);
+    swapped_names[0] = read("x_out", &x);
+    swapped_names[4] = write("x_in", &x2);
     expect(&swapped_names, "x_in", "only reads"); // …swapped names are not.
-    expect(&good[..8], "prune", "0 buffers");
+    expect(&good[..7], "prune", "0 buffers");
     let mut twice = good.to_vec();
-    twice.push(read("keep", &keep));
-    expect(&twice, "keep", "2 buffers");
+    twice.push(read("pos_in", &keep));
+    expect(&twice, "pos_in", "2 buffers");
+    // The scan's keep mask, which the gather does not read.
     let mut unknown = good.to_vec();
-    unknown.push(read("keys", &keep));
-    expect(&unknown, "keys", "no such binding");
+    unknown.push(read("keep", &keep));
+    expect(&unknown, "keep", "no such binding");
 }
 
 #[test]

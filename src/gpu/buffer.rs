@@ -143,15 +143,20 @@ impl Readback {
         // moment after our own poll returned; give it time once the GPU is idle.
         let mut idle_since: Option<std::time::Instant> = None;
         let result = loop {
-            gpu.device()
-                .poll(wgpu::PollType::Wait {
-                    submission_index: index.clone(),
-                    timeout: None,
-                })
-                .map_err(|e| Error::Gpu {
+            let polled = gpu.device().poll(wgpu::PollType::Wait {
+                submission_index: index.clone(),
+                timeout: None,
+            });
+            if let Err(e) = polled {
+                // A destroyed device never gets the submission; its lost callback runs on a
+                // wait for whatever it did get.
+                let _ = gpu.device().poll(wgpu::PollType::wait_indefinitely());
+                gpu.check_lost()?;
+                return Err(Error::Gpu {
                     context: "waiting for the GPU".into(),
                     source: Box::new(e),
-                })?;
+                });
+            }
             if let Some(r) = state.lock().expect("readback state").result.take() {
                 break Some(r);
             }
