@@ -7,6 +7,10 @@
 // neighbouring lanes on neighbouring vec4s and the row statistics reduced in workgroup memory
 // (the tiled kernels: a GPU wants coalesced loads).
 
+// The rows h: f32, or f16 in the F16=1 variant (src/gpu/compose.rs) that the tiled kernels
+// use at f16; loads widen to f32, so the statistics and GELU stay f32.
+alias act4 = vec4<f32>;
+
 struct Params {
     n: u32,        // rows (of image 0, for layernorm_gelu_rows)
     eps: f32,
@@ -17,7 +21,11 @@ struct Params {
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> gamma: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> beta: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read_write> h: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> h: array<act4>;
+
+fn load_h(at: u32) -> vec4<f32> {
+    return vec4<f32>(h[at]);
+}
 
 const W4: u32 = 128u;  // 512 / 4
 
@@ -38,18 +46,18 @@ fn layernorm_gelu(@builtin(global_invocation_id) gid: vec3<u32>) {
     let base = i * W4;
     var s = vec4<f32>(0.0);
     for (var c = 0u; c < W4; c++) {
-        s += h[base + c];
+        s += load_h(base + c);
     }
     let mean = (s.x + s.y + s.z + s.w) / 512.0;
     var q = vec4<f32>(0.0);
     for (var c = 0u; c < W4; c++) {
-        let d = h[base + c] - mean;
+        let d = load_h(base + c) - mean;
         q += d * d;
     }
     let inv = inverseSqrt((q.x + q.y + q.z + q.w) / 512.0 + p.eps);
     for (var c = 0u; c < W4; c++) {
-        let y = (h[base + c] - mean) * inv * gamma[c] + beta[c];
-        h[base + c] = 0.5 * y * (1.0 + erf4(y * 0.70710678118654752));
+        let y = (load_h(base + c) - mean) * inv * gamma[c] + beta[c];
+        h[base + c] = act4(0.5 * y * (1.0 + erf4(y * 0.70710678118654752)));
     }
 }
 
@@ -78,10 +86,10 @@ fn layernorm_gelu_rows(@builtin(local_invocation_index) lid: u32, @builtin(workg
         return;
     }
     let at = wg.y * p.image4 + wg.x * W4 + lid;
-    let v = h[at];
+    let v = load_h(at);
     let mean = row_sum(lid, v.x + v.y + v.z + v.w) / 512.0;
     let d = v - mean;
     let inv = inverseSqrt(row_sum(lid, dot(d, d)) / 512.0 + p.eps);
     let y = d * inv * gamma[lid] + beta[lid];
-    h[at] = 0.5 * y * (1.0 + erf4(y * 0.70710678118654752));
+    h[at] = act4(0.5 * y * (1.0 + erf4(y * 0.70710678118654752)));
 }

@@ -18,6 +18,10 @@
 // q / k / v at vec4 columns q_col4 / k_col4 / v_col4 (+ 16·head). out: [2, ·, 256] likewise.
 // Workgroup (x, y, z) = (block of 32 queries, head, query image).
 
+// Projections and output: f32, or f16 in the F16=1 variant (src/gpu/compose.rs). Staging
+// widens K and V to f32, so scores, the online softmax and the sums stay f32.
+alias act4 = vec4<f32>;
+
 struct Params {
     nq0: u32,        // queries of image 0 (z = 0) and image 1 (z = 1)
     nq1: u32,
@@ -34,8 +38,12 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> proj: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read_write> out: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read> proj: array<act4>;
+@group(0) @binding(2) var<storage, read_write> out: array<act4>;
+
+fn load_proj(at: u32) -> vec4<f32> {
+    return vec4<f32>(proj[at]);
+}
 
 const BK: u32 = 16u;          // keys per staged tile
 const QUERIES: u32 = 32u;     // queries per workgroup
@@ -68,7 +76,7 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wg: ve
     var qr: array<vec4<f32>, D4>;
     let qbase = img * p.image4 + qrow * p.stride4 + p.q_col4 + h * D4;
     for (var d = 0u; d < D4; d++) {
-        qr[d] = proj[qbase + d] * p.scale;
+        qr[d] = load_proj(qbase + d) * p.scale;
     }
     let kbase = kimg * p.image4 + p.k_col4 + h * D4;
     let vbase = kimg * p.image4 + p.v_col4 + h * D4;
@@ -80,8 +88,8 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wg: ve
     for (var kb = 0u; kb < nk; kb += BK) {
         for (var t = lid; t < BK * D4; t += 256u) {
             let j = min(kb + t / D4, nk - 1u);
-            keys[t] = proj[kbase + j * p.stride4 + t % D4];
-            values[t] = proj[vbase + j * p.stride4 + t % D4];
+            keys[t] = load_proj(kbase + j * p.stride4 + t % D4);
+            values[t] = load_proj(vbase + j * p.stride4 + t % D4);
         }
         workgroupBarrier();
         var own: array<f32, OWN>;
@@ -130,7 +138,7 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wg: ve
         }
         let inv = 1.0 / total;
         let o = img * p.out_image4 + (q0 + qi) * ROW4 + h * D4 + 2u * lane;
-        out[o] = acc0 * inv;
-        out[o + 1u] = acc1 * inv;
+        out[o] = act4(acc0 * inv);
+        out[o + 1u] = act4(acc1 * inv);
     }
 }

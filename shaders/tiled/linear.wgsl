@@ -5,6 +5,10 @@
 //
 // Workgroup (x, y, z) = (block of columns, block of rows, image).
 
+// Scratch activations (a, y): f32, or f16 in the F16=1 variant (src/gpu/compose.rs), which
+// halves their traffic; loads widen to f32, so the products and epilogues stay f32.
+alias act4 = vec4<f32>;
+
 struct Params {
     rows0: u32,
     rows1: u32,
@@ -17,17 +21,17 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> a: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read> a: array<act4>;
 @group(0) @binding(2) var<storage, read> w: array<vec4<f32>>;    // [cols, 4·k4]
 @group(0) @binding(3) var<storage, read> b: array<f32>;          // [cols]
-@group(0) @binding(4) var<storage, read_write> y: array<f32>;    // to_scratch
+@group(0) @binding(4) var<storage, read_write> y: array<act4>;   // to_scratch, vec4-aligned
 @group(0) @binding(5) var<storage, read_write> x0: array<f32>;   // to_states: [n0, 256]
 @group(0) @binding(6) var<storage, read_write> x1: array<f32>;   // to_states: [n1, 256]
 
 #import shared/tiles
 
 fn load_a(img: u32, row: u32, k4: u32) -> vec4<f32> {
-    return a[img * p.a_image4 + row * p.a_stride4 + k4];
+    return vec4<f32>(a[img * p.a_image4 + row * p.a_stride4 + k4]);
 }
 
 fn load_w(col: u32, k4: u32) -> vec4<f32> {
@@ -70,9 +74,7 @@ fn to_scratch(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) 
     let t = block(lid, wg);
     for (var r = 0u; r < t.rows; r++) {
         let at = wg.z * p.y_image + (t.row + r) * p.y_stride + t.c0;
-        for (var c = 0u; c < 4u; c++) {
-            y[at + c] = t.v[r][c];
-        }
+        y[at / 4u] = act4(t.v[r]);
     }
 }
 

@@ -8,6 +8,10 @@
 //
 // Workgroup (x, y, z) = (block of columns, block of rows, image).
 
+// Scratch activations (m, y): f32, or f16 in the F16=1 variant (src/gpu/compose.rs), which
+// halves their traffic; loads widen to f32, so the products and epilogues stay f32.
+alias act4 = vec4<f32>;
+
 struct Params {
     rows0: u32,       // points of image 0
     rows1: u32,       // points of image 1
@@ -26,19 +30,19 @@ struct Params {
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x0: array<vec4<f32>>;    // [n0, 256]
 @group(0) @binding(2) var<storage, read> x1: array<vec4<f32>>;    // [n1, 256]
-@group(0) @binding(3) var<storage, read> m: array<vec4<f32>>;     // columns 256.. of A
+@group(0) @binding(3) var<storage, read> m: array<act4>;          // columns 256.. of A
 @group(0) @binding(4) var<storage, read> w: array<vec4<f32>>;     // [cols, 4·k4]
 @group(0) @binding(5) var<storage, read> b: array<f32>;           // [cols]
 @group(0) @binding(6) var<storage, read> enc0: array<vec2<f32>>;  // [n0, 32] (cos θ, sin θ)
 @group(0) @binding(7) var<storage, read> enc1: array<vec2<f32>>;  // [n1, 32]
-@group(0) @binding(8) var<storage, read_write> y: array<f32>;
+@group(0) @binding(8) var<storage, read_write> y: array<act4>;    // y_stride, y_image: vec4-aligned
 
 #import shared/constants
 #import shared/tiles
 
 fn load_a(img: u32, row: u32, k4: u32) -> vec4<f32> {
     if (k4 >= ROW4) {
-        return m[img * p.m_image4 + row * p.m_stride4 + k4 - ROW4];
+        return vec4<f32>(m[img * p.m_image4 + row * p.m_stride4 + k4 - ROW4]);
     }
     if (img == 0u) {
         return x0[row * ROW4 + k4];
@@ -95,9 +99,6 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wg: ve
             );
         }
         let at = img * p.y_image + row * p.y_stride + c0;
-        y[at] = v.x;
-        y[at + 1u] = v.y;
-        y[at + 2u] = v.z;
-        y[at + 3u] = v.w;
+        y[at / 4u] = act4(v);
     }
 }

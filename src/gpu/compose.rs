@@ -1,6 +1,7 @@
 //! Composing WGSL: `#import shared/NAME` lines pull in `shaders/shared/NAME.wgsl`, and
 //! `const NAME: u32 = ...;` declarations can be given other values (register tiles per
-//! adapter). Also compiled into `build.rs`, which composes and validates every shader at build
+//! adapter). The pseudo-constant [`F16`]`=1` switches a shader's storage aliases to f16 (see
+//! [`specialize_text`]), so one source serves both precisions. Also compiled into `build.rs`, which composes and validates every shader at build
 //! time, so this file depends on nothing else of the crate.
 
 // `compose` and `parse_variants` run in build.rs; at run time the crate only specialises.
@@ -55,13 +56,33 @@ pub fn compose(
     Ok((out, map))
 }
 
+/// Not a constant of any shader: `F16=1` in a specialisation turns each `alias NAME = ...;`
+/// whose type names `f32` into the same type of `f16` and enables the extension. Shaders
+/// declare such aliases only for what they keep in storage (activations), never for their
+/// arithmetic, which stays f32.
+pub const F16: &str = "F16";
+
 /// `text` with the value of each `const NAME: u32 = ...;` of `consts` replaced; every name
-/// must be declared.
+/// must be declared. With [`F16`]`=1`, the `alias` lines switch to f16 (at least one must
+/// exist) and `enable f16;` goes in front of the first line, so that line numbers stay those
+/// of the source.
 pub fn specialize_text(text: &str, consts: &[(&str, u32)]) -> Result<String, String> {
-    let mut out = String::with_capacity(text.len());
+    let f16 = consts.iter().any(|&(n, v)| n == F16 && v != 0);
+    let consts: Vec<(&str, u32)> = consts.iter().copied().filter(|(n, _)| *n != F16).collect();
+    let mut out = String::with_capacity(text.len() + 16);
+    if f16 {
+        out.push_str("enable f16; ");
+    }
+    let mut aliases = 0;
     let mut found = vec![false; consts.len()];
     for line in text.lines() {
         let trimmed = line.trim_start();
+        if f16 && trimmed.starts_with("alias ") && trimmed.contains("f32") {
+            out.push_str(&line.replace("f32", "f16"));
+            out.push('\n');
+            aliases += 1;
+            continue;
+        }
         let hit = consts
             .iter()
             .enumerate()
@@ -74,6 +95,9 @@ pub fn specialize_text(text: &str, consts: &[(&str, u32)]) -> Result<String, Str
             None => out.push_str(line),
         }
         out.push('\n');
+    }
+    if f16 && aliases == 0 {
+        return Err("F16=1, but no `alias NAME = f32;` to switch to f16".into());
     }
     match found.iter().position(|f| !f) {
         Some(i) => Err(format!(
@@ -122,6 +146,18 @@ mod tests {
         assert_eq!(map[3], ("a.wgsl".into(), 4));
         assert!(compose("a", "#import shared/nope\n", &read).is_err());
         assert!(compose("a", "#import other\n", &read).is_err());
+    }
+
+    #[test]
+    fn f16_switches_the_storage_aliases_and_keeps_lines() {
+        let src = "// k\nalias act4 = vec4<f32>;\nconst BK: u32 = 16u;\nvar<private> a: f32;\n";
+        let t = specialize_text(src, &[("BK", 32), (F16, 1)]).unwrap();
+        assert_eq!(
+            t,
+            "enable f16; // k\nalias act4 = vec4<f16>;\nconst BK: u32 = 32u;\nvar<private> a: f32;\n"
+        );
+        assert_eq!(specialize_text(src, &[(F16, 0)]).unwrap(), src);
+        assert!(specialize_text("const BK: u32 = 1u;\n", &[(F16, 1)]).is_err());
     }
 
     #[test]
