@@ -14,7 +14,9 @@ use std::time::Instant;
 
 use clap::Parser;
 use lightglue_wgpu::report::{ConfigReport, DeviceReport, ImageReport, PairReport, Timings};
-use lightglue_wgpu::{FeatureSet, GpuContext, KernelChoice, Matcher, MatcherConfig, Weights};
+use lightglue_wgpu::{
+    FeatureSet, GpuContext, KernelChoice, Matcher, MatcherConfig, Precision, Weights,
+};
 
 #[derive(Parser)]
 #[command(about = "Match two feature files (safetensors) with LightGlue on the GPU")]
@@ -47,6 +49,11 @@ struct Args {
     /// (`LIGHTGLUE_KERNELS` when set, else by adapter).
     #[arg(long, default_value = "auto")]
     kernels: KernelChoice,
+    /// Storage of the gpu kernels' activations: `f32` (the official model's results) or
+    /// `f16` (half the activation traffic, close but not identical matches; needs the gpu
+    /// kernels and SHADER_F16).
+    #[arg(long, default_value = "f32")]
+    precision: Precision,
 }
 
 fn run(args: Args) -> Result<(), String> {
@@ -65,7 +72,8 @@ fn run(args: Args) -> Result<(), String> {
         .with_width_confidence(args.width_confidence)
         .with_filter_threshold(args.filter_threshold)
         .with_prune_min_points(args.prune_min_points)
-        .with_kernels(args.kernels);
+        .with_kernels(args.kernels)
+        .with_precision(args.precision);
     let matcher = Matcher::new(&gpu, &weights, cfg.clone()).map_err(|e| e.to_string())?;
     let t_setup = t0.elapsed() - t_load;
     let t1 = Instant::now();

@@ -61,7 +61,8 @@ pub use disk::{Disk, DiskConfig, DiskWeights};
 pub use error::{Error, Result};
 pub use gpu::{AdapterSummary, ContextOptions, GpuContext};
 pub use model::{
-    FeatureSet, Features, GpuFeatures, KernelChoice, Matcher, MatcherConfig, Matches, Trace,
+    FeatureSet, Features, GpuFeatures, KernelChoice, Matcher, MatcherConfig, Matches, Precision,
+    Trace,
 };
 pub use tensors::{DType, Tensor, TensorFile};
 pub use weights::{

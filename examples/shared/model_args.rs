@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use lightglue_wgpu::pretrained::Pretrained;
-use lightglue_wgpu::{DiskConfig, KernelChoice, MatcherConfig};
+use lightglue_wgpu::{DiskConfig, KernelChoice, MatcherConfig, Precision};
 
 /// Extraction and matching settings, and where the weights are.
 #[derive(clap::Args, Debug)]
@@ -29,6 +29,11 @@ pub struct ModelArgs {
     /// (`LIGHTGLUE_KERNELS` when set, else by adapter).
     #[arg(long, default_value = "auto")]
     pub kernels: KernelChoice,
+    /// Storage of the gpu kernels' activations: `f32` (the official model's results) or
+    /// `f16` (half the activation traffic, close but not identical matches; needs the gpu
+    /// kernels and SHADER_F16).
+    #[arg(long, default_value = "f32")]
+    pub precision: Precision,
     /// Use the pixels as stored, ignoring the EXIF orientation.
     #[arg(long)]
     pub ignore_exif: bool,
@@ -55,6 +60,7 @@ impl ModelArgs {
             .with_width_confidence(self.width_confidence)
             .with_filter_threshold(self.filter_threshold)
             .with_kernels(self.kernels)
+            .with_precision(self.precision)
     }
 
     /// The released file `p`: in `--weights-dir` when given, else from the weights cache.

@@ -12,6 +12,7 @@ mod recorder;
 mod shader;
 
 pub use buffer::{size_class, Readback, STORAGE};
+pub use compose::F16;
 pub use context::{AdapterSummary, ContextOptions, GpuContext};
 pub use loop_budget::{measure_loops, probe_loops, LoopProbe, PROBE_ITERATIONS};
 pub(crate) use pipeline::kernels;

@@ -2,7 +2,10 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use crate::gpu::{kernels, read, write, Recorder};
+use crate::error::Result;
+use crate::gpu::{kernels, read, write, GpuContext, Recorder};
+use crate::model::Precision;
+use crate::shader;
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
@@ -22,6 +25,20 @@ kernels! {
 }
 
 impl LayerNormGelu {
+    /// [`Self::new`] with the rows of [`Self::record_images`] stored at `precision` (the
+    /// tiled kernels' hidden layer); [`Self::record`] stays f32.
+    pub fn with_precision(gpu: &GpuContext, precision: Precision) -> Result<Self> {
+        crate::kernels::tiled::check_precision(gpu, precision)?;
+        let src = shader!("mlp");
+        let c = crate::kernels::tiled::precision_consts(precision);
+        Ok(Self {
+            kernel: gpu.pipelines().get::<Params>(&src, "layernorm_gelu", &[])?,
+            rows: gpu
+                .pipelines()
+                .get::<Params>(&src, "layernorm_gelu_rows", c)?,
+        })
+    }
+
     /// `h = GELU(LayerNorm(h) · γ + β)` in place over `n` rows of 512.
     pub fn record(
         &self,
@@ -45,7 +62,7 @@ impl LayerNormGelu {
         );
     }
 
-    /// [`Self::record`] for both images' rows of one buffer, image 1's `image` floats after
+    /// [`Self::record`] for both images' rows of one buffer, image 1's `image` elements after
     /// image 0's, with a workgroup per row (the tiled kernels' layout and a GPU's access
     /// pattern).
     pub fn record_images(

@@ -41,6 +41,56 @@ pub struct MatcherConfig {
     /// Which kernels run the model: tiled ones for GPUs or the ones tuned for software Vulkan.
     /// Fixed when the [`crate::Matcher`] is built (a per-call value is ignored).
     pub kernels: KernelChoice,
+    /// How the `gpu` kernels store their activations: [`Precision::F32`] (the default, the
+    /// parity setting) or [`Precision::F16`] where the device has `SHADER_F16`. Fixed when the
+    /// [`crate::Matcher`] is built; asking for f16 where it cannot run is an error.
+    pub precision: Precision,
+}
+
+/// The storage precision of the `gpu` kernels' activations.
+///
+/// At [`Precision::F16`] the projections (q, k, v), the attention output, the message and
+/// the update MLP's hidden layer are stored as f16, halving their memory traffic; every sum,
+/// the online softmax, the LayerNorm statistics, the states (residual stream) and the whole
+/// assignment head stay f32. Matches agree closely with the official f32 model but are not
+/// identical (measured per fixture in `docs/BENCHMARKS.md`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Precision {
+    /// f32 everywhere: what the parity tests check against the official outputs.
+    #[default]
+    F32,
+    /// f16 storage of the activations (the `gpu` kernels on a device with `SHADER_F16`).
+    F16,
+}
+
+impl Precision {
+    /// The name used by `--precision` and the bench JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::F32 => "f32",
+            Self::F16 => "f16",
+        }
+    }
+
+    /// Bytes of one stored activation.
+    pub fn bytes(self) -> u32 {
+        match self {
+            Self::F32 => 4,
+            Self::F16 => 2,
+        }
+    }
+}
+
+impl std::str::FromStr for Precision {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "f32" | "fp32" => Ok(Self::F32),
+            "f16" | "fp16" => Ok(Self::F16),
+            other => Err(format!("precision `{other}`: expected f32 or f16")),
+        }
+    }
 }
 
 /// The kernel variant a [`crate::Matcher`] compiles.
@@ -92,6 +142,7 @@ impl Default for MatcherConfig {
             prune_min_points: 0,
             similarity_chunk_bytes: 64 << 20,
             kernels: KernelChoice::Auto,
+            precision: Precision::F32,
         }
     }
 }
@@ -148,6 +199,12 @@ impl MatcherConfig {
         self
     }
 
+    /// With the activations stored at `precision` (see [`Precision`]).
+    pub fn with_precision(mut self, precision: Precision) -> Self {
+        self.precision = precision;
+        self
+    }
+
     /// Whether early exit is on (official `do_early_stop`).
     pub fn early_exit(&self) -> bool {
         self.depth_confidence > 0.0
@@ -161,7 +218,19 @@ impl MatcherConfig {
 
 #[cfg(test)]
 mod tests {
-    use super::KernelChoice;
+    use super::{KernelChoice, Precision};
+
+    #[test]
+    fn precisions_parse() {
+        assert_eq!("f16".parse(), Ok(Precision::F16));
+        assert_eq!(" FP32".parse(), Ok(Precision::F32));
+        let e = "bf16".parse::<Precision>().unwrap_err();
+        assert!(e.contains("f32 or f16"), "{e}");
+        for p in [Precision::F32, Precision::F16] {
+            assert_eq!(p.name().parse(), Ok(p));
+        }
+        assert_eq!(super::MatcherConfig::default().precision, Precision::F32);
+    }
 
     #[test]
     fn kernel_choices_parse_as_the_environment_spells_them() {

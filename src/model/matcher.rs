@@ -12,7 +12,7 @@ use crate::kernels::linear::Linear;
 use crate::kernels::MatView;
 use crate::weights::{Variant, Weights, DIM};
 
-use super::config::{KernelChoice, MatcherConfig};
+use super::config::{KernelChoice, MatcherConfig, Precision};
 use super::decisions::{confidence_threshold, keep_threshold, should_exit, should_prune};
 use super::features::{Features, GpuFeatures, LayerTrace, Matches, Trace};
 use super::units::{
@@ -109,7 +109,7 @@ impl Matcher {
         let v = weights.variant;
         check_config(&config, v)?;
         let tiled = use_tiled(gpu, config.kernels)?;
-        let kernels = Kernels::new(gpu, tiled)?;
+        let kernels = Kernels::new(gpu, tiled, config.precision)?;
         let input_proj = match &weights.input_proj {
             Some((w, b)) => Some(Linear::new(gpu, "input_proj", w, Some(b), 1.0)?),
             None => None,
@@ -164,21 +164,38 @@ impl Matcher {
         }
     }
 
+    /// The storage precision of the activations compiled: [`Precision::F16`] only where it
+    /// was asked for (and could run), else [`Precision::F32`].
+    pub fn precision(&self) -> Precision {
+        self.kernels
+            .tiled
+            .as_ref()
+            .map_or(Precision::F32, |t| t.precision)
+    }
+
     /// The GPU context.
     pub fn gpu(&self) -> &GpuContext {
         &self.gpu
     }
 
-    /// The most points per image this device can take: the largest buffer, `[n, 768]` f32
-    /// for the self-attention projections of a size class (of both images for the tiled
-    /// kernels), must fit one storage binding.
+    /// The most points per image this device can take: the largest buffer, `[n, 768]` for
+    /// the self-attention projections of a size class (of both images, at the activations'
+    /// precision, for the tiled kernels), must fit one storage binding; so must the tiled
+    /// assignment's partials, `[n, ⌈n/64⌉]` of 8 bytes, which outgrow f16 projections
+    /// beyond 32,768 points.
     pub fn max_points(&self) -> usize {
         let l = self.gpu.limits();
         let max = l.max_storage_buffer_binding_size.min(l.max_buffer_size);
-        let images = if self.kernels.tiled.is_some() { 2 } else { 1 };
-        let per_point = (images * 3 * DIM * 4) as u64;
+        let tiled = self.kernels.tiled.is_some();
+        let images = if tiled { 2 } else { 1 };
+        let per_point = (images * 3 * DIM) as u64 * self.precision().bytes() as u64;
+        let fits = |n: usize| {
+            let c = Workspace::class_for(n, n)[0];
+            let partials = crate::kernels::tiled::assignment::TiledAssignment::partial_bytes(c, c);
+            c as u64 * per_point <= max && (!tiled || partials[0] <= max)
+        };
         let mut n = (max / per_point) as usize;
-        while n > 0 && Workspace::class_for(n, n)[0] as u64 * per_point > max {
+        while n > 0 && !fits(n) {
             n -= n / 64 + 1;
         }
         n
@@ -457,7 +474,7 @@ impl Matcher {
             self.variant.input_dim,
             self.variant.pos_dims,
             self.config.similarity_chunk_bytes,
-            self.kernels.tiled.is_some(),
+            self.kernels.tiled.as_ref().map(|t| t.precision),
         )
     }
 

@@ -8,6 +8,6 @@ mod matcher;
 mod units;
 mod workspace;
 
-pub use config::{KernelChoice, MatcherConfig};
+pub use config::{KernelChoice, MatcherConfig, Precision};
 pub use features::{FeatureSet, Features, GpuFeatures, LayerTrace, Matches, Trace};
 pub use matcher::{Matcher, RunStats};

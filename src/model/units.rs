@@ -18,7 +18,7 @@ use crate::kernels::tiled::assignment::{TiledAssignment, TiledAssignmentBuffers}
 use crate::kernels::tiled::attention::TiledAttention;
 use crate::kernels::tiled::product::{Projection, TiledProduct};
 use crate::kernels::MatView;
-use crate::model::config::KernelChoice;
+use crate::model::config::{KernelChoice, Precision};
 use crate::tensors::Tensor;
 use crate::weights::{
     AssignmentWeights, CrossWeights, FfnWeights, SelfWeights, DIM, HEADS, HEAD_DIM,
@@ -45,6 +45,8 @@ pub(crate) struct Kernels {
 
 /// The kernels of `shaders/tiled/`.
 pub(crate) struct Tiled {
+    /// How the scratch activations are stored.
+    pub precision: Precision,
     pub product: TiledProduct,
     pub attention: TiledAttention,
     pub assignment: TiledAssignment,
@@ -68,13 +70,27 @@ pub(crate) fn use_tiled(gpu: &GpuContext, choice: KernelChoice) -> Result<bool> 
     }
 }
 
+/// Whether activations can be stored at `precision` with these kernels on this device: f16
+/// needs the tiled kernels and `SHADER_F16`. Never a silent fallback to f32.
+pub(crate) fn check_precision(gpu: &GpuContext, tiled: bool, precision: Precision) -> Result<()> {
+    if precision == Precision::F16 && !tiled {
+        return Err(Error::InvalidInput(
+            "precision f16 needs the gpu kernels (kernels = gpu, or auto on a GPU); the cpu kernels are f32 only"
+                .into(),
+        ));
+    }
+    crate::kernels::tiled::check_precision(gpu, precision)
+}
+
 impl Kernels {
-    pub fn new(gpu: &GpuContext, tiled: bool) -> Result<Self> {
+    pub fn new(gpu: &GpuContext, tiled: bool, precision: Precision) -> Result<Self> {
+        check_precision(gpu, tiled, precision)?;
         Ok(Self {
             tiled: if tiled {
                 Some(Tiled {
-                    product: TiledProduct::new(gpu)?,
-                    attention: TiledAttention::new(gpu)?,
+                    precision,
+                    product: TiledProduct::with_precision(gpu, precision)?,
+                    attention: TiledAttention::with_precision(gpu, precision)?,
                     assignment: TiledAssignment::new(gpu)?,
                 })
             } else {
@@ -84,7 +100,7 @@ impl Kernels {
             rotary: Rotary::new(gpu)?,
             self_attention: SelfAttention::new(gpu)?,
             cross_attention: CrossAttention::new(gpu)?,
-            layernorm_gelu: LayerNormGelu::new(gpu)?,
+            layernorm_gelu: LayerNormGelu::with_precision(gpu, precision)?,
             assignment: Assignment::new(gpu)?,
             filter: Filter::new(gpu)?,
             confidence: Confidence::new(gpu)?,
@@ -629,9 +645,10 @@ impl AssignmentHead {
         let [a, b] = &ws.img;
         if let Some(t) = &k.tiled {
             let s = tiled_scratch(ws);
-            // The attention output is free once the layers are done: it holds m here.
-            let mproj = s.rows(&s.attn, D);
-            t.product.project(
+            // The hidden layer is free once the layers are done: it holds m here, in f32 (the
+            // assignment head's precision) either way: [2, rows, 512] f16 is [2, rows, 256] f32.
+            let mproj = s.rows(&s.hidden, D);
+            t.product.project_f32(
                 rec,
                 &Projection {
                     x: states(ws),

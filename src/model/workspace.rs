@@ -5,6 +5,7 @@ use crate::gpu::{size_class, GpuContext, Readback, RecorderState};
 use crate::kernels::confidence::LayerCounts;
 use crate::kernels::tiled::attention::Heads;
 use crate::kernels::tiled::product::Rows;
+use crate::model::Precision;
 use crate::weights::DIM;
 
 /// Buffers of one image.
@@ -108,25 +109,27 @@ pub(crate) struct Scratch {
 }
 
 /// Scratch of the tiled kernels: each buffer holds both images, image 1's rows `rows` rows
-/// after image 0's, so that one dispatch serves both.
+/// after image 0's, so that one dispatch serves both. The activations (all but the
+/// partials) are stored at the kernels' precision, f16 halving these buffers.
 pub(crate) struct TiledScratch {
     /// Rows per image (the larger capacity).
     pub rows: u32,
     /// Projections: `[q | k | v]` in self-attention, `[qk | v | ·]` in cross-attention.
     pub proj: wgpu::Buffer,
-    /// Attention output; after the layers, the assignment head's m.
     pub attn: wgpu::Buffer,
     pub msg: wgpu::Buffer,
+    /// The update MLP's hidden layer; after the layers, the assignment head's m (f32).
     pub hidden: wgpu::Buffer,
     /// Per-row and per-column partials of the assignment head.
     pub partials: [wgpu::Buffer; 2],
 }
 
 impl TiledScratch {
-    fn new(gpu: &GpuContext, cap: [u32; 2]) -> Result<Self> {
+    fn new(gpu: &GpuContext, cap: [u32; 2], precision: Precision) -> Result<Self> {
         let rows = cap[0].max(cap[1]);
+        let bytes = precision.bytes() as u64;
         let f = |name: &str, width: u64| {
-            gpu.storage(&format!("tiled.{name}"), 2 * rows as u64 * width * 4)
+            gpu.storage(&format!("tiled.{name}"), 2 * rows as u64 * width * bytes)
         };
         let d = DIM as u64;
         let [pr, pc] =
@@ -136,7 +139,8 @@ impl TiledScratch {
             proj: f("proj", 3 * d)?,
             attn: f("attn", d)?,
             msg: f("msg", d)?,
-            hidden: f("hidden", 2 * d)?,
+            // Also m, [2, rows, 256] f32, after the layers.
+            hidden: gpu.storage("tiled.hidden", 2 * rows as u64 * (2 * d * bytes).max(4 * d))?,
             partials: [
                 gpu.storage("tiled.row_partials", pr)?,
                 gpu.storage("tiled.col_partials", pc)?,
@@ -144,7 +148,7 @@ impl TiledScratch {
         })
     }
 
-    /// Both images' rows of `buffer`, `width` floats each.
+    /// Both images' rows of `buffer`, `width` elements each.
     pub fn rows<'a>(&self, buffer: &'a wgpu::Buffer, width: u32) -> Rows<'a> {
         Rows {
             buffer,
@@ -193,8 +197,10 @@ impl Workspace {
         input_dim: usize,
         pos_dims: usize,
         sim_budget: u64,
-        tiled: bool,
+        // The tiled kernels' activation precision, or `None` for the layered kernels.
+        precision: Option<Precision>,
     ) -> Result<Self> {
+        let tiled = precision.is_some();
         let (c0, c1) = (cap[0] as u64, cap[1] as u64);
         let cmax = c0.max(c1);
         let img = [
@@ -225,10 +231,9 @@ impl Workspace {
             col_acc: f("col_acc", 4 * c1 * 64)?,
             counts: gpu.storage("counts", std::mem::size_of::<LayerCounts>() as u64)?,
         };
-        let tiled = if tiled {
-            Some(TiledScratch::new(gpu, cap)?)
-        } else {
-            None
+        let tiled = match precision {
+            Some(p) => Some(TiledScratch::new(gpu, cap, p)?),
+            None => None,
         };
         // matches (i32) + scores (f32) + prune (u32) per original point of both images.
         let out_bytes = 3 * 4 * (c0 + c1);

@@ -7,6 +7,7 @@ use bytemuck::{Pod, Zeroable};
 
 use crate::error::Result;
 use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
+use crate::model::Precision;
 use crate::shader;
 use crate::weights::HEADS;
 
@@ -30,16 +31,17 @@ struct Params {
 const QUERIES: u32 = 32;
 
 /// Where the projections are: both images' rows of one scratch buffer, image 1 `image`
-/// floats after image 0, with q, k, v starting at columns `q`, `k`, `v` (head h 64·h later).
+/// elements (f32 or f16, the kernel's precision) after image 0, with q, k, v starting at
+/// columns `q`, `k`, `v` (head h 64·h later).
 #[derive(Clone, Copy, Debug)]
 pub struct Heads<'a> {
     /// The projections.
     pub proj: &'a wgpu::Buffer,
-    /// Floats between rows.
+    /// Elements between rows.
     pub stride: u32,
-    /// Floats from image 0's rows to image 1's.
+    /// Elements from image 0's rows to image 1's.
     pub image: u32,
-    /// First column of q, k, v.
+    /// First column of q.
     pub q: u32,
     /// First column of k.
     pub k: u32,
@@ -82,17 +84,24 @@ impl TiledAttention {
     /// Compiles the kernel with the largest key tile the device's workgroup memory holds:
     /// 32 keys need 25 KiB, 16 fit WebGPU's default 16 KiB.
     pub fn new(gpu: &GpuContext) -> Result<Self> {
+        Self::with_precision(gpu, Precision::F32)
+    }
+
+    /// [`Self::new`] with the projections and output stored at `precision` (the key tiles
+    /// are staged as f32 either way, so the tile size does not change).
+    pub fn with_precision(gpu: &GpuContext, precision: Precision) -> Result<Self> {
+        super::check_precision(gpu, precision)?;
         let bk = if gpu.limits().max_compute_workgroup_storage_size >= 25 * 1024 {
             32
         } else {
             16
         };
+        let mut consts = vec![("BK", bk)];
+        consts.extend_from_slice(super::precision_consts(precision));
         Ok(Self {
-            kernel: gpu.pipelines().get::<Params>(
-                &shader!("tiled/attention"),
-                "main",
-                &[("BK", bk)],
-            )?,
+            kernel: gpu
+                .pipelines()
+                .get::<Params>(&shader!("tiled/attention"), "main", &consts)?,
             bk,
         })
     }
@@ -104,7 +113,7 @@ impl TiledAttention {
 
     /// `out[img] = softmax(q kᵀ / 8) v` per head for the `nq[img]` queries of each image, over
     /// the keys of the same image (self) or of the other one (cross, `nk` = the other's
-    /// points). `out` holds both images' `[·, 256]` rows, image 1 `out_image` floats later.
+    /// points). `out` holds both images' `[·, 256]` rows, image 1 `out_image` elements later.
     pub fn record(
         &self,
         rec: &mut Recorder,

@@ -11,10 +11,33 @@ pub mod assignment;
 pub mod attention;
 pub mod product;
 
+use crate::error::{Error, Result};
 use crate::gpu::GpuContext;
+use crate::model::Precision;
 
 /// Rows and columns of a workgroup's block (`TILE` in `shaders/shared/tiles.wgsl`).
 pub const TILE: u32 = 64;
+
+/// The specialisation that stores activations at `precision` (`F16=1`, see
+/// `src/gpu/compose.rs`), for kernels that take other constants too.
+pub fn precision_consts(precision: Precision) -> &'static [(&'static str, u32)] {
+    match precision {
+        Precision::F32 => &[],
+        Precision::F16 => &[(crate::gpu::F16, 1)],
+    }
+}
+
+/// Whether the device can store activations at `precision`: f16 needs `SHADER_F16`, which
+/// the context requests wherever the adapter has it.
+pub fn check_precision(gpu: &GpuContext, precision: Precision) -> Result<()> {
+    if precision == Precision::F16 && !gpu.features().contains(wgpu::Features::SHADER_F16) {
+        return Err(Error::InvalidInput(format!(
+            "precision f16 needs SHADER_F16, which {} does not have: use f32",
+            gpu.adapter().name
+        )));
+    }
+    Ok(())
+}
 
 /// Whether the device can run the tiled kernels: 256 invocations and 16 KiB of workgroup
 /// memory per workgroup, 8 storage buffers per dispatch (WebGPU's defaults), and the

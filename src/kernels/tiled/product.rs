@@ -9,9 +9,10 @@ use bytemuck::{Pod, Zeroable};
 use crate::error::Result;
 use crate::gpu::{read, write, GpuContext, Kernel, Recorder};
 use crate::kernels::linear::Linear;
+use crate::model::Precision;
 use crate::shader;
 
-use super::TILE;
+use super::{check_precision, precision_consts, TILE};
 
 /// Mirrors `Params` in `shaders/tiled/project.wgsl`.
 #[repr(C)]
@@ -42,14 +43,16 @@ struct LinearParams {
     y_image: u32,
 }
 
-/// Both images' rows of a scratch buffer: image 1 starts `image` floats after image 0.
+/// Both images' rows of a scratch buffer: image 1 starts `image` elements after image 0.
+/// Elements are the kernels' storage precision (f32, or f16 for activations at f16); both
+/// counts must be multiples of 4.
 #[derive(Clone, Copy, Debug)]
 pub struct Rows<'a> {
     /// The buffer.
     pub buffer: &'a wgpu::Buffer,
-    /// Floats between rows.
+    /// Elements between rows.
     pub stride: u32,
-    /// Floats from image 0's first row to image 1's.
+    /// Elements from image 0's first row to image 1's.
     pub image: u32,
 }
 
@@ -64,15 +67,19 @@ pub struct Projection<'a> {
     pub layer: &'a Linear,
     /// Rotary encodings `[n, 32]` of both images, turning the first 512 outputs (q and k).
     pub rotary: Option<[&'a wgpu::Buffer; 2]>,
-    /// Where the outputs go.
+    /// Where the outputs go, at the kernels' precision ([`TiledProduct::project_f32`]: f32).
     pub y: Rows<'a>,
     /// Live points of each image.
     pub rows: [u32; 2],
 }
 
-/// The compiled product kernels.
+/// The compiled product kernels. Scratch rows (`m` of a projection, its `y`, `a` and `y` of
+/// the scratch products) are at the precision they were compiled for; states, weights and
+/// encodings are f32.
 pub struct TiledProduct {
     project: Arc<Kernel>,
+    /// The projection with an f32 output whatever the precision: the assignment head's m.
+    project_f32: Arc<Kernel>,
     to_scratch: Arc<Kernel>,
     to_states: Arc<Kernel>,
     /// Bound where an input is not used (the shader reads it only behind a flag).
@@ -84,22 +91,51 @@ fn groups(cols: u32, rows: [u32; 2]) -> [u32; 3] {
 }
 
 impl TiledProduct {
-    /// Compiles (or fetches from the cache) the kernels.
+    /// Compiles (or fetches from the cache) the kernels, f32 throughout.
     pub fn new(gpu: &GpuContext) -> Result<Self> {
+        Self::with_precision(gpu, Precision::F32)
+    }
+
+    /// The kernels with scratch rows stored at `precision`.
+    pub fn with_precision(gpu: &GpuContext, precision: Precision) -> Result<Self> {
+        check_precision(gpu, precision)?;
         let cache = gpu.pipelines();
+        let c = precision_consts(precision);
+        let (project, linear) = (shader!("tiled/project"), shader!("tiled/linear"));
         Ok(Self {
-            project: cache.get::<ProjectParams>(&shader!("tiled/project"), "main", &[])?,
-            to_scratch: cache.get::<LinearParams>(&shader!("tiled/linear"), "to_scratch", &[])?,
-            to_states: cache.get::<LinearParams>(&shader!("tiled/linear"), "to_states", &[])?,
+            project: cache.get::<ProjectParams>(&project, "main", c)?,
+            project_f32: cache.get::<ProjectParams>(&project, "main", &[])?,
+            to_scratch: cache.get::<LinearParams>(&linear, "to_scratch", c)?,
+            to_states: cache.get::<LinearParams>(&linear, "to_states", c)?,
             unused: gpu.storage("tiled: unused input", 16)?,
         })
     }
 
     /// Records a projection of both images' states.
     pub fn project(&self, rec: &mut Recorder, p: &Projection) {
+        self.record_projection(&self.project, rec, p)
+    }
+
+    /// [`Self::project`] into f32 rows whatever the precision, without `m`: for what the
+    /// assignment head reads, which stays f32.
+    pub fn project_f32(&self, rec: &mut Recorder, p: &Projection) {
+        assert!(
+            p.m.is_none(),
+            "{}: m is at the scratch precision",
+            self.project_f32.name
+        );
+        self.record_projection(&self.project_f32, rec, p)
+    }
+
+    fn record_projection(&self, kernel: &Arc<Kernel>, rec: &mut Recorder, p: &Projection) {
         let l = p.layer;
         let k = 256 + if p.m.is_some() { 256 } else { 0 };
-        assert_eq!(l.in_features, k, "{}: inner dimension", self.project.name);
+        assert_eq!(l.in_features, k, "{}: inner dimension", kernel.name);
+        assert!(
+            p.y.stride.is_multiple_of(4) && p.y.image.is_multiple_of(4),
+            "{}: rows must be vec4-aligned",
+            kernel.name
+        );
         assert!(l.out_features.is_multiple_of(4) && (p.rotary.is_none() || l.out_features >= 512));
         let m = p.m.unwrap_or(Rows {
             buffer: &self.unused,
@@ -129,16 +165,16 @@ impl TiledProduct {
             read("enc1", enc[1]),
             write("y", p.y.buffer),
         ];
-        rec.dispatch(
-            &self.project,
-            &params,
-            &binds,
-            groups(l.out_features, p.rows),
-        );
+        rec.dispatch(kernel, &params, &binds, groups(l.out_features, p.rows));
     }
 
     /// Records `y[img] = a[img] Wᵀ + b` for both images, into scratch rows.
     pub fn to_scratch(&self, rec: &mut Recorder, a: Rows, layer: &Linear, y: Rows, rows: [u32; 2]) {
+        assert!(
+            y.stride.is_multiple_of(4) && y.image.is_multiple_of(4),
+            "{}: rows must be vec4-aligned",
+            self.to_scratch.name
+        );
         let params = self.params(a, layer, y, rows);
         let binds = [
             read("a", a.buffer),
