@@ -3,7 +3,9 @@
 mod common;
 
 use common::{fixture, gpu, max_abs_diff, Pair};
-use lightglue_wgpu::{KernelChoice, Matcher, MatcherConfig, Matches, TensorFile, Weights};
+use lightglue_wgpu::{
+    KernelChoice, Matcher, MatcherConfig, Matches, Precision, TensorFile, Weights,
+};
 
 fn load_pair(f: &TensorFile) -> Pair {
     Pair::load(f)
@@ -301,5 +303,182 @@ fn chunked_similarity_matches_official() {
             name,
             MatcherConfig::default().with_similarity_chunk_bytes(chunk),
         );
+    }
+}
+
+/// How our matches of a fixture's pair agree with the official f32 ones.
+struct Agreement {
+    official: usize,
+    ours: usize,
+    /// Points of both images whose match (or none) is the official one, as a fraction.
+    identical: f64,
+    /// Of the official matches (i, j), the fraction we also have, and of ours, the fraction
+    /// the official run has.
+    recall: f64,
+    precision: f64,
+    /// Mean and max |score - official score| over both images' points.
+    score_diff: (f64, f32),
+    /// Stop layer ours vs official (adaptive runs), and the points whose prune layer differs.
+    stop: (usize, i32),
+    prune_differ: usize,
+}
+
+fn agreement(f: &TensorFile, run: &str, m: &Matches) -> Agreement {
+    let want0 = ints(f, &format!("{run}.matches0"));
+    let pairs = |m0: &[i32]| -> std::collections::BTreeSet<(usize, i32)> {
+        m0.iter()
+            .enumerate()
+            .filter(|(_, &j)| j >= 0)
+            .map(|(i, &j)| (i, j))
+            .collect()
+    };
+    let (official, ours) = (pairs(&want0), pairs(&m.matches0));
+    let both = official.intersection(&ours).count();
+    let mut same = 0;
+    let mut points = 0;
+    let (mut sum, mut max) = (0f64, 0f32);
+    for (i, (got, scores)) in [(&m.matches0, &m.scores0), (&m.matches1, &m.scores1)]
+        .into_iter()
+        .enumerate()
+    {
+        let want = ints(f, &format!("{run}.matches{i}"));
+        let ws = f.f32(&format!("{run}.mscores{i}")).unwrap().data;
+        same += (0..want.len()).filter(|&k| got[k] == want[k]).count();
+        points += want.len();
+        for (a, b) in scores.iter().zip(&ws) {
+            sum += (a - b).abs() as f64;
+            max = max.max((a - b).abs());
+        }
+    }
+    let (stop, prune_differ) = if run == "adaptive" {
+        let p: Vec<i32> = [ints(f, "adaptive.prune0"), ints(f, "adaptive.prune1")].concat();
+        let ours = m.prune0.iter().chain(&m.prune1);
+        let differ = ours.zip(&p).filter(|(a, b)| **a as i32 != **b).count();
+        (ints(f, "adaptive.stop")[0], differ)
+    } else {
+        (9, 0)
+    };
+    let ratio = |a: usize, b: usize| if b == 0 { 1.0 } else { a as f64 / b as f64 };
+    Agreement {
+        official: official.len(),
+        ours: ours.len(),
+        identical: ratio(same, points),
+        recall: ratio(both, official.len()),
+        precision: ratio(both, ours.len()),
+        score_diff: (sum / points.max(1) as f64, max),
+        stop: (m.stop_layer, stop),
+        prune_differ,
+    }
+}
+
+fn f16_config(adaptive: bool) -> MatcherConfig {
+    let cfg = if adaptive {
+        MatcherConfig::default()
+    } else {
+        MatcherConfig::full()
+    };
+    cfg.with_kernels(KernelChoice::Gpu)
+        .with_precision(Precision::F16)
+}
+
+/// f16 storage is not the parity setting: its matches are held to agreement with the
+/// official f32 ones, not equality. Over the small fixtures it keeps ≥ 95 % of the official
+/// matches and ≥ 95 % of its matches are official (measured: 98-100 %, docs/BENCHMARKS.md);
+/// a misread half or a wrong f16 row stride leaves almost none.
+#[test]
+fn f16_agrees_with_official_on_small_fixtures() {
+    if !gpu().features().contains(wgpu::Features::SHADER_F16) {
+        eprintln!("SKIPPED: {} has no SHADER_F16", gpu().adapter().name);
+        return;
+    }
+    for name in [
+        "disk_synth_tiny_32",
+        "disk_synth_easy_256",
+        "disk_synth_hard_256",
+    ] {
+        for (run_name, adaptive) in [("full", false), ("adaptive", true)] {
+            let (f, m) = run(name, f16_config(adaptive));
+            let a = agreement(&f, run_name, &m);
+            eprintln!(
+                "{name} {run_name} f16: {} official, {} ours, recall {:.3}, precision {:.3}, stop {:?}",
+                a.official, a.ours, a.recall, a.precision, a.stop
+            );
+            assert!(
+                a.recall >= 0.95 && a.precision >= 0.95,
+                "{name} {run_name} f16: recall {:.3}, precision {:.3} of the official matches",
+                a.recall,
+                a.precision
+            );
+        }
+    }
+}
+
+#[test]
+fn f16_needs_the_gpu_kernels() {
+    let cfg = MatcherConfig::default()
+        .with_kernels(KernelChoice::Cpu)
+        .with_precision(Precision::F16);
+    match Matcher::new(&gpu(), &common::disk_lightglue(), cfg) {
+        Err(lightglue_wgpu::Error::InvalidInput(e)) => assert!(e.contains("gpu kernels"), "{e}"),
+        Err(e) => panic!("expected InvalidInput, got {e}"),
+        Ok(_) => panic!("f16 with the cpu kernels must be refused"),
+    }
+    let cfg = MatcherConfig::default().with_kernels(KernelChoice::Gpu);
+    let m = Matcher::new(&gpu(), &common::disk_lightglue(), cfg.clone()).unwrap();
+    assert_eq!(m.precision(), Precision::F32);
+    if gpu().features().contains(wgpu::Features::SHADER_F16) {
+        let m = Matcher::new(&gpu(), &common::disk_lightglue(), f16_config(true)).unwrap();
+        assert_eq!(m.precision(), Precision::F16);
+        // The activations' scratch halves: the largest buffer, [2, n, 768], with it.
+        let f32_bytes = Matcher::new(&gpu(), &common::disk_lightglue(), cfg)
+            .unwrap()
+            .largest_buffer_bytes(2048, 2048)
+            .unwrap();
+        let f16_bytes = m.largest_buffer_bytes(2048, 2048).unwrap();
+        eprintln!("largest buffer at 2048²: f32 {f32_bytes} bytes, f16 {f16_bytes}");
+        assert_eq!(2 * f16_bytes, f32_bytes);
+    }
+}
+
+/// The f16 agreement with the official outputs on every parity fixture, as the table in
+/// docs/BENCHMARKS.md (measured, not asserted; about 10 minutes on lavapipe):
+/// `cargo test --release --test matcher f16_agreement_table -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn f16_agreement_table() {
+    let mut rows = Vec::new();
+    for name in [
+        "disk_synth_tiny_32",
+        "disk_synth_easy_256",
+        "disk_synth_hard_256",
+        "disk_synth_medium_512",
+        "disk_dsc_1024",
+        "disk_sacre_2048",
+        "aliked_sacre_1024",
+    ] {
+        for (run_name, adaptive) in [("full", false), ("adaptive", true)] {
+            let (f, m) = run(name, f16_config(adaptive));
+            let a = agreement(&f, run_name, &m);
+            let row = format!(
+                "| {name} | {run_name} | {} | {} | {:.2} % | {:.2} % | {:.2} % | {} / {} | {} | {:.1e} / {:.1e} |",
+                a.official,
+                a.ours,
+                100.0 * a.identical,
+                100.0 * a.recall,
+                100.0 * a.precision,
+                a.stop.0,
+                a.stop.1,
+                a.prune_differ,
+                a.score_diff.0,
+                a.score_diff.1
+            );
+            eprintln!("{row}");
+            rows.push(row);
+        }
+    }
+    println!("| fixture | mode | official matches | f16 matches | points identical | recall | precision | stop (f16 / official) | prune layers differ | mean / max abs score diff |");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for r in rows {
+        println!("{r}");
     }
 }

@@ -16,7 +16,7 @@ use lightglue_wgpu::kernels::mlp::LayerNormGelu;
 use lightglue_wgpu::kernels::tiled::assignment::{TiledAssignment, TiledAssignmentBuffers};
 use lightglue_wgpu::kernels::tiled::attention::{Heads, TiledAttention};
 use lightglue_wgpu::kernels::tiled::product::{Projection, Rows, TiledProduct};
-use lightglue_wgpu::{Features, KernelChoice, Matcher, MatcherConfig, Tensor};
+use lightglue_wgpu::{Features, KernelChoice, Matcher, MatcherConfig, Precision, Tensor};
 
 /// Points of (image 0, image 1) in one dispatch: a single point, either side of a 64-row
 /// block and of a 32-query tile, and a block and a bit.
@@ -493,4 +493,289 @@ fn a_full_layer_is_twelve_dispatches_in_one_pass() {
     let big = m.largest_buffer_bytes(4096, 4096).unwrap();
     eprintln!("largest buffer: {small} bytes at 2048², {big} at 4096²");
     assert!(big <= 2 * small && big < 32 << 20, "{small} → {big}");
+}
+
+// The f16-storage variant (`Precision::F16`): the same kernels with scratch rows as f16.
+// Every input that the variant stores as f16 is first rounded to f16 here, and the CPU
+// references take those rounded values, so the only rounding the variant adds is the f16
+// store of each output, at most half an ulp: |y| · 2⁻¹¹ (normal range; outputs here are
+// below 100, far from f16's 65504). Tolerance: that plus the f32 kernel's own tolerance. A
+// misread half, a wrong row, column or image is off by about |y|, hundreds of times more.
+
+const HALF_ULP: f32 = 1.0 / 2048.0;
+
+fn f16_round(v: &[f32]) -> Vec<f32> {
+    v.iter().map(|&x| half::f16::from_f32(x).to_f32()).collect()
+}
+
+fn to_f16(v: &[f32]) -> Vec<u16> {
+    v.iter()
+        .map(|&x| half::f16::from_f32(x).to_bits())
+        .collect()
+}
+
+/// [`both`] stored as f16.
+fn both16(
+    gpu: &GpuContext,
+    label: &str,
+    data: [&[f32]; 2],
+    width: usize,
+    cap: usize,
+) -> wgpu::Buffer {
+    let mut v = vec![0u16; 2 * cap * width];
+    v[..data[0].len()].copy_from_slice(&to_f16(data[0]));
+    v[cap * width..][..data[1].len()].copy_from_slice(&to_f16(data[1]));
+    gpu.upload(label, &v).unwrap()
+}
+
+/// [`read_both`] of f16 rows.
+fn read_both16(
+    gpu: &GpuContext,
+    b: &wgpu::Buffer,
+    n: [usize; 2],
+    width: usize,
+    cap: usize,
+) -> [Vec<f32>; 2] {
+    let all: Vec<u16> = gpu.read(b, 0, 2 * cap * width).unwrap();
+    let f = |s: &[u16]| -> Vec<f32> {
+        s.iter()
+            .map(|&h| half::f16::from_bits(h).to_f32())
+            .collect()
+    };
+    [
+        f(&all[..n[0] * width]),
+        f(&all[cap * width..][..n[1] * width]),
+    ]
+}
+
+/// Asserts |got - want| <= |want| · 2⁻¹¹ + `tol` everywhere: f16 output rounding on top of
+/// the f32 kernel's error.
+fn assert_f16_close(got: &[f32], want: &[f32], tol: f32, what: &str) {
+    assert_eq!(got.len(), want.len(), "{what}: lengths");
+    let mut worst = (0f32, 0usize);
+    for (i, (g, w)) in got.iter().zip(want).enumerate() {
+        let excess = (g - w).abs() - (w.abs() * HALF_ULP + tol);
+        if excess > worst.0 || excess.is_nan() {
+            worst = (excess, i);
+        }
+    }
+    let i = worst.1;
+    assert!(
+        worst.0 <= 0.0,
+        "{what}: at {i} got {} want {} (beyond f16 rounding by {})",
+        got[i],
+        want[i],
+        worst.0
+    );
+}
+
+fn f16_gpu() -> Option<GpuContext> {
+    let g = gpu();
+    if g.device().features().contains(wgpu::Features::SHADER_F16) {
+        Some(g)
+    } else {
+        // lavapipe has it; say so loudly where a device does not rather than pass silently.
+        eprintln!("SKIPPED: {} has no SHADER_F16", g.adapter().name);
+        None
+    }
+}
+
+#[test]
+fn f16_products_against_the_references() {
+    let Some(g) = f16_gpu() else { return };
+    let k = TiledProduct::with_precision(&g, Precision::F16).unwrap();
+    for (s, n) in SHAPES.iter().enumerate() {
+        let cap = n[0].max(n[1]) + 3;
+        let rows = [n[0] as u32, n[1] as u32];
+        let rows_of = |buffer, stride: usize| Rows {
+            buffer,
+            stride: stride as u32,
+            image: (cap * stride) as u32,
+        };
+        // qkv from f32 states into f16, rotated (angles as in the f32 test).
+        let x = per_image(*n, 256, 500 + 2 * s as u64);
+        let xb: Vec<wgpu::Buffer> = (0..2).map(|i| g.upload("x", &x[i]).unwrap()).collect();
+        let enc: Vec<Vec<f32>> = per_image(*n, 32, 30)
+            .iter()
+            .map(|t| {
+                t.iter()
+                    .flat_map(|a| [(3.0 * a).cos(), (3.0 * a).sin()])
+                    .collect()
+            })
+            .collect();
+        let eb: Vec<wgpu::Buffer> = (0..2).map(|i| g.upload("enc", &enc[i]).unwrap()).collect();
+        let (qkv, w, b) = layer(&g, 768, 256, 40);
+        let y = g.storage("y", (2 * cap * 768 * 2) as u64).unwrap();
+        // [x | m] with m in f16, into f16.
+        let m = f16_round(&per_image(*n, 256, 520).concat());
+        let m = [&m[..n[0] * 256], &m[n[0] * 256..]];
+        let mb = both16(&g, "m", m, 256, cap);
+        let (fc0, w0, b0) = layer(&g, 512, 512, 60);
+        let h = g.storage("h", (2 * cap * 512 * 2) as u64).unwrap();
+        // An f16 scratch product and the residual into f32 states.
+        let a = f16_round(&per_image(*n, 512, 540).concat());
+        let a = [&a[..n[0] * 512], &a[n[0] * 512..]];
+        let ab = both16(&g, "a", a, 512, cap);
+        let (fc1, w1, b1) = layer(&g, 256, 512, 80);
+        let o = g.storage("o", (2 * cap * 256 * 2) as u64).unwrap();
+        let states = per_image(*n, 256, 560);
+        let sb: Vec<wgpu::Buffer> = (0..2).map(|i| g.upload("s", &states[i]).unwrap()).collect();
+        submit(&g, |rec| {
+            k.project(
+                rec,
+                &Projection {
+                    x: [&xb[0], &xb[1]],
+                    m: None,
+                    layer: &qkv,
+                    rotary: Some([&eb[0], &eb[1]]),
+                    y: rows_of(&y, 768),
+                    rows,
+                },
+            );
+            k.project(
+                rec,
+                &Projection {
+                    x: [&xb[0], &xb[1]],
+                    m: Some(rows_of(&mb, 256)),
+                    layer: &fc0,
+                    rotary: None,
+                    y: rows_of(&h, 512),
+                    rows,
+                },
+            );
+            k.to_scratch(rec, rows_of(&ab, 512), &fc1, rows_of(&o, 256), rows);
+            k.to_states(rec, rows_of(&ab, 512), &fc1, [&sb[0], &sb[1]], rows);
+        });
+        let (got_y, got_h, got_o) = (
+            read_both16(&g, &y, *n, 768, cap),
+            read_both16(&g, &h, *n, 512, cap),
+            read_both16(&g, &o, *n, 256, cap),
+        );
+        for i in 0..2 {
+            let mut want = cpu::linear::linear(&x[i], &w, Some(&b), 256, 768);
+            for (r, row) in want.chunks_mut(768).enumerate() {
+                for c in (0..512).step_by(2) {
+                    let at = (r * 32 + (c % 64) / 2) * 2;
+                    let (cs, sn) = (enc[i][at], enc[i][at + 1]);
+                    let (p, q) = (row[c], row[c + 1]);
+                    row[c] = p * cs - q * sn;
+                    row[c + 1] = q * cs + p * sn;
+                }
+            }
+            let what = format!("{n:?} image {i}: f16 rotary projection");
+            assert_f16_close(&got_y[i], &want, PRODUCT_TOL, &what);
+            let xm: Vec<f32> = x[i]
+                .chunks(256)
+                .zip(m[i].chunks(256))
+                .flat_map(|(p, q)| p.iter().chain(q).copied())
+                .collect();
+            let want = cpu::linear::linear(&xm, &w0, Some(&b0), 512, 512);
+            let what = format!("{n:?} image {i}: f16 [x | m] product");
+            assert_f16_close(&got_h[i], &want, PRODUCT_TOL, &what);
+            let want = cpu::linear::linear(a[i], &w1, Some(&b1), 512, 256);
+            let what = format!("{n:?} image {i}: f16 scratch product");
+            assert_f16_close(&got_o[i], &want, PRODUCT_TOL, &what);
+            // The residual stays f32: the f32 test's tolerance.
+            let got: Vec<f32> = g.read(&sb[i], 0, n[i] * 256).unwrap();
+            let want: Vec<f32> = want.iter().zip(&states[i]).map(|(p, x)| p + x).collect();
+            let (e, at) = max_abs_diff(&got, &want);
+            assert!(
+                e < PRODUCT_TOL,
+                "{n:?} image {i}: f16 residual off by {e} at {at}"
+            );
+        }
+    }
+}
+
+#[test]
+fn f16_layernorm_gelu_against_the_reference() {
+    let Some(g) = f16_gpu() else { return };
+    let k = LayerNormGelu::with_precision(&g, Precision::F16).unwrap();
+    let gamma = random(512, 400);
+    let beta = random(512, 401);
+    let (gb, bb) = (
+        g.upload("gamma", &gamma).unwrap(),
+        g.upload("beta", &beta).unwrap(),
+    );
+    for (s, n) in SHAPES.iter().enumerate() {
+        let cap = n[0].max(n[1]);
+        let h: Vec<Vec<f32>> = per_image(*n, 512, 610 + 2 * s as u64)
+            .into_iter()
+            .map(|v| {
+                let v: Vec<f32> = v
+                    .iter()
+                    .enumerate()
+                    .map(|(i, x)| 3.0 * x + (i % 7) as f32 - 2.0)
+                    .collect();
+                f16_round(&v)
+            })
+            .collect();
+        let hb = both16(&g, "h", [&h[0], &h[1]], 512, cap);
+        let rows = [n[0] as u32, n[1] as u32];
+        submit(&g, |rec| {
+            k.record_images(rec, &gb, &bb, (&hb, (cap * 512) as u32), rows)
+        });
+        let got = read_both16(&g, &hb, *n, 512, cap);
+        for i in 0..2 {
+            let want = cpu::mlp::layernorm_gelu(&h[i], &gamma, &beta, 1e-5);
+            let what = format!("{n:?} image {i}: f16 LayerNorm + GELU");
+            assert_f16_close(&got[i], &want, 1e-5, &what);
+        }
+    }
+}
+
+#[test]
+fn f16_attention_against_the_references() {
+    let Some(g) = f16_gpu() else { return };
+    let k = TiledAttention::with_precision(&g, Precision::F16).unwrap();
+    for (s, n) in SHAPES.iter().enumerate() {
+        let cap = n[0].max(n[1]);
+        let p: Vec<Vec<f32>> = per_image(*n, 768, 700 + 2 * s as u64)
+            .iter()
+            .map(|v| f16_round(v))
+            .collect();
+        let proj = both16(&g, "proj", [&p[0], &p[1]], 768, cap);
+        let out = g.storage("out", (2 * cap * 256 * 2) as u64).unwrap();
+        let cols = |i: usize, c: usize| -> Vec<f32> {
+            p[i].chunks(768)
+                .flat_map(|r| r[c..c + 256].iter().copied())
+                .collect()
+        };
+        let heads = |q, kk, v| Heads {
+            proj: &proj,
+            stride: 768,
+            image: (cap * 768) as u32,
+            q,
+            k: kk,
+            v,
+        };
+        let nq = [n[0] as u32, n[1] as u32];
+        let out_rows = (&out, (cap * 256) as u32);
+        submit(&g, |rec| {
+            k.record(rec, &heads(0, 256, 512), false, out_rows, nq, nq)
+        });
+        let got = read_both16(&g, &out, *n, 256, cap);
+        for i in 0..2 {
+            let want = cpu::self_attention::self_attention(
+                &cols(i, 0),
+                &cols(i, 256),
+                &cols(i, 512),
+                0.125,
+            );
+            let what = format!("{n:?} image {i}: f16 self-attention");
+            assert_f16_close(&got[i], &want, ATTENTION_TOL, &what);
+        }
+        let keys = [nq[1], nq[0]];
+        submit(&g, |rec| {
+            k.record(rec, &heads(0, 0, 256), true, out_rows, nq, keys)
+        });
+        let got = read_both16(&g, &out, *n, 256, cap);
+        for i in 0..2 {
+            let o = 1 - i;
+            let sim = cpu::cross_attention::similarity(&cols(i, 0), &cols(o, 0), 0.125);
+            let want = cpu::cross_attention::rows(&sim, n[i], n[o], &cols(o, 256));
+            let what = format!("{n:?} image {i}: f16 cross-attention");
+            assert_f16_close(&got[i], &want, ATTENTION_TOL, &what);
+        }
+    }
 }
