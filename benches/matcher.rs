@@ -3,9 +3,11 @@
 //!
 //! ```sh
 //! cargo bench --bench matcher                          # all cases
-//! LGW_BENCH_SIZES=1024,2048 LGW_BENCH_REPS=3 LGW_BENCH_KERNELS=cpu,gpu cargo bench --bench matcher
+//! LGW_BENCH_SIZES=1024,2048 LGW_BENCH_REPS=3 LGW_BENCH_KERNELS=cpu,gpu,gpu-f16 cargo bench --bench matcher
 //! ```
-//! Both kernel variants run side by side by default (`LGW_BENCH_KERNELS`).
+//! Both kernel variants run side by side by default (`LGW_BENCH_KERNELS`); `gpu-f16` adds the
+//! gpu kernels with f16 activations (`Precision::F16`), skipped where the device has no
+//! SHADER_F16. Each JSON row names its `kernels` and `precision`.
 //! Writes `target/bench/matcher.json` (read by `tools/bench_compare.sh`) and prints a table.
 //!
 //! A custom harness rather than criterion: one 2048-point forward takes most of a minute on
@@ -17,7 +19,9 @@ use std::time::{Duration, Instant};
 use lightglue_wgpu::gpu::{Recorder, RecorderState};
 use lightglue_wgpu::kernels::linear::{LinearKernel, Product};
 use lightglue_wgpu::kernels::MatView;
-use lightglue_wgpu::{Features, GpuContext, KernelChoice, Matcher, MatcherConfig, Weights};
+use lightglue_wgpu::{
+    Features, GpuContext, KernelChoice, Matcher, MatcherConfig, Precision, Weights,
+};
 
 struct Case {
     name: String,
@@ -142,6 +146,18 @@ fn cost_model() -> serde_json::Value {
     serde_json::Value::Array(out)
 }
 
+/// A value of `LGW_BENCH_KERNELS`: `cpu`, `gpu`, `auto`, or one of them with a precision
+/// (`gpu-f16`).
+fn bench_variant(s: &str) -> (KernelChoice, Precision) {
+    let (k, p) = s.split_once('-').unwrap_or((s, "f32"));
+    match (k.parse(), p.parse()) {
+        (Ok(k), Ok(p)) => (k, p),
+        (Err(e), _) | (_, Err(e)) => {
+            panic!("LGW_BENCH_KERNELS `{s}`: {e} (e.g. cpu,gpu,gpu-f16)")
+        }
+    }
+}
+
 fn median(mut v: Vec<Duration>) -> Duration {
     v.sort();
     v[v.len() / 2]
@@ -235,24 +251,39 @@ fn main() {
             other => panic!("no case for {other} points"),
         });
     }
-    let kernels: Vec<KernelChoice> = std::env::var("LGW_BENCH_KERNELS")
+    let kernels: Vec<(KernelChoice, Precision)> = std::env::var("LGW_BENCH_KERNELS")
         .unwrap_or_else(|_| "cpu,gpu".into())
         .split(',')
-        .map(|k| k.parse().expect("LGW_BENCH_KERNELS: gpu, cpu or auto"))
+        .map(bench_variant)
         .collect();
     let mut rows = Vec::new();
     for case in &cases {
         let f0 = Features::new(&case.kpts[0], &case.desc[0], case.size[0]);
         let f1 = Features::new(&case.kpts[1], &case.desc[1], case.size[1]);
-        let runs = kernels.iter().flat_map(|&k| {
+        let runs = kernels.iter().flat_map(|&(k, p)| {
             [
-                ("off", MatcherConfig::full().with_kernels(k)),
-                ("on", MatcherConfig::default().with_kernels(k)),
+                (
+                    "off",
+                    MatcherConfig::full().with_kernels(k).with_precision(p),
+                ),
+                (
+                    "on",
+                    MatcherConfig::default().with_kernels(k).with_precision(p),
+                ),
             ]
         });
         for (mode, cfg) in runs {
-            let matcher = Matcher::new(&gpu, &weights, cfg).unwrap();
+            let matcher = match Matcher::new(&gpu, &weights, cfg.clone()) {
+                Ok(m) => m,
+                // f16 where the device lacks SHADER_F16: a row that cannot exist, not a failure.
+                Err(e) if cfg.precision == Precision::F16 => {
+                    println!("{:<24} skipped gpu-f16: {e}", case.name);
+                    continue;
+                }
+                Err(e) => panic!("{e}"),
+            };
             let kernels = matcher.kernels().name();
+            let precision = matcher.precision().name();
             // Warm up on a few points: lavapipe compiles each shader at its first dispatch,
             // whatever the size; the full-size workspace is then allocated by the first
             // repetition (milliseconds).
@@ -283,7 +314,7 @@ fn main() {
             let per_layer =
                 |f: fn(&(u32, u32)) -> u32| last.layer_work.iter().map(f).max().unwrap_or(0);
             let row = serde_json::json!({
-                "case": case.name, "source": case.source, "kernels": kernels,
+                "case": case.name, "source": case.source, "kernels": kernels, "precision": precision,
                 "dispatches_per_layer": per_layer(|w| w.0), "passes_per_layer": per_layer(|w| w.1),
                 "largest_buffer_bytes": last.largest_buffer_bytes,
                 "points": [case.kpts[0].len(), case.kpts[1].len()], "adaptive": mode,
@@ -298,7 +329,7 @@ fn main() {
                 "workspace_bytes": matcher.workspace_bytes(), "weight_bytes": weight_bytes,
             });
             println!(
-                "{:<24} {kernels} kernels {:>5}x{:<5} adaptive {:<3}: {:>9.1} ms  {:>7.1} GFLOP  {:>6.2} GFLOP/s  stop {}  {} matches  waiting on readbacks {:>4.1} %  mem {:.1} MiB",
+                "{:<24} {kernels} kernels {precision} {:>5}x{:<5} adaptive {:<3}: {:>9.1} ms  {:>7.1} GFLOP  {:>6.2} GFLOP/s  stop {}  {} matches  waiting on readbacks {:>4.1} %  mem {:.1} MiB",
                 case.name,
                 case.kpts[0].len(),
                 case.kpts[1].len(),

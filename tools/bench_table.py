@@ -24,7 +24,7 @@ for o in ours["cases"]:
         if r["case"] == o["case"] and r["adaptive"] == o["adaptive"]:
             work = f"{o.get('dispatches_per_layer', '?')}/{o.get('passes_per_layer', '?')}"
             print(f"| {o['case']} | {o['points'][0]}×{o['points'][1]} | {o['adaptive']} | "
-                  f"{o.get('kernels', 'cpu')} | {work} | {o['median_ms']:.1f} | "
+                  f"{o.get('kernels', 'cpu')} {o.get('precision', 'f32')} | {work} | {o['median_ms']:.1f} | "
                   f"{o['gflops']:.2f} | {o['stop_layer']}/{r['stop_layer']} | {o['matches']}/{r['matches']} | "
                   f"{r['variant']} | {r['median_ms']:.1f} | {o['median_ms'] / r['median_ms']:.2f} |")
 print()

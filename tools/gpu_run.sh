@@ -41,8 +41,10 @@ step "1. parity tests on the Vulkan driver (DISK fixtures; the ALIKED weights do
 timeout 240 "$work/matcher-tests" --skip aliked --test-threads 2 2>&1 | tee "$out/parity.log"
 [ "${PIPESTATUS[0]}" -eq 0 ] || { echo "parity tests FAILED"; status=1; }
 
-step "2. our bench, both kernel variants (gpu, cpu) side by side"
-LGW_BENCH_SIZES=1024,2048,4096 LGW_BENCH_REPS=3 LGW_BENCH_KERNELS=gpu,cpu timeout 150 "$work/matcher-bench" --bench 2>&1 |
+# gpu-f16: the gpu kernels with f16 activations; the bench skips it where the Vulkan device
+# has no SHADER_F16.
+step "2. our bench, the kernel variants (gpu, gpu with f16 activations, cpu) side by side"
+LGW_BENCH_SIZES=1024,2048,4096 LGW_BENCH_REPS=3 LGW_BENCH_KERNELS=gpu,gpu-f16,cpu timeout 150 "$work/matcher-bench" --bench 2>&1 |
     tee "$out/bench.log"
 [ "${PIPESTATUS[0]}" -eq 0 ] || { echo "bench FAILED"; status=1; }
 cp target/bench/matcher.json "$out/" 2>/dev/null
