@@ -73,6 +73,18 @@ fn measure(
     params: &[u32],
     mib: u64,
 ) -> u32 {
+    measure_with(entry, src, consts, params, mib, &[])
+}
+
+/// [`measure`] with the named buffers starting with these words.
+fn measure_with(
+    entry: &str,
+    src: lightglue_wgpu::gpu::ShaderSource,
+    consts: &[(&str, u32)],
+    params: &[u32],
+    mib: u64,
+    inputs: &[(&str, &[u32])],
+) -> u32 {
     measure_loops(
         &common::gpu(),
         &src,
@@ -81,6 +93,7 @@ fn measure(
         params,
         mib << 20,
         [1, 1, 1],
+        inputs,
     )
     .unwrap()
 }
@@ -171,18 +184,19 @@ fn loop_models_are_the_measured_counts() {
         });
     }
     // The tiled (gpu) attention, for a caller who asks for those kernels on such a driver:
-    // one block of 32 queries against n keys of the same image.
+    // one block of 32 queries against n keys of the same image (slot 0 of its live counts).
     for (bk, n) in [(32u32, 1000u32), (32, 2048), (16, 1000), (16, 2048)] {
         cases.push(Case {
             kernel: "tiled.attention",
             size: format!("n={n}, BK={bk}"),
             model: lightglue_wgpu::kernels::tiled::attention::loop_iterations(bk, n),
-            measured: measure(
+            measured: measure_with(
                 "main",
                 shader!("tiled/attention"),
                 &[("BK", bk)],
-                &[32, 32, n, n, 0, 192, 0, 0, 0, 64, 128, f(0.125)],
+                &[0, 0, 0, 0, 0, 192, 0, 0, 0, 64, 128, f(0.125)],
                 ((n as u64 * 768 * 4) >> 20) + 1,
+                &[("live", &[n, n, 0, 0])],
             ),
         });
     }

@@ -9,6 +9,10 @@
 // Workgroup (x, y, z) = (block of columns, block of rows, image). The images' live points are
 // slot `slot` of `live` (src/gpu/counts.rs), which the pruning updates on the GPU.
 
+// Scratch activations (m, y): f32, or f16 in the F16=1 variant (src/gpu/compose.rs), which
+// halves their traffic; loads widen to f32, so the products and epilogues stay f32.
+alias act4 = vec4<f32>;
+
 struct Params {
     slot: u32,        // live[slot] = (points of image 0, of image 1)
     _pad2: u32,
@@ -20,22 +24,20 @@ struct Params {
     m_image4: u32,    // offset of image 1's rows in m, in vec4
     rot_cols: u32,    // leading columns of Y that get the rotary encoding (0, or 512 for q, k)
     has_bias: u32,
-    _pad0: u32,
+    bias4: u32,       // vec4 index of the bias in w
     _pad1: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
 @group(0) @binding(1) var<storage, read> x0: array<vec4<f32>>;    // [n0, 256]
 @group(0) @binding(2) var<storage, read> x1: array<vec4<f32>>;    // [n1, 256]
-// A product takes m or the rotary encodings, never both: they share bindings, which keeps
-// the kernel within WebGPU's default of 8 storage buffers.
-//   aux0: m, columns 256.. of A (k4 > 64); or image 0's encodings [n0, 32] of (cos θ, sin θ)
-//   aux1: image 1's encodings
-@group(0) @binding(3) var<storage, read> aux0: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read> w: array<vec4<f32>>;     // [cols, 4·k4]
-@group(0) @binding(5) var<storage, read> b: array<f32>;           // [cols]
-@group(0) @binding(6) var<storage, read> aux1: array<vec4<f32>>;
-@group(0) @binding(7) var<storage, read_write> y: array<f32>;
+@group(0) @binding(3) var<storage, read> m: array<act4>;          // columns 256.. of A
+// [cols, 4·k4], then the bias at vec4 `bias4` (src/kernels/linear.rs): one binding for both,
+// so that the kernel stays within WebGPU's default of 8 storage buffers.
+@group(0) @binding(4) var<storage, read> w: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read> enc0: array<vec4<f32>>;  // [n0, 32] (cos θ, sin θ)
+@group(0) @binding(6) var<storage, read> enc1: array<vec4<f32>>;  // [n1, 32]
+@group(0) @binding(7) var<storage, read_write> y: array<act4>;    // y_stride, y_image: vec4-aligned
 @group(0) @binding(8) var<storage, read> live: array<vec4<u32>>;
 
 #import shared/constants
@@ -43,7 +45,7 @@ struct Params {
 
 fn load_a(img: u32, row: u32, k4: u32) -> vec4<f32> {
     if (k4 >= ROW4) {
-        return aux0[img * p.m_image4 + row * p.m_stride4 + k4 - ROW4];
+        return vec4<f32>(m[img * p.m_image4 + row * p.m_stride4 + k4 - ROW4]);
     }
     if (img == 0u) {
         return x0[row * ROW4 + k4];
@@ -58,9 +60,9 @@ fn load_w(col: u32, k4: u32) -> vec4<f32> {
 // (cos θ, sin θ) of pairs j and j + 1 (j even) of a point.
 fn angles(img: u32, row: u32, j: u32) -> vec4<f32> {
     if (img == 0u) {
-        return aux0[row * 16u + j / 2u];
+        return enc0[row * 16u + j / 2u];
     }
-    return aux1[row * 16u + j / 2u];
+    return enc1[row * 16u + j / 2u];
 }
 
 @compute @workgroup_size(256)
@@ -80,7 +82,7 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wg: ve
     }
     var bias = vec4<f32>(0.0);
     if (p.has_bias != 0u) {
-        bias = vec4<f32>(b[c0], b[c0 + 1u], b[c0 + 2u], b[c0 + 3u]);
+        bias = w[p.bias4 + c0 / 4u];
     }
     for (var r = 0u; r < 4u; r++) {
         let row = row0 + 4u * (lid / 16u) + r;
@@ -102,9 +104,6 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wg: ve
             );
         }
         let at = img * p.y_image + row * p.y_stride + c0;
-        y[at] = v.x;
-        y[at + 1u] = v.y;
-        y[at + 2u] = v.z;
-        y[at + 3u] = v.w;
+        y[at / 4u] = act4(v);
     }
 }

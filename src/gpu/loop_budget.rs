@@ -95,8 +95,9 @@ const METER_BINDING: u32 = 60;
 /// Measures how many loop iterations the worst invocation of `entry` takes, on a device with
 /// a loop budget: the entry point is wrapped so that, after its own work, every invocation
 /// runs a loop to the end of the budget, and the smallest remainder is what the worst
-/// invocation left. Every storage binding gets a zeroed buffer of `buffer_bytes`; `params`
-/// fills the uniform block. For calibrating the loop models of kernels (tests and tools).
+/// invocation left. Every storage binding gets a zeroed buffer of `buffer_bytes`, but those
+/// named in `inputs`, which start with the words given there; `params` fills the uniform
+/// block. For calibrating the loop models of kernels (tests and tools).
 #[allow(clippy::too_many_arguments)]
 pub fn measure_loops(
     gpu: &GpuContext,
@@ -106,6 +107,7 @@ pub fn measure_loops(
     params: &[u32],
     buffer_bytes: u64,
     groups: [u32; 3],
+    inputs: &[(&str, &[u32])],
 ) -> Result<u32> {
     let Some(budget) = gpu.loop_budget()? else {
         return Err(Error::InvalidInput(format!(
@@ -126,7 +128,13 @@ pub fn measure_loops(
         .iter()
         .map(|b| match b.name.as_str() {
             "loop_meter" => gpu.upload("loop meter", &[u32::MAX, u32::MAX]),
-            name => gpu.storage(name, buffer_bytes),
+            name => {
+                let b = gpu.storage(name, buffer_bytes)?;
+                if let Some((_, words)) = inputs.iter().find(|(n, _)| *n == name) {
+                    gpu.write(&b, 0, words);
+                }
+                Ok(b)
+            }
         })
         .collect::<Result<_>>()?;
     let binds: Vec<Bind> = storage

@@ -213,7 +213,7 @@ impl Linear {
                 start + len
             )));
         }
-        let w: Vec<f32> = (0..out)
+        let mut w: Vec<f32> = (0..out)
             .flat_map(|o| {
                 weight.data[o * inp + start..o * inp + start + len]
                     .iter()
@@ -229,6 +229,8 @@ impl Linear {
             }
             Some(b) => {
                 let scaled: Vec<f32> = b.data.iter().map(|v| v * scale).collect();
+                // Also after the weights: the tiled products read it there, one binding less.
+                w.extend_from_slice(&scaled);
                 Some(gpu.upload(&format!("{label}.bias"), &scaled)?)
             }
             None => None,
@@ -241,7 +243,7 @@ impl Linear {
         })
     }
 
-    /// The weights, `[out_features, in_features]` row-major.
+    /// The weights, `[out_features, in_features]` row-major (then the bias, if any).
     pub fn weight(&self) -> &wgpu::Buffer {
         &self.weight
     }
@@ -249,6 +251,13 @@ impl Linear {
     /// The bias, `[out_features]`.
     pub fn bias(&self) -> Option<&wgpu::Buffer> {
         self.bias.as_ref()
+    }
+
+    /// Where the bias is in [`Self::weight`] too, in floats (right after the weights).
+    pub fn bias_in_weight(&self) -> Option<u32> {
+        self.bias
+            .as_ref()
+            .map(|_| self.in_features * self.out_features)
     }
 
     /// Records `y (+)= x Wᵀ + b` over `rows` rows.
