@@ -184,21 +184,29 @@ fn loop_models_are_the_measured_counts() {
         });
     }
     // The tiled (gpu) attention, for a caller who asks for those kernels on such a driver:
-    // one block of 32 queries against n keys of the same image (slot 0 of its live counts).
-    for (bk, n) in [(32u32, 1000u32), (32, 2048), (16, 1000), (16, 2048)] {
-        cases.push(Case {
-            kernel: "tiled.attention",
-            size: format!("n={n}, BK={bk}"),
-            model: lightglue_wgpu::kernels::tiled::attention::loop_iterations(bk, n),
-            measured: measure_with(
-                "main",
-                shader!("tiled/attention"),
-                &[("BK", bk)],
-                &[0, 0, 0, 0, 0, 192, 0, 0, 0, 64, 128, f(0.125)],
-                ((n as u64 * 768 * 4) >> 20) + 1,
-                &[("live", &[n, n, 0, 0])],
-            ),
-        });
+    // one block of 32 queries against n keys of the same image (slot 0 of its live counts),
+    // with either reduction where the driver has subgroup shuffles.
+    use lightglue_wgpu::kernels::tiled::attention::{loop_iterations, Reduction};
+    let mut reductions = vec![(Reduction::Workgroup, shader!("tiled/attention"))];
+    if common::gpu().subgroup_shuffles(8).unwrap() {
+        reductions.push((Reduction::Subgroups, shader!("tiled/attention_subgroups")));
+    }
+    for (reduction, src) in reductions {
+        for (bk, n) in [(32u32, 1000u32), (32, 2048), (16, 1000), (16, 2048)] {
+            cases.push(Case {
+                kernel: "tiled.attention",
+                size: format!("n={n}, BK={bk}, {reduction:?}"),
+                model: loop_iterations(bk, reduction, n),
+                measured: measure_with(
+                    "main",
+                    src,
+                    &[("BK", bk)],
+                    &[0, 0, 0, 0, 0, 192, 0, 0, 0, 64, 128, f(0.125)],
+                    ((n as u64 * 768 * 4) >> 20) + 1,
+                    &[("live", &[n, n, 0, 0])],
+                ),
+            });
+        }
     }
     for n in [4096u32, 65_536] {
         cases.push(Case {

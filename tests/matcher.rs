@@ -433,10 +433,12 @@ fn f16_config(adaptive: bool) -> MatcherConfig {
 /// a misread half or a wrong f16 row stride leaves almost none.
 #[test]
 fn f16_agrees_with_official_on_small_fixtures() {
-    if !gpu().features().contains(wgpu::Features::SHADER_F16) {
-        eprintln!("SKIPPED: {} has no SHADER_F16", gpu().adapter().name);
-        return;
-    }
+    assert!(
+        gpu().features().contains(wgpu::Features::SHADER_F16),
+        "{} has no SHADER_F16, which this test needs: run it on lavapipe \
+         (apt-get install mesa-vulkan-drivers), which has it",
+        gpu().adapter().name
+    );
     for name in [
         "disk_synth_tiny_32",
         "disk_synth_easy_256",

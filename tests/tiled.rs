@@ -14,7 +14,7 @@ use lightglue_wgpu::gpu::{GpuContext, GpuCounts, Recorder, RecorderState, Source
 use lightglue_wgpu::kernels::linear::Linear;
 use lightglue_wgpu::kernels::mlp::LayerNormGelu;
 use lightglue_wgpu::kernels::tiled::assignment::{TiledAssignment, TiledAssignmentBuffers};
-use lightglue_wgpu::kernels::tiled::attention::{Heads, TiledAttention};
+use lightglue_wgpu::kernels::tiled::attention::{Heads, Reduction, TiledAttention};
 use lightglue_wgpu::kernels::tiled::product::{Projection, Rows, TiledProduct};
 use lightglue_wgpu::{Features, KernelChoice, Matcher, MatcherConfig, Precision, Tensor};
 
@@ -295,10 +295,40 @@ fn layernorm_gelu_per_row_for_both_images() {
 /// Attention outputs are convex combinations of values in [-1, 1]: f32 against f64.
 const ATTENTION_TOL: f32 = 2e-5;
 
+/// Both reductions: through workgroup memory everywhere, and with subgroup shuffles, which
+/// lavapipe's subgroups of 8 allow (a driver that has `SUBGROUP` with subgroups of 8 or more
+/// but fails the probe fails here).
+fn attention_kernels(g: &GpuContext) -> Vec<TiledAttention> {
+    let mut v = vec![TiledAttention::with(g, Precision::F32, Reduction::Workgroup).unwrap()];
+    let claims =
+        g.features().contains(wgpu::Features::SUBGROUP) && g.adapter().subgroup_min_size >= 8;
+    assert_eq!(
+        g.subgroup_shuffles(8).unwrap(),
+        claims,
+        "{}: subgroups of at least 8 whose shuffles do not work",
+        g.adapter().name
+    );
+    if claims {
+        v.push(TiledAttention::with(g, Precision::F32, Reduction::Subgroups).unwrap());
+    } else {
+        eprintln!(
+            "{}: no subgroups of 8: only the workgroup reductions run",
+            g.adapter().name
+        );
+    }
+    v
+}
+
 #[test]
 fn attention_within_and_across_images() {
     let g = gpu();
-    let k = TiledAttention::new(&g).unwrap();
+    for k in attention_kernels(&g) {
+        attention_against_references(&g, &k);
+    }
+}
+
+fn attention_against_references(g: &GpuContext, k: &TiledAttention) {
+    let g = g.clone();
     for (s, n) in SHAPES.iter().enumerate() {
         let cap = n[0].max(n[1]);
         // [q | k | v] per row, 768 wide; cross-attention reads qk at 0 and v at 256.
@@ -606,20 +636,20 @@ fn assert_f16_close(got: &[f32], want: &[f32], tol: f32, what: &str) {
     );
 }
 
-fn f16_gpu() -> Option<GpuContext> {
+fn f16_gpu() -> GpuContext {
     let g = gpu();
-    if g.device().features().contains(wgpu::Features::SHADER_F16) {
-        Some(g)
-    } else {
-        // lavapipe has it; say so loudly where a device does not rather than pass silently.
-        eprintln!("SKIPPED: {} has no SHADER_F16", g.adapter().name);
-        None
-    }
+    assert!(
+        g.device().features().contains(wgpu::Features::SHADER_F16),
+        "{} has no SHADER_F16, which the f16 tests need: run them on lavapipe \
+         (apt-get install mesa-vulkan-drivers), which has it",
+        g.adapter().name
+    );
+    g
 }
 
 #[test]
 fn f16_products_against_the_references() {
-    let Some(g) = f16_gpu() else { return };
+    let g = f16_gpu();
     let k = TiledProduct::with_precision(&g, Precision::F16).unwrap();
     for (s, n) in SHAPES.iter().enumerate() {
         let cap = n[0].max(n[1]) + 3;
@@ -727,7 +757,7 @@ fn f16_products_against_the_references() {
 
 #[test]
 fn f16_layernorm_gelu_against_the_reference() {
-    let Some(g) = f16_gpu() else { return };
+    let g = f16_gpu();
     let k = LayerNormGelu::with_precision(&g, Precision::F16).unwrap();
     let gamma = random(512, 400);
     let beta = random(512, 401);
@@ -765,7 +795,7 @@ fn f16_layernorm_gelu_against_the_reference() {
 
 #[test]
 fn f16_attention_against_the_references() {
-    let Some(g) = f16_gpu() else { return };
+    let g = f16_gpu();
     let k = TiledAttention::with_precision(&g, Precision::F16).unwrap();
     for (s, n) in SHAPES.iter().enumerate() {
         let cap = n[0].max(n[1]);

@@ -24,6 +24,8 @@ pub struct AdapterSummary {
     pub device_type: wgpu::DeviceType,
     /// Driver name and version as reported.
     pub driver: String,
+    /// The smallest subgroup the adapter may run (0 when unknown: a caller's device).
+    pub subgroup_min_size: u32,
 }
 
 impl AdapterSummary {
@@ -35,6 +37,7 @@ impl AdapterSummary {
             driver: format!("{} {}", info.driver, info.driver_info)
                 .trim()
                 .to_string(),
+            subgroup_min_size: info.subgroup_min_size,
         }
     }
 
@@ -73,6 +76,8 @@ struct Inner {
     lost: Arc<std::sync::Mutex<Option<String>>>,
     /// The driver's loop budget, once probed (see `loop_budget.rs`).
     loop_budget: std::sync::OnceLock<Option<u32>>,
+    /// Subgroup probes done: (lanes, whether shuffles work), see `subgroups.rs`.
+    subgroups: std::sync::Mutex<Vec<(u32, bool)>>,
 }
 
 impl std::fmt::Debug for GpuContext {
@@ -175,6 +180,7 @@ impl GpuContext {
                 backend: wgpu::Backend::Noop,
                 device_type: wgpu::DeviceType::Other,
                 driver: String::new(),
+                subgroup_min_size: 0,
             });
         let limits = device.limits();
         let features = device.features();
@@ -189,6 +195,7 @@ impl GpuContext {
                 pipelines,
                 lost: Default::default(),
                 loop_budget: Default::default(),
+                subgroups: Default::default(),
             }),
         }
     }
@@ -236,6 +243,10 @@ impl GpuContext {
 
     pub(super) fn loop_budget_cell(&self) -> &std::sync::OnceLock<Option<u32>> {
         &self.inner.loop_budget
+    }
+
+    pub(super) fn subgroups_cell(&self) -> &std::sync::Mutex<Vec<(u32, bool)>> {
+        &self.inner.subgroups
     }
 
     /// The per-device pipeline cache.

@@ -11,6 +11,7 @@ mod pipeline;
 mod profiler;
 mod recorder;
 mod shader;
+mod subgroups;
 
 pub use buffer::{size_class, Readback, STORAGE};
 pub use compose::F16;
