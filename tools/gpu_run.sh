@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The GPU check, on a machine with an NVIDIA GPU, PyTorch and no Rust (see tools/gpu_check.sh,
-# which packs what this needs). Under 8 minutes:
+# which packs what this needs). Under 8 minutes (its steps time out after 190 + 150 + 120 s):
 #   1. the matcher's parity tests (tests/matcher.rs, DISK fixtures) on the GPU's Vulkan driver;
 #   2. the matcher bench (benches/matcher.rs) at 1024, 2048 and 4096 points;
 #   3. the official PyTorch matcher on CUDA (fp32, flash, flash + mixed precision) on the
@@ -38,7 +38,7 @@ step "GPU"
 nvidia-smi -L 2>&1 | tee "$out/gpu.txt"
 
 step "1. parity tests on the Vulkan driver (DISK fixtures; the ALIKED weights do not travel)"
-timeout 240 "$work/matcher-tests" --skip aliked --test-threads 2 2>&1 | tee "$out/parity.log"
+timeout 190 "$work/matcher-tests" --skip aliked --test-threads 2 2>&1 | tee "$out/parity.log"
 [ "${PIPESTATUS[0]}" -eq 0 ] || { echo "parity tests FAILED"; status=1; }
 
 # gpu-f16: the gpu kernels with f16 activations; the bench skips it where the Vulkan device
