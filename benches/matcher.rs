@@ -7,7 +7,8 @@
 //! ```
 //! Both kernel variants run side by side by default (`LGW_BENCH_KERNELS`); `gpu-f16` adds the
 //! gpu kernels with f16 activations (`Precision::F16`), skipped where the device has no
-//! SHADER_F16. Each JSON row names its `kernels` and `precision`.
+//! SHADER_F16. Each JSON row names its `kernels` and `precision`. `LGW_BENCH_PROFILE=0` skips
+//! the run with GPU timestamps (per-stage times; as long as the timed runs on lavapipe).
 //! Writes `target/bench/matcher.json` (read by `tools/bench_compare.sh`) and prints a table.
 //!
 //! A custom harness rather than criterion: one 2048-point forward takes most of a minute on
@@ -256,6 +257,7 @@ fn main() {
         .split(',')
         .map(bench_variant)
         .collect();
+    let profile = std::env::var("LGW_BENCH_PROFILE").map_or(true, |v| v != "0");
     let mut rows = Vec::new();
     for case in &cases {
         let f0 = Features::new(&case.kpts[0], &case.desc[0], case.size[0]);
@@ -300,7 +302,13 @@ fn main() {
                 matches = m.matches.len();
                 last = st;
             }
-            let (m, prof) = matcher.match_profiled(&f0, &f1, true).unwrap();
+            // The per-stage GPU times need a run that waits for every submission; on
+            // lavapipe it costs as much as the timed runs, so LGW_BENCH_PROFILE=0 skips it.
+            let (m, prof) = if profile {
+                matcher.match_profiled(&f0, &f1, true).unwrap()
+            } else {
+                (matcher.match_features(&f0, &f1).unwrap(), last.clone())
+            };
             let final_pts = *last.points.last().unwrap();
             let fl = flops(
                 &last.points,
@@ -324,8 +332,8 @@ fn main() {
                 "stop_layer": m.stop_layer, "matches": matches,
                 "points_per_layer": last.points,
                 "readback_wait_share": wait.as_secs_f64() / wall.as_secs_f64(),
-                "gpu_busy_ms": prof.gpu_ms.values().map(|v| v.0).sum::<f64>(),
-                "idle_share": 1.0 - prof.gpu_ms.values().map(|v| v.0).sum::<f64>() / (wall.as_secs_f64() * 1e3),
+                "gpu_busy_ms": profile.then(|| prof.gpu_ms.values().map(|v| v.0).sum::<f64>()),
+                "idle_share": profile.then(|| 1.0 - prof.gpu_ms.values().map(|v| v.0).sum::<f64>() / (wall.as_secs_f64() * 1e3)),
                 "gpu_ms": prof.gpu_ms.iter().map(|(k, v)| (k.to_string(), v.0)).collect::<std::collections::BTreeMap<_, _>>(),
                 "workspace_bytes": matcher.workspace_bytes(), "weight_bytes": weight_bytes,
             });
@@ -352,11 +360,13 @@ fn main() {
                 last.discarded_layers
             );
             let total_gpu: f64 = prof.gpu_ms.values().map(|v| v.0).sum();
-            println!(
-                "      GPU busy {total_gpu:.1} ms of {:.1} ms wall: host, readback round trips and idle {:.1} %",
-                wall.as_secs_f64() * 1e3,
-                100.0 * (1.0 - total_gpu / (wall.as_secs_f64() * 1e3))
-            );
+            if profile {
+                println!(
+                    "      GPU busy {total_gpu:.1} ms of {:.1} ms wall: host, readback round trips and idle {:.1} %",
+                    wall.as_secs_f64() * 1e3,
+                    100.0 * (1.0 - total_gpu / (wall.as_secs_f64() * 1e3))
+                );
+            }
             for (stage, (ms, passes)) in &prof.gpu_ms {
                 println!(
                     "      {stage:<16} {ms:>9.1} ms GPU  {:>5.1} %  ({passes} passes)",

@@ -264,7 +264,8 @@ impl Matcher {
 
     /// [`Matcher::match_features`] with other settings for this call: early exit, pruning,
     /// the filter threshold and the number of layers change nothing on the GPU, so no weight
-    /// is uploaded again (`similarity_chunk_bytes` stays the matcher's).
+    /// is uploaded again (`similarity_chunk_bytes`, `kernels` and `precision` stay the
+    /// matcher's).
     pub fn match_features_with(
         &self,
         f0: &Features,
