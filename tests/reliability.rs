@@ -159,6 +159,10 @@ fn device_loss_is_an_error_and_the_matcher_can_be_rebuilt() {
         other => panic!("expected a device-lost error, got {other:?}"),
     }
     assert!(matches!(own.check_lost(), Err(Error::DeviceLost(_))));
+    match pollster::block_on(m.match_features_async(&f0, &f1)) {
+        Err(Error::DeviceLost(_)) => {}
+        other => panic!("expected a device-lost error from the async path, got {other:?}"),
+    }
     let fresh = GpuContext::new().unwrap();
     let m = Matcher::new(&fresh, &weights(), MatcherConfig::default()).unwrap();
     assert_eq!(m.match_features(&f0, &f1).unwrap(), before);

@@ -190,6 +190,11 @@ impl Readback {
             index,
         }
         .await;
+        if let Some(Err(_)) = &result {
+            // As in `wait_for`: a destroyed device's lost callback runs on a wait.
+            let _ = gpu.device().poll(wgpu::PollType::wait_indefinitely());
+            gpu.check_lost()?;
+        }
         self.finish(result)
     }
 
