@@ -559,11 +559,7 @@ impl Matcher {
 
         self.encode_inputs(cfg, ws, binds, counts, sizes, run.query)?;
         if let Some(t) = trace.as_deref_mut() {
-            for i in 0..2 {
-                let (x, enc, _) = ws.img[i].live();
-                t.input[i] = self.gpu.read(x, 0, counts[i] as usize * DIM)?;
-                t.encoding[i] = self.gpu.read(enc, 0, counts[i] as usize * 64)?;
-            }
+            self.trace_inputs(ws, counts, t)?;
         }
         let plan = &Plan {
             cfg,
@@ -593,30 +589,27 @@ impl Matcher {
             } else {
                 None
             };
-            let mut kept = n;
-            if current.decides {
-                let waited = std::time::Instant::now();
-                let rb = &ws.counts_rb[layer % 2];
-                let c: Vec<ImageCounts> =
-                    read(&self.gpu, rb, Some(current.index.clone()), wait).await?;
-                stats.readback_wait += waited.elapsed();
-                let unconfident = c[0].unconfident + c[1].unconfident;
-                if should_exit(cfg, layer, unconfident, total) {
-                    stop = layer + 1;
-                    if ahead.is_some() {
-                        self.discard_ahead(ws, &mut at.slot);
-                        stats.discarded_layers += 1;
-                    }
-                    break;
-                }
-                let prune = moves.map_or([false; 2], |m| m.prune);
-                for i in 0..2 {
-                    if prune[i] {
-                        kept[i] = c[i].kept;
-                        at.compactions[i] += 1;
+            let kept = match moves {
+                None => n,
+                Some(m) => {
+                    let waited = std::time::Instant::now();
+                    let rb = &ws.counts_rb[layer % 2];
+                    let c: Vec<ImageCounts> =
+                        read(&self.gpu, rb, Some(current.index.clone()), wait).await?;
+                    stats.readback_wait += waited.elapsed();
+                    match after_counts(cfg, layer, total, &c, m, &mut at) {
+                        Some(kept) => kept,
+                        None => {
+                            stop = layer + 1;
+                            if ahead.is_some() {
+                                self.discard_ahead(ws, &mut at.slot);
+                                stats.discarded_layers += 1;
+                            }
+                            break;
+                        }
                     }
                 }
-            }
+            };
             if next == cfg.n_layers {
                 break;
             }
@@ -940,6 +933,15 @@ impl Matcher {
         Ok(out)
     }
 
+    fn trace_inputs(&self, ws: &Workspace, n: [u32; 2], t: &mut Trace) -> Result<()> {
+        for i in 0..2 {
+            let (x, enc, _) = ws.img[i].live();
+            t.input[i] = self.gpu.read(x, 0, n[i] as usize * DIM)?;
+            t.encoding[i] = self.gpu.read(enc, 0, n[i] as usize * 64)?;
+        }
+        Ok(())
+    }
+
     fn trace_layer(&self, ws: &Workspace, n: [u32; 2], with_conf: bool) -> Result<LayerTrace> {
         let mut t = LayerTrace::default();
         for i in 0..2 {
@@ -996,6 +998,30 @@ impl Matcher {
     }
 }
 
+/// Eq. 10 and 13 on a layer's counts: `None` to stop after `layer`, else the points each image
+/// keeps for the next layer (the pruned ones counted in `at`).
+fn after_counts(
+    cfg: &MatcherConfig,
+    layer: usize,
+    total: u32,
+    c: &[ImageCounts],
+    moves: Moves,
+    at: &mut Depth,
+) -> Option<[u32; 2]> {
+    let unconfident = c[0].unconfident + c[1].unconfident;
+    if should_exit(cfg, layer, unconfident, total) {
+        return None;
+    }
+    let mut kept = moves.prev;
+    for i in 0..2 {
+        if moves.prune[i] {
+            kept[i] = c[i].kept;
+            at.compactions[i] += 1;
+        }
+    }
+    Some(kept)
+}
+
 /// The readback of the copy submitted in `index`.
 async fn read<T: bytemuck::Pod>(
     gpu: &GpuContext,
@@ -1017,4 +1043,46 @@ fn check_config(config: &MatcherConfig, v: Variant) -> Result<()> {
         )));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn counts(unconfident: [u32; 2], kept: [u32; 2]) -> Vec<ImageCounts> {
+        (0..2)
+            .map(|i| ImageCounts {
+                unconfident: unconfident[i],
+                kept: kept[i],
+            })
+            .collect()
+    }
+
+    #[test]
+    fn counts_decide_exit_and_kept_points() {
+        let cfg = MatcherConfig::default();
+        let mut at = Depth {
+            layer: 0,
+            n: [100, 80],
+            slot: 0,
+            compactions: [0; 2],
+        };
+        let moves = Moves {
+            prev: [100, 80],
+            prune: [true, false],
+            carry: true,
+        };
+        // 9 of 200 unconfident: 95.5 % confident, stop (pruned points count as confident).
+        assert_eq!(
+            after_counts(&cfg, 0, 200, &counts([5, 4], [60, 70]), moves, &mut at),
+            None
+        );
+        assert_eq!(at.compactions, [0, 0], "no pruning after an exit");
+        // Go on: image 0 pruned to its kept points, image 1 not pruned keeps all 80.
+        assert_eq!(
+            after_counts(&cfg, 0, 200, &counts([40, 40], [60, 70]), moves, &mut at),
+            Some([60, 80])
+        );
+        assert_eq!(at.compactions, [1, 0]);
+    }
 }
