@@ -255,7 +255,13 @@ fn scratch_products_and_the_residual() {
 #[test]
 fn layernorm_gelu_per_row_for_both_images() {
     let g = gpu();
-    let k = LayerNormGelu::new(&g).unwrap();
+    layernorm_gelu_against_the_reference(&g, &LayerNormGelu::new(&g).unwrap(), Precision::F32);
+}
+
+/// `k` (its rows stored at `precision`) against the CPU reference on every shape; at f16
+/// the rows are f16-rounded first and the tolerance grows by the output's rounding.
+fn layernorm_gelu_against_the_reference(g: &GpuContext, k: &LayerNormGelu, precision: Precision) {
+    let f16 = precision == Precision::F16;
     let gamma = random(512, 400);
     let beta = random(512, 401);
     let (gb, bb) = (
@@ -268,26 +274,39 @@ fn layernorm_gelu_per_row_for_both_images() {
         let h: Vec<Vec<f32>> = per_image(*n, 512, 410 + 2 * s as u64)
             .into_iter()
             .map(|v| {
-                v.iter()
+                let v: Vec<f32> = v
+                    .iter()
                     .enumerate()
                     .map(|(i, x)| 3.0 * x + (i % 7) as f32 - 2.0)
-                    .collect()
+                    .collect();
+                if f16 {
+                    f16_round(&v)
+                } else {
+                    v
+                }
             })
             .collect();
-        let hb = both(&g, "h", [&h[0], &h[1]], 512, cap);
-        let counts = live(&g, *n);
+        let upload = if f16 { both16 } else { both };
+        let hb = upload(g, "h", [&h[0], &h[1]], 512, cap);
+        let counts = live(g, *n);
         let rows = counts.slot(0, [n[0] as u32, n[1] as u32]);
-        submit(&g, |rec| {
+        submit(g, |rec| {
             k.record_images(rec, &gb, &bb, (&hb, (cap * 512) as u32), &rows)
         });
-        let got = read_both(&g, &hb, *n, 512, cap);
+        let got = if f16 {
+            read_both16(g, &hb, *n, 512, cap)
+        } else {
+            read_both(g, &hb, *n, 512, cap)
+        };
         for i in 0..2 {
             let want = cpu::mlp::layernorm_gelu(&h[i], &gamma, &beta, 1e-5);
-            let (e, at) = max_abs_diff(&got[i], &want);
-            assert!(
-                e < 1e-5,
-                "{n:?} image {i}: LayerNorm + GELU off by {e} at {at}"
-            );
+            let what = format!("{n:?} image {i}: LayerNorm + GELU");
+            if f16 {
+                assert_f16_close(&got[i], &want, 1e-5, &what);
+            } else {
+                let (e, at) = max_abs_diff(&got[i], &want);
+                assert!(e < 1e-5, "{what} off by {e} at {at}");
+            }
         }
     }
 }
@@ -298,8 +317,8 @@ const ATTENTION_TOL: f32 = 2e-5;
 /// Both reductions: through workgroup memory everywhere, and with subgroup shuffles, which
 /// lavapipe's subgroups of 8 allow (a driver that has `SUBGROUP` with subgroups of 8 or more
 /// but fails the probe fails here).
-fn attention_kernels(g: &GpuContext) -> Vec<TiledAttention> {
-    let mut v = vec![TiledAttention::with(g, Precision::F32, Reduction::Workgroup).unwrap()];
+fn attention_kernels(g: &GpuContext, precision: Precision) -> Vec<TiledAttention> {
+    let mut v = vec![TiledAttention::with(g, precision, Reduction::Workgroup).unwrap()];
     let claims =
         g.features().contains(wgpu::Features::SUBGROUP) && g.adapter().subgroup_min_size >= 8;
     assert_eq!(
@@ -309,7 +328,7 @@ fn attention_kernels(g: &GpuContext) -> Vec<TiledAttention> {
         g.adapter().name
     );
     if claims {
-        v.push(TiledAttention::with(g, Precision::F32, Reduction::Subgroups).unwrap());
+        v.push(TiledAttention::with(g, precision, Reduction::Subgroups).unwrap());
     } else {
         eprintln!(
             "{}: no subgroups of 8: only the workgroup reductions run",
@@ -322,19 +341,43 @@ fn attention_kernels(g: &GpuContext) -> Vec<TiledAttention> {
 #[test]
 fn attention_within_and_across_images() {
     let g = gpu();
-    for k in attention_kernels(&g) {
-        attention_against_references(&g, &k);
+    for k in attention_kernels(&g, Precision::F32) {
+        attention_against_references(&g, &k, Precision::F32);
     }
 }
 
-fn attention_against_references(g: &GpuContext, k: &TiledAttention) {
-    let g = g.clone();
+/// `k` (storing its projections and output at `precision`) against the CPU references, on
+/// every shape, within and across images. At f16 the inputs are f16-rounded first and the
+/// tolerance grows by the output's rounding (see `assert_f16_close`).
+fn attention_against_references(g: &GpuContext, k: &TiledAttention, precision: Precision) {
+    let f16 = precision == Precision::F16;
     for (s, n) in SHAPES.iter().enumerate() {
         let cap = n[0].max(n[1]);
         // [q | k | v] per row, 768 wide; cross-attention reads qk at 0 and v at 256.
-        let p = per_image(*n, 768, 100 + 2 * s as u64);
-        let proj = both(&g, "proj", [&p[0], &p[1]], 768, cap);
-        let out = g.storage("out", (2 * cap * 256 * 4) as u64).unwrap();
+        let p: Vec<Vec<f32>> = per_image(*n, 768, 100 + 2 * s as u64)
+            .into_iter()
+            .map(|v| if f16 { f16_round(&v) } else { v })
+            .collect();
+        let upload = if f16 { both16 } else { both };
+        let proj = upload(g, "proj", [&p[0], &p[1]], 768, cap);
+        let out = g
+            .storage("out", (2 * cap * 256) as u64 * precision.bytes() as u64)
+            .unwrap();
+        let read = |g: &GpuContext| {
+            if f16 {
+                read_both16(g, &out, *n, 256, cap)
+            } else {
+                read_both(g, &out, *n, 256, cap)
+            }
+        };
+        let check = |got: &[f32], want: &[f32], what: String| {
+            if f16 {
+                assert_f16_close(got, want, ATTENTION_TOL, &what);
+            } else {
+                let (e, at) = max_abs_diff(got, want);
+                assert!(e < ATTENTION_TOL, "{what} off by {e} at {at}");
+            }
+        };
         let cols = |i: usize, c: usize| -> Vec<f32> {
             p[i].chunks(768)
                 .flat_map(|r| r[c..c + 256].iter().copied())
@@ -348,18 +391,13 @@ fn attention_against_references(g: &GpuContext, k: &TiledAttention) {
             k: kk,
             v,
         };
-        let counts = live(&g, *n);
+        let counts = live(g, *n);
         let rows = counts.slot(0, [n[0] as u32, n[1] as u32]);
-        submit(&g, |rec| {
-            k.record(
-                rec,
-                &heads(0, 256, 512),
-                false,
-                (&out, (cap * 256) as u32),
-                &rows,
-            )
+        let out_rows = (&out, (cap * 256) as u32);
+        submit(g, |rec| {
+            k.record(rec, &heads(0, 256, 512), false, out_rows, &rows)
         });
-        let got = read_both(&g, &out, *n, 256, cap);
+        let got = read(g);
         for i in 0..2 {
             let want = cpu::self_attention::self_attention(
                 &cols(i, 0),
@@ -367,32 +405,18 @@ fn attention_against_references(g: &GpuContext, k: &TiledAttention) {
                 &cols(i, 512),
                 0.125,
             );
-            let (e, at) = max_abs_diff(&got[i], &want);
-            assert!(
-                e < ATTENTION_TOL,
-                "{n:?} image {i}: self-attention off by {e} at {at}"
-            );
+            check(&got[i], &want, format!("{n:?} image {i}: self-attention"));
         }
-        submit(&g, |rec| {
-            k.record(
-                rec,
-                &heads(0, 0, 256),
-                true,
-                (&out, (cap * 256) as u32),
-                &rows,
-            )
+        submit(g, |rec| {
+            k.record(rec, &heads(0, 0, 256), true, out_rows, &rows)
         });
-        let got = read_both(&g, &out, *n, 256, cap);
+        let got = read(g);
         for i in 0..2 {
             let o = 1 - i;
             // S_ij = qk_i·qk_o / 8; the 1 <- 0 direction is the same matrix transposed.
             let sim = cpu::cross_attention::similarity(&cols(i, 0), &cols(o, 0), 0.125);
             let want = cpu::cross_attention::rows(&sim, n[i], n[o], &cols(o, 256));
-            let (e, at) = max_abs_diff(&got[i], &want);
-            assert!(
-                e < ATTENTION_TOL,
-                "{n:?} image {i}: cross-attention off by {e} at {at}"
-            );
+            check(&got[i], &want, format!("{n:?} image {i}: cross-attention"));
         }
     }
 }
@@ -759,92 +783,13 @@ fn f16_products_against_the_references() {
 fn f16_layernorm_gelu_against_the_reference() {
     let g = f16_gpu();
     let k = LayerNormGelu::with_precision(&g, Precision::F16).unwrap();
-    let gamma = random(512, 400);
-    let beta = random(512, 401);
-    let (gb, bb) = (
-        g.upload("gamma", &gamma).unwrap(),
-        g.upload("beta", &beta).unwrap(),
-    );
-    for (s, n) in SHAPES.iter().enumerate() {
-        let cap = n[0].max(n[1]);
-        let h: Vec<Vec<f32>> = per_image(*n, 512, 610 + 2 * s as u64)
-            .into_iter()
-            .map(|v| {
-                let v: Vec<f32> = v
-                    .iter()
-                    .enumerate()
-                    .map(|(i, x)| 3.0 * x + (i % 7) as f32 - 2.0)
-                    .collect();
-                f16_round(&v)
-            })
-            .collect();
-        let hb = both16(&g, "h", [&h[0], &h[1]], 512, cap);
-        let counts = live(&g, *n);
-        let rows = counts.slot(0, [n[0] as u32, n[1] as u32]);
-        submit(&g, |rec| {
-            k.record_images(rec, &gb, &bb, (&hb, (cap * 512) as u32), &rows)
-        });
-        let got = read_both16(&g, &hb, *n, 512, cap);
-        for i in 0..2 {
-            let want = cpu::mlp::layernorm_gelu(&h[i], &gamma, &beta, 1e-5);
-            let what = format!("{n:?} image {i}: f16 LayerNorm + GELU");
-            assert_f16_close(&got[i], &want, 1e-5, &what);
-        }
-    }
+    layernorm_gelu_against_the_reference(&g, &k, Precision::F16);
 }
 
 #[test]
 fn f16_attention_against_the_references() {
     let g = f16_gpu();
-    let k = TiledAttention::with_precision(&g, Precision::F16).unwrap();
-    for (s, n) in SHAPES.iter().enumerate() {
-        let cap = n[0].max(n[1]);
-        let p: Vec<Vec<f32>> = per_image(*n, 768, 700 + 2 * s as u64)
-            .iter()
-            .map(|v| f16_round(v))
-            .collect();
-        let proj = both16(&g, "proj", [&p[0], &p[1]], 768, cap);
-        let out = g.storage("out", (2 * cap * 256 * 2) as u64).unwrap();
-        let cols = |i: usize, c: usize| -> Vec<f32> {
-            p[i].chunks(768)
-                .flat_map(|r| r[c..c + 256].iter().copied())
-                .collect()
-        };
-        let heads = |q, kk, v| Heads {
-            proj: &proj,
-            stride: 768,
-            image: (cap * 768) as u32,
-            q,
-            k: kk,
-            v,
-        };
-        let counts = live(&g, *n);
-        let rows = counts.slot(0, [n[0] as u32, n[1] as u32]);
-        let out_rows = (&out, (cap * 256) as u32);
-        submit(&g, |rec| {
-            k.record(rec, &heads(0, 256, 512), false, out_rows, &rows)
-        });
-        let got = read_both16(&g, &out, *n, 256, cap);
-        for i in 0..2 {
-            let want = cpu::self_attention::self_attention(
-                &cols(i, 0),
-                &cols(i, 256),
-                &cols(i, 512),
-                0.125,
-            );
-            let what = format!("{n:?} image {i}: f16 self-attention");
-            assert_f16_close(&got[i], &want, ATTENTION_TOL, &what);
-        }
-        submit(&g, |rec| {
-            k.record(rec, &heads(0, 0, 256), true, out_rows, &rows)
-        });
-        let got = read_both16(&g, &out, *n, 256, cap);
-        for i in 0..2 {
-            let o = 1 - i;
-            let sim = cpu::cross_attention::similarity(&cols(i, 0), &cols(o, 0), 0.125);
-            let want = cpu::cross_attention::rows(&sim, n[i], n[o], &cols(o, 256));
-            let what = format!("{n:?} image {i}: f16 cross-attention");
-            assert_f16_close(&got[i], &want, ATTENTION_TOL, &what);
-        }
+    for k in attention_kernels(&g, Precision::F16) {
+        attention_against_references(&g, &k, Precision::F16);
     }
 }

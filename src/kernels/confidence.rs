@@ -3,7 +3,7 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use crate::gpu::{kernels, read, write, Counts, GridRule, Recorder};
+use crate::gpu::{kernels, read, write, Bind, Counts, GridRule, Recorder};
 
 /// Mirrors `Params` in `shaders/confidence.wgsl`.
 #[repr(C)]
@@ -59,6 +59,19 @@ pub fn pack_weights(w_conf: &[f32], w_match: &[f32], biases: [f32; 2]) -> Vec<f3
     [w_conf, w_match, &[biases[0], biases[1], 0.0, 0.0]].concat()
 }
 
+impl<'a> ConfidenceBuffers<'a> {
+    fn binds(&self) -> [Bind<'a>; 6] {
+        [
+            read("x", self.x),
+            read("weights", self.weights),
+            write("conf", self.out.0),
+            write("matchability", self.out.1),
+            write("keep", self.out.2),
+            write("counts", self.counts),
+        ]
+    }
+}
+
 kernels! {
     /// The confidence kernel.
     pub struct Confidence from "confidence" with Thresholds {
@@ -70,14 +83,7 @@ kernels! {
 impl Confidence {
     /// Records one image.
     pub fn record(&self, rec: &mut Recorder, t: &Thresholds, b: &ConfidenceBuffers) {
-        let binds = [
-            read("x", b.x),
-            read("weights", b.weights),
-            write("conf", b.out.0),
-            write("matchability", b.out.1),
-            write("keep", b.out.2),
-            write("counts", b.counts),
-        ];
+        let binds = b.binds();
         rec.dispatch(&self.kernel, t, &binds, self.kernel.groups([t.n, 1, 1]));
     }
 
@@ -95,15 +101,8 @@ impl Confidence {
         b: &ConfidenceBuffers,
         live: &Counts,
     ) {
-        let binds = [
-            read("x", b.x),
-            read("weights", b.weights),
-            write("conf", b.out.0),
-            write("matchability", b.out.1),
-            write("keep", b.out.2),
-            write("counts", b.counts),
-            read("live", live.buffer),
-        ];
+        let mut binds = b.binds().to_vec();
+        binds.push(read("live", live.buffer));
         let t = Thresholds {
             slot: live.slot,
             ..*t
