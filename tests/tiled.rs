@@ -103,6 +103,77 @@ const PRODUCT_TOL: f32 = 1e-4;
 fn projection_with_rotary_and_message_columns() {
     let g = gpu();
     let k = TiledProduct::new(&g).unwrap();
+    projections_against_references(&g, &k, Act(Precision::F32));
+}
+
+/// How a reference check stores and compares the scratch activations of a kernel compiled at
+/// a precision. At f16 the inputs are f16-rounded first, so the CPU reference sees what the
+/// kernel reads, and the tolerance grows by the output's rounding (`assert_f16_close`).
+#[derive(Clone, Copy)]
+struct Act(Precision);
+
+impl Act {
+    fn f16(self) -> bool {
+        self.0 == Precision::F16
+    }
+
+    fn round(self, v: Vec<f32>) -> Vec<f32> {
+        if self.f16() {
+            f16_round(&v)
+        } else {
+            v
+        }
+    }
+
+    fn upload(
+        self,
+        g: &GpuContext,
+        label: &str,
+        data: [&[f32]; 2],
+        width: usize,
+        cap: usize,
+    ) -> wgpu::Buffer {
+        if self.f16() {
+            both16(g, label, data, width, cap)
+        } else {
+            both(g, label, data, width, cap)
+        }
+    }
+
+    /// Both images' rows, `width` wide, `cap` rows each.
+    fn rows(self, g: &GpuContext, label: &str, width: usize, cap: usize) -> wgpu::Buffer {
+        let bytes = (2 * cap * width) as u64 * self.0.bytes() as u64;
+        g.storage(label, bytes).unwrap()
+    }
+
+    fn read(
+        self,
+        g: &GpuContext,
+        b: &wgpu::Buffer,
+        n: [usize; 2],
+        width: usize,
+        cap: usize,
+    ) -> [Vec<f32>; 2] {
+        if self.f16() {
+            read_both16(g, b, n, width, cap)
+        } else {
+            read_both(g, b, n, width, cap)
+        }
+    }
+
+    fn check(self, got: &[f32], want: &[f32], tol: f32, what: &str) {
+        if self.f16() {
+            assert_f16_close(got, want, tol, what);
+        } else {
+            let (e, at) = max_abs_diff(got, want);
+            assert!(e < tol, "{what} off by {e} at {at}");
+        }
+    }
+}
+
+/// The projections of f32 states into scratch rows stored as `act`: q | k | v with the
+/// rotary encoding, and [x | m] as one K = 512 product (m in scratch).
+fn projections_against_references(g: &GpuContext, k: &TiledProduct, act: Act) {
     for (s, n) in SHAPES.iter().enumerate() {
         let cap = n[0].max(n[1]);
         let x = per_image(*n, 256, 10 + 2 * s as u64);
@@ -118,11 +189,11 @@ fn projection_with_rotary_and_message_columns() {
             })
             .collect();
         let eb: Vec<wgpu::Buffer> = (0..2).map(|i| g.upload("enc", &enc[i]).unwrap()).collect();
-        let (qkv, w, b) = layer(&g, 768, 256, 40);
-        let y = g.storage("y", (2 * cap * 768 * 4) as u64).unwrap();
-        let counts = live(&g, *n);
+        let (qkv, w, b) = layer(g, 768, 256, 40);
+        let y = act.rows(g, "y", 768, cap);
+        let counts = live(g, *n);
         let rows = counts.slot(0, [n[0] as u32, n[1] as u32]);
-        submit(&g, |rec| {
+        submit(g, |rec| {
             k.project(
                 rec,
                 &Projection {
@@ -139,7 +210,7 @@ fn projection_with_rotary_and_message_columns() {
                 },
             )
         });
-        let got = read_both(&g, &y, *n, 768, cap);
+        let got = act.read(g, &y, *n, 768, cap);
         for i in 0..2 {
             let mut want = cpu::linear::linear(&x[i], &w, Some(&b), 256, 768);
             for (r, row) in want.chunks_mut(768).enumerate() {
@@ -151,18 +222,18 @@ fn projection_with_rotary_and_message_columns() {
                     row[c + 1] = bb * cs + a * sn;
                 }
             }
-            let (e, at) = max_abs_diff(&got[i], &want);
-            assert!(
-                e < PRODUCT_TOL,
-                "{n:?} image {i}: rotary projection off by {e} at {at}"
-            );
+            let what = format!("{n:?} image {i}: rotary projection");
+            act.check(&got[i], &want, PRODUCT_TOL, &what);
         }
         // [x | m] as one K = 512 product (the update MLP's first layer).
-        let m = per_image(*n, 256, 50);
-        let mb = both(&g, "m", [&m[0], &m[1]], 256, cap);
-        let (fc0, w0, b0) = layer(&g, 512, 512, 60);
-        let h = g.storage("h", (2 * cap * 512 * 4) as u64).unwrap();
-        submit(&g, |rec| {
+        let m: Vec<Vec<f32>> = per_image(*n, 256, 50)
+            .into_iter()
+            .map(|v| act.round(v))
+            .collect();
+        let mb = act.upload(g, "m", [&m[0], &m[1]], 256, cap);
+        let (fc0, w0, b0) = layer(g, 512, 512, 60);
+        let h = act.rows(g, "h", 512, cap);
+        submit(g, |rec| {
             k.project(
                 rec,
                 &Projection {
@@ -183,7 +254,7 @@ fn projection_with_rotary_and_message_columns() {
                 },
             )
         });
-        let got = read_both(&g, &h, *n, 512, cap);
+        let got = act.read(g, &h, *n, 512, cap);
         for i in 0..2 {
             let xm: Vec<f32> = x[i]
                 .chunks(256)
@@ -191,11 +262,8 @@ fn projection_with_rotary_and_message_columns() {
                 .flat_map(|(a, b)| a.iter().chain(b).copied())
                 .collect();
             let want = cpu::linear::linear(&xm, &w0, Some(&b0), 512, 512);
-            let (e, at) = max_abs_diff(&got[i], &want);
-            assert!(
-                e < PRODUCT_TOL,
-                "{n:?} image {i}: [x | m] product off by {e} at {at}"
-            );
+            let what = format!("{n:?} image {i}: [x | m] product");
+            act.check(&got[i], &want, PRODUCT_TOL, &what);
         }
     }
 }
@@ -204,14 +272,23 @@ fn projection_with_rotary_and_message_columns() {
 fn scratch_products_and_the_residual() {
     let g = gpu();
     let k = TiledProduct::new(&g).unwrap();
+    scratch_products_against_references(&g, &k, Act(Precision::F32));
+}
+
+/// Products over scratch rows stored as `act`: into scratch, and added to the f32 states
+/// (the residual keeps the f32 tolerance at either precision).
+fn scratch_products_against_references(g: &GpuContext, k: &TiledProduct, act: Act) {
     for (s, n) in SHAPES.iter().enumerate() {
         let cap = n[0].max(n[1]) + 3;
-        let counts = live(&g, *n);
+        let counts = live(g, *n);
         let rows = counts.slot(0, [n[0] as u32, n[1] as u32]);
-        let a = per_image(*n, 512, 70 + 2 * s as u64);
-        let ab = both(&g, "a", [&a[0], &a[1]], 512, cap);
-        let (fc1, w, b) = layer(&g, 256, 512, 80);
-        let y = g.storage("y", (2 * cap * 256 * 4) as u64).unwrap();
+        let a: Vec<Vec<f32>> = per_image(*n, 512, 70 + 2 * s as u64)
+            .into_iter()
+            .map(|v| act.round(v))
+            .collect();
+        let ab = act.upload(g, "a", [&a[0], &a[1]], 512, cap);
+        let (fc1, w, b) = layer(g, 256, 512, 80);
+        let y = act.rows(g, "y", 256, cap);
         let x = per_image(*n, 256, 90);
         let xb: Vec<wgpu::Buffer> = (0..2).map(|i| g.upload("x", &x[i]).unwrap()).collect();
         let a_rows = Rows {
@@ -219,7 +296,7 @@ fn scratch_products_and_the_residual() {
             stride: 512,
             image: (cap * 512) as u32,
         };
-        submit(&g, |rec| {
+        submit(g, |rec| {
             k.to_scratch(
                 rec,
                 a_rows,
@@ -233,13 +310,14 @@ fn scratch_products_and_the_residual() {
             );
             k.to_states(rec, a_rows, &fc1, [&xb[0], &xb[1]], &rows);
         });
-        let got = read_both(&g, &y, *n, 256, cap);
+        let got = act.read(g, &y, *n, 256, cap);
         for i in 0..2 {
             let want = cpu::linear::linear(&a[i], &w, Some(&b), 512, 256);
-            let (e, at) = max_abs_diff(&got[i], &want);
-            assert!(
-                e < PRODUCT_TOL,
-                "{n:?} image {i}: product off by {e} at {at}"
+            act.check(
+                &got[i],
+                &want,
+                PRODUCT_TOL,
+                &format!("{n:?} image {i}: product"),
             );
             let states: Vec<f32> = g.read(&xb[i], 0, n[i] * 256).unwrap();
             let want: Vec<f32> = want.iter().zip(&x[i]).map(|(p, x)| p + x).collect();
@@ -255,13 +333,11 @@ fn scratch_products_and_the_residual() {
 #[test]
 fn layernorm_gelu_per_row_for_both_images() {
     let g = gpu();
-    layernorm_gelu_against_the_reference(&g, &LayerNormGelu::new(&g).unwrap(), Precision::F32);
+    layernorm_gelu_against_the_reference(&g, &LayerNormGelu::new(&g).unwrap(), Act(Precision::F32));
 }
 
-/// `k` (its rows stored at `precision`) against the CPU reference on every shape; at f16
-/// the rows are f16-rounded first and the tolerance grows by the output's rounding.
-fn layernorm_gelu_against_the_reference(g: &GpuContext, k: &LayerNormGelu, precision: Precision) {
-    let f16 = precision == Precision::F16;
+/// `k` (its rows stored as `act`) against the CPU reference on every shape.
+fn layernorm_gelu_against_the_reference(g: &GpuContext, k: &LayerNormGelu, act: Act) {
     let gamma = random(512, 400);
     let beta = random(512, 401);
     let (gb, bb) = (
@@ -274,39 +350,25 @@ fn layernorm_gelu_against_the_reference(g: &GpuContext, k: &LayerNormGelu, preci
         let h: Vec<Vec<f32>> = per_image(*n, 512, 410 + 2 * s as u64)
             .into_iter()
             .map(|v| {
-                let v: Vec<f32> = v
-                    .iter()
-                    .enumerate()
-                    .map(|(i, x)| 3.0 * x + (i % 7) as f32 - 2.0)
-                    .collect();
-                if f16 {
-                    f16_round(&v)
-                } else {
-                    v
-                }
+                act.round(
+                    v.iter()
+                        .enumerate()
+                        .map(|(i, x)| 3.0 * x + (i % 7) as f32 - 2.0)
+                        .collect(),
+                )
             })
             .collect();
-        let upload = if f16 { both16 } else { both };
-        let hb = upload(g, "h", [&h[0], &h[1]], 512, cap);
+        let hb = act.upload(g, "h", [&h[0], &h[1]], 512, cap);
         let counts = live(g, *n);
         let rows = counts.slot(0, [n[0] as u32, n[1] as u32]);
         submit(g, |rec| {
             k.record_images(rec, &gb, &bb, (&hb, (cap * 512) as u32), &rows)
         });
-        let got = if f16 {
-            read_both16(g, &hb, *n, 512, cap)
-        } else {
-            read_both(g, &hb, *n, 512, cap)
-        };
+        let got = act.read(g, &hb, *n, 512, cap);
         for i in 0..2 {
             let want = cpu::mlp::layernorm_gelu(&h[i], &gamma, &beta, 1e-5);
             let what = format!("{n:?} image {i}: LayerNorm + GELU");
-            if f16 {
-                assert_f16_close(&got[i], &want, 1e-5, &what);
-            } else {
-                let (e, at) = max_abs_diff(&got[i], &want);
-                assert!(e < 1e-5, "{what} off by {e} at {at}");
-            }
+            act.check(&got[i], &want, 1e-5, &what);
         }
     }
 }
@@ -342,42 +404,25 @@ fn attention_kernels(g: &GpuContext, precision: Precision) -> Vec<TiledAttention
 fn attention_within_and_across_images() {
     let g = gpu();
     for k in attention_kernels(&g, Precision::F32) {
-        attention_against_references(&g, &k, Precision::F32);
+        attention_against_references(&g, &k, Act(Precision::F32));
     }
 }
 
-/// `k` (storing its projections and output at `precision`) against the CPU references, on
-/// every shape, within and across images. At f16 the inputs are f16-rounded first and the
-/// tolerance grows by the output's rounding (see `assert_f16_close`).
-fn attention_against_references(g: &GpuContext, k: &TiledAttention, precision: Precision) {
-    let f16 = precision == Precision::F16;
+/// `k` (storing its projections and output as `act`) against the CPU references, on every
+/// shape, within and across images.
+fn attention_against_references(g: &GpuContext, k: &TiledAttention, act: Act) {
     for (s, n) in SHAPES.iter().enumerate() {
         let cap = n[0].max(n[1]);
         // [q | k | v] per row, 768 wide; cross-attention reads qk at 0 and v at 256.
         let p: Vec<Vec<f32>> = per_image(*n, 768, 100 + 2 * s as u64)
             .into_iter()
-            .map(|v| if f16 { f16_round(&v) } else { v })
+            .map(|v| act.round(v))
             .collect();
-        let upload = if f16 { both16 } else { both };
-        let proj = upload(g, "proj", [&p[0], &p[1]], 768, cap);
-        let out = g
-            .storage("out", (2 * cap * 256) as u64 * precision.bytes() as u64)
-            .unwrap();
-        let read = |g: &GpuContext| {
-            if f16 {
-                read_both16(g, &out, *n, 256, cap)
-            } else {
-                read_both(g, &out, *n, 256, cap)
-            }
-        };
-        let check = |got: &[f32], want: &[f32], what: String| {
-            if f16 {
-                assert_f16_close(got, want, ATTENTION_TOL, &what);
-            } else {
-                let (e, at) = max_abs_diff(got, want);
-                assert!(e < ATTENTION_TOL, "{what} off by {e} at {at}");
-            }
-        };
+        let proj = act.upload(g, "proj", [&p[0], &p[1]], 768, cap);
+        let out = act.rows(g, "out", 256, cap);
+        let read = |g: &GpuContext| act.read(g, &out, *n, 256, cap);
+        let check =
+            |got: &[f32], want: &[f32], what: String| act.check(got, want, ATTENTION_TOL, &what);
         let cols = |i: usize, c: usize| -> Vec<f32> {
             p[i].chunks(768)
                 .flat_map(|r| r[c..c + 256].iter().copied())
@@ -675,121 +720,21 @@ fn f16_gpu() -> GpuContext {
 fn f16_products_against_the_references() {
     let g = f16_gpu();
     let k = TiledProduct::with_precision(&g, Precision::F16).unwrap();
-    for (s, n) in SHAPES.iter().enumerate() {
-        let cap = n[0].max(n[1]) + 3;
-        let counts = live(&g, *n);
-        let rows = counts.slot(0, [n[0] as u32, n[1] as u32]);
-        let rows_of = |buffer, stride: usize| Rows {
-            buffer,
-            stride: stride as u32,
-            image: (cap * stride) as u32,
-        };
-        // qkv from f32 states into f16, rotated (angles as in the f32 test).
-        let x = per_image(*n, 256, 500 + 2 * s as u64);
-        let xb: Vec<wgpu::Buffer> = (0..2).map(|i| g.upload("x", &x[i]).unwrap()).collect();
-        let enc: Vec<Vec<f32>> = per_image(*n, 32, 30)
-            .iter()
-            .map(|t| {
-                t.iter()
-                    .flat_map(|a| [(3.0 * a).cos(), (3.0 * a).sin()])
-                    .collect()
-            })
-            .collect();
-        let eb: Vec<wgpu::Buffer> = (0..2).map(|i| g.upload("enc", &enc[i]).unwrap()).collect();
-        let (qkv, w, b) = layer(&g, 768, 256, 40);
-        let y = g.storage("y", (2 * cap * 768 * 2) as u64).unwrap();
-        // [x | m] with m in f16, into f16.
-        let m = f16_round(&per_image(*n, 256, 520).concat());
-        let m = [&m[..n[0] * 256], &m[n[0] * 256..]];
-        let mb = both16(&g, "m", m, 256, cap);
-        let (fc0, w0, b0) = layer(&g, 512, 512, 60);
-        let h = g.storage("h", (2 * cap * 512 * 2) as u64).unwrap();
-        // An f16 scratch product and the residual into f32 states.
-        let a = f16_round(&per_image(*n, 512, 540).concat());
-        let a = [&a[..n[0] * 512], &a[n[0] * 512..]];
-        let ab = both16(&g, "a", a, 512, cap);
-        let (fc1, w1, b1) = layer(&g, 256, 512, 80);
-        let o = g.storage("o", (2 * cap * 256 * 2) as u64).unwrap();
-        let states = per_image(*n, 256, 560);
-        let sb: Vec<wgpu::Buffer> = (0..2).map(|i| g.upload("s", &states[i]).unwrap()).collect();
-        submit(&g, |rec| {
-            k.project(
-                rec,
-                &Projection {
-                    x: [&xb[0], &xb[1]],
-                    m: None,
-                    layer: &qkv,
-                    rotary: Some([&eb[0], &eb[1]]),
-                    y: rows_of(&y, 768),
-                    rows,
-                },
-            );
-            k.project(
-                rec,
-                &Projection {
-                    x: [&xb[0], &xb[1]],
-                    m: Some(rows_of(&mb, 256)),
-                    layer: &fc0,
-                    rotary: None,
-                    y: rows_of(&h, 512),
-                    rows,
-                },
-            );
-            k.to_scratch(rec, rows_of(&ab, 512), &fc1, rows_of(&o, 256), &rows);
-            k.to_states(rec, rows_of(&ab, 512), &fc1, [&sb[0], &sb[1]], &rows);
-        });
-        let (got_y, got_h, got_o) = (
-            read_both16(&g, &y, *n, 768, cap),
-            read_both16(&g, &h, *n, 512, cap),
-            read_both16(&g, &o, *n, 256, cap),
-        );
-        for i in 0..2 {
-            let mut want = cpu::linear::linear(&x[i], &w, Some(&b), 256, 768);
-            for (r, row) in want.chunks_mut(768).enumerate() {
-                for c in (0..512).step_by(2) {
-                    let at = (r * 32 + (c % 64) / 2) * 2;
-                    let (cs, sn) = (enc[i][at], enc[i][at + 1]);
-                    let (p, q) = (row[c], row[c + 1]);
-                    row[c] = p * cs - q * sn;
-                    row[c + 1] = q * cs + p * sn;
-                }
-            }
-            let what = format!("{n:?} image {i}: f16 rotary projection");
-            assert_f16_close(&got_y[i], &want, PRODUCT_TOL, &what);
-            let xm: Vec<f32> = x[i]
-                .chunks(256)
-                .zip(m[i].chunks(256))
-                .flat_map(|(p, q)| p.iter().chain(q).copied())
-                .collect();
-            let want = cpu::linear::linear(&xm, &w0, Some(&b0), 512, 512);
-            let what = format!("{n:?} image {i}: f16 [x | m] product");
-            assert_f16_close(&got_h[i], &want, PRODUCT_TOL, &what);
-            let want = cpu::linear::linear(a[i], &w1, Some(&b1), 512, 256);
-            let what = format!("{n:?} image {i}: f16 scratch product");
-            assert_f16_close(&got_o[i], &want, PRODUCT_TOL, &what);
-            // The residual stays f32: the f32 test's tolerance.
-            let got: Vec<f32> = g.read(&sb[i], 0, n[i] * 256).unwrap();
-            let want: Vec<f32> = want.iter().zip(&states[i]).map(|(p, x)| p + x).collect();
-            let (e, at) = max_abs_diff(&got, &want);
-            assert!(
-                e < PRODUCT_TOL,
-                "{n:?} image {i}: f16 residual off by {e} at {at}"
-            );
-        }
-    }
+    projections_against_references(&g, &k, Act(Precision::F16));
+    scratch_products_against_references(&g, &k, Act(Precision::F16));
 }
 
 #[test]
 fn f16_layernorm_gelu_against_the_reference() {
     let g = f16_gpu();
     let k = LayerNormGelu::with_precision(&g, Precision::F16).unwrap();
-    layernorm_gelu_against_the_reference(&g, &k, Precision::F16);
+    layernorm_gelu_against_the_reference(&g, &k, Act(Precision::F16));
 }
 
 #[test]
 fn f16_attention_against_the_references() {
     let g = f16_gpu();
     for k in attention_kernels(&g, Precision::F16) {
-        attention_against_references(&g, &k, Precision::F16);
+        attention_against_references(&g, &k, Act(Precision::F16));
     }
 }
