@@ -67,6 +67,8 @@ fn run(args: Args) -> Result<(), String> {
     .map_err(|e| e.to_string())?;
     let t_load = t0.elapsed();
     let gpu = GpuContext::new().map_err(|e| e.to_string())?;
+    // Says so while a cold driver compiles the kernels (minutes on lavapipe's first run).
+    gpu.set_prepare_hook(Some(lightglue_wgpu::gpu::stderr_progress()));
     let cfg = MatcherConfig::default()
         .with_depth_confidence(args.depth_confidence)
         .with_width_confidence(args.width_confidence)

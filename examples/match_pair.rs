@@ -138,6 +138,8 @@ fn run(args: &Args) -> Res<()> {
     let disk_file = args.model.weights_file(Pretrained::DiskDepth)?;
     let matcher_file = args.model.weights_file(Pretrained::DiskLightGlue)?;
     let gpu = GpuContext::new().map_err(|e| e.to_string())?;
+    // Says so while a cold driver compiles the kernels (minutes on lavapipe's first run).
+    gpu.set_prepare_hook(Some(lightglue_wgpu::gpu::stderr_progress()));
     let config = PipelineConfig {
         disk: args.model.disk(),
         matcher: args.model.matcher(),

@@ -828,6 +828,8 @@ fn run(args: &JobArgs) -> Res<bool> {
 
     let t_setup = Instant::now();
     let gpu = GpuContext::new().map_err(|e| e.to_string())?;
+    // Says so while a cold driver compiles the kernels (minutes on lavapipe's first run).
+    gpu.set_prepare_hook(Some(lightglue_wgpu::gpu::stderr_progress()));
     let pipeline = Pipeline::from_files(
         &gpu,
         args.model.weights_file(Pretrained::DiskDepth)?,

@@ -40,6 +40,7 @@ mod convert;
 pub mod cpu;
 pub mod disk;
 mod error;
+mod files;
 #[doc(hidden)]
 pub mod gpu;
 #[cfg(feature = "hdf5")]

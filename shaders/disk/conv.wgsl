@@ -109,24 +109,16 @@ fn put(ch: u32, y: u32, x: u32, v: vec4<f32>) {
     }
 }
 
-// Stores one row's 8 channels × 8 pixels.
+#import shared/registers
+
+// Stores one row's 8 channels × 8 pixels: a loop over the 16 vec4s rather than 16 inlined
+// `put`s (see shared/registers.wgsl: 112 s to compile cold at TY = 4 on Mesa 25, 4.5 s
+// now); the stores run once per tile.
 fn store(acc0: ptr<function, array<vec4<f32>, 8>>, acc1: ptr<function, array<vec4<f32>, 8>>, co: u32, y: u32, x: u32) {
-    put(co, y, x, (*acc0)[0]);
-    put(co, y, x + 4u, (*acc0)[1]);
-    put(co + 1u, y, x, (*acc0)[2]);
-    put(co + 1u, y, x + 4u, (*acc0)[3]);
-    put(co + 2u, y, x, (*acc0)[4]);
-    put(co + 2u, y, x + 4u, (*acc0)[5]);
-    put(co + 3u, y, x, (*acc0)[6]);
-    put(co + 3u, y, x + 4u, (*acc0)[7]);
-    put(co + 4u, y, x, (*acc1)[0]);
-    put(co + 4u, y, x + 4u, (*acc1)[1]);
-    put(co + 5u, y, x, (*acc1)[2]);
-    put(co + 5u, y, x + 4u, (*acc1)[3]);
-    put(co + 6u, y, x, (*acc1)[4]);
-    put(co + 6u, y, x + 4u, (*acc1)[5]);
-    put(co + 7u, y, x, (*acc1)[6]);
-    put(co + 7u, y, x + 4u, (*acc1)[7]);
+    for (var k = 0u; k < min(16u, arrayLength(&out)); k++) {
+        let v = select(sel8(*acc0, k & 7u), sel8(*acc1, k & 7u), k >= 8u);
+        put(co + k / 2u, y, x + 4u * (k & 1u), v);
+    }
 }
 
 // One entry point; the host sets TY per tile: 8 rows (the large levels) or 4 (the small ones,
@@ -199,7 +191,7 @@ fn conv_c8(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id)
     }
 }
 
-// One output channel (the heatmap, channel 128 of the last block): 8 rows × 8 columns per
+// One output channel (the heatmap, channel 128 of the last block): TY rows × 8 columns per
 // invocation. Weights are [cin][28] (25 taps, padded to 7 vec4). Each input row is loaded
 // once and feeds the up to 5 output rows it touches.
 
@@ -217,21 +209,24 @@ fn taps1(acc: ptr<function, array<vec4<f32>, 16>>, r: u32, a: vec4<f32>, b: vec4
     (*acc)[i + 1u] = fma(c, vec4<f32>(w[4]), (*acc)[i + 1u]);
 }
 
-// Input row j of the tile (0 .. 11, a constant at every call) feeds output rows j − ky.
+// Input row j of the tile (0 .. TY + 3, a constant at every call) feeds output rows j − ky.
 fn feed(acc: ptr<function, array<vec4<f32>, 16>>, j: u32, at: u32, w: array<array<f32, 5>, 5>) {
+    if (j >= TY + 4u) {
+        return;
+    }
     let a = inp[at];
     let b = inp[at + 1u];
     let c = inp[at + 2u];
-    if (j < 8u) {
+    if (j < TY) {
         taps1(acc, j, a, b, c, w[0]);
     }
-    if (j >= 1u && j - 1u < 8u) {
+    if (j >= 1u && j - 1u < TY) {
         taps1(acc, j - 1u, a, b, c, w[1]);
     }
-    if (j >= 2u && j - 2u < 8u) {
+    if (j >= 2u && j - 2u < TY) {
         taps1(acc, j - 2u, a, b, c, w[2]);
     }
-    if (j >= 3u && j - 3u < 8u) {
+    if (j >= 3u && j - 3u < TY) {
         taps1(acc, j - 3u, a, b, c, w[3]);
     }
     if (j >= 4u) {
@@ -239,8 +234,10 @@ fn feed(acc: ptr<function, array<vec4<f32>, 16>>, j: u32, at: u32, w: array<arra
     }
 }
 
+// The host runs it at TY = 4: the heatmap is one channel of 129, so its speed matters little,
+// and 8 rows took 5 s to compile cold against 2 (12 input rows of loads instead of 8).
 @compute @workgroup_size(64, 1, 1)
-fn conv_c1_r8(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn conv_c1(@builtin(global_invocation_id) gid: vec3<u32>) {
     let o = tile_origin(gid.x);
     let s4 = p.stride / 4u;
     var acc: array<vec4<f32>, 16>;
@@ -277,23 +274,9 @@ fn conv_c1_r8(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (gid.x >= p.tiles) {
         return;
     }
-    // Constant indices only (a register array indexed dynamically anywhere lives in memory).
-    put(p.co0, o.y, o.x, acc[0]);
-    put(p.co0, o.y, o.x + 4u, acc[1]);
-    put(p.co0, o.y + 1u, o.x, acc[2]);
-    put(p.co0, o.y + 1u, o.x + 4u, acc[3]);
-    put(p.co0, o.y + 2u, o.x, acc[4]);
-    put(p.co0, o.y + 2u, o.x + 4u, acc[5]);
-    put(p.co0, o.y + 3u, o.x, acc[6]);
-    put(p.co0, o.y + 3u, o.x + 4u, acc[7]);
-    put(p.co0, o.y + 4u, o.x, acc[8]);
-    put(p.co0, o.y + 4u, o.x + 4u, acc[9]);
-    put(p.co0, o.y + 5u, o.x, acc[10]);
-    put(p.co0, o.y + 5u, o.x + 4u, acc[11]);
-    put(p.co0, o.y + 6u, o.x, acc[12]);
-    put(p.co0, o.y + 6u, o.x + 4u, acc[13]);
-    put(p.co0, o.y + 7u, o.x, acc[14]);
-    put(p.co0, o.y + 7u, o.x + 4u, acc[15]);
+    for (var k = 0u; k < min(2u * TY, arrayLength(&out)); k++) {
+        put(p.co0, o.y + k / 2u, o.x + 4u * (k & 1u), sel16(acc, k));
+    }
 }
 
 // The 8 values of two vec4s, the j-th (0 .. 7).
@@ -317,7 +300,7 @@ fn wtaps(at: u32) -> array<vec4<f32>, 20> {
 
 // Keypoint k's 16 channels are acc[4k .. 4k + 3]; k is a constant at every call, so the
 // indices are too once inlined.
-fn tap16(acc: ptr<function, array<vec4<f32>, 32>>, k: u32, v: f32, w0: vec4<f32>, w1: vec4<f32>, w2: vec4<f32>, w3: vec4<f32>) {
+fn tap16(acc: ptr<function, array<vec4<f32>, 16>>, k: u32, v: f32, w0: vec4<f32>, w1: vec4<f32>, w2: vec4<f32>, w3: vec4<f32>) {
     let i = 4u * k;
     (*acc)[i] = fma(vec4<f32>(v), w0, (*acc)[i]);
     (*acc)[i + 1u] = fma(vec4<f32>(v), w1, (*acc)[i + 1u]);
@@ -326,7 +309,7 @@ fn tap16(acc: ptr<function, array<vec4<f32>, 32>>, k: u32, v: f32, w0: vec4<f32>
 }
 
 // One kernel row at keypoint k: the 5 inputs from float index `at` on.
-fn point(acc: ptr<function, array<vec4<f32>, 32>>, k: u32, at: u32, w: array<vec4<f32>, 20>) {
+fn point(acc: ptr<function, array<vec4<f32>, 16>>, k: u32, at: u32, w: array<vec4<f32>, 20>) {
     let off = at % 4u;
     let va = inp[at / 4u];
     let vb = inp[at / 4u + 1u];
@@ -361,21 +344,14 @@ fn put4(i: u32, n: u32, ch: u32, v: vec4<f32>) {
     }
 }
 
-// Stores keypoint i0 + k.
-fn put16(i0: u32, k: u32, n: u32, co: u32, acc: ptr<function, array<vec4<f32>, 32>>) {
-    let i = 4u * k;
-    put4(i0 + k, n, co, (*acc)[i]);
-    put4(i0 + k, n, co + 4u, (*acc)[i + 1u]);
-    put4(i0 + k, n, co + 8u, (*acc)[i + 2u]);
-    put4(i0 + k, n, co + 12u, (*acc)[i + 3u]);
-}
-
-// 16 output channels at 8 kept keypoints per invocation (the dense descriptors are needed
-// nowhere else); the workgroup row picks the channels. Each weight load serves 8 points.
+// 16 output channels at 4 kept keypoints per invocation (the dense descriptors are needed
+// nowhere else); the workgroup row picks the channels. Each weight load serves 4 points:
+// weights are uniform across the workgroup, one load rather than one per lane, so 8 points
+// ran no faster and took twice as long to compile cold.
 @compute @workgroup_size(64, 1, 1)
 fn describe(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let n = state[3];
-    let i0 = gid.x * 8u;
+    let i0 = gid.x * 4u;
     if (i0 >= n) {
         return;
     }
@@ -384,11 +360,7 @@ fn describe(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id
     let b1 = origin(i0 + 1u, n);
     let b2 = origin(i0 + 2u, n);
     let b3 = origin(i0 + 3u, n);
-    let b4 = origin(i0 + 4u, n);
-    let b5 = origin(i0 + 5u, n);
-    let b6 = origin(i0 + 6u, n);
-    let b7 = origin(i0 + 7u, n);
-    var acc: array<vec4<f32>, 32>;
+    var acc: array<vec4<f32>, 16>;
     for (var c = 0u; c < p.cin; c++) {
         let wb = (p.w_c0 + c) * 25u * p.cout4 + co / 4u;
         for (var ky = 0u; ky < 5u; ky++) {
@@ -398,18 +370,9 @@ fn describe(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id
             point(&acc, 1u, rb + b1, w);
             point(&acc, 2u, rb + b2, w);
             point(&acc, 3u, rb + b3, w);
-            point(&acc, 4u, rb + b4, w);
-            point(&acc, 5u, rb + b5, w);
-            point(&acc, 6u, rb + b6, w);
-            point(&acc, 7u, rb + b7, w);
         }
     }
-    put16(i0, 0u, n, co, &acc);
-    put16(i0, 1u, n, co, &acc);
-    put16(i0, 2u, n, co, &acc);
-    put16(i0, 3u, n, co, &acc);
-    put16(i0, 4u, n, co, &acc);
-    put16(i0, 5u, n, co, &acc);
-    put16(i0, 6u, n, co, &acc);
-    put16(i0, 7u, n, co, &acc);
+    for (var k = 0u; k < min(16u, arrayLength(&out)); k++) {
+        put4(i0 + k / 4u, n, co + 4u * (k & 3u), sel16(acc, k));
+    }
 }

@@ -123,11 +123,14 @@ pub struct Tile {
 }
 
 impl Tile {
-    /// The tile for this adapter.
+    /// The tile for this adapter: 8 channels × 4 rows. Rows share only the weight loads,
+    /// which are uniform across a workgroup (one load, not one per lane, on lavapipe), so 8
+    /// rows ran no faster (DSC_0410 at 1024 px on lavapipe: 12.4–14.0 s against 11.6–13.6 s)
+    /// and took 11–15 s to compile cold against 4.5–5.5 s.
     pub fn for_adapter(_gpu: &GpuContext) -> Self {
         Self {
             channels: 8,
-            rows: 8,
+            rows: 4,
         }
     }
 }
@@ -261,13 +264,16 @@ pub struct ConvSingle {
 }
 
 impl ConvSingle {
+    /// Rows per invocation.
+    const ROWS: u32 = 4;
+
     /// Compiles the kernel.
     pub fn new(gpu: &GpuContext) -> Result<Self> {
         Ok(Self {
             kernel: gpu.pipelines().get::<Params>(
                 &shader!("disk/conv"),
-                "conv_c1_r8",
-                &[("TY", 8)],
+                "conv_c1",
+                &[("TY", Self::ROWS)],
             )?,
         })
     }
@@ -289,7 +295,7 @@ impl ConvSingle {
             .as_ref()
             .expect("ConvWeights made without a single channel");
         assert!(w <= g.w && h <= g.h);
-        let (tiles_x, tiles) = tiles(w, h, 8);
+        let (tiles_x, tiles) = tiles(w, h, Self::ROWS);
         let out = &output.chunks[0];
         for_each_input(inputs, |chunk, w_c0, first| {
             let params = Params {
@@ -334,7 +340,7 @@ impl Describe {
     /// Output channels per workgroup row.
     const CHANNELS: u32 = 16;
     /// Keypoints per invocation.
-    const POINTS: u32 = 8;
+    const POINTS: u32 = 4;
 
     /// Records `desc[i][0..dim] = conv(concat(inputs))[0..dim]` at pixel `index[i]` (a raster
     /// index into a `w`-wide image) for `i < state[3]`, at most `cap` points.

@@ -216,9 +216,9 @@ pub struct Disk {
 }
 
 impl Disk {
-    /// Uploads the weights and compiles the kernels.
+    /// Uploads the weights and compiles the kernels (see [`GpuContext::prepare_pipelines`]).
     pub fn new(gpu: &GpuContext, weights: &DiskWeights) -> Result<Self> {
-        Ok(Self {
+        let disk = Self {
             gpu: gpu.clone(),
             weights: UnetWeights::new(gpu, weights)?,
             unet: UnetKernels::new(gpu)?,
@@ -226,7 +226,10 @@ impl Disk {
             detect: Detect::new(gpu)?,
             workspace: Mutex::new(None),
             profiling: AtomicBool::new(false),
-        })
+        };
+        // Compiled now, not inside the first extraction (lavapipe compiles at first dispatch).
+        gpu.prepare_pipelines()?;
+        Ok(disk)
     }
 
     /// Loads `weights/disk_depth.safetensors` (or another file with kornia's names).

@@ -79,8 +79,6 @@ impl UnetWeights {
 /// The kernels of the forward pass.
 pub struct UnetKernels {
     conv: Conv,
-    /// Small levels use a shorter tile: more tiles to spread over the cores.
-    conv_small: Conv,
     single: ConvSingle,
     /// Descriptors at keypoints.
     pub describe: Describe,
@@ -104,19 +102,10 @@ impl UnetKernels {
         let tile = Tile::for_adapter(gpu);
         Ok(Self {
             conv: Conv::new(gpu, tile)?,
-            conv_small: Conv::new(gpu, Tile { rows: 4, ..tile })?,
             single: ConvSingle::new(gpu)?,
             describe: Describe::new(gpu)?,
             blocks: Blocks::new(gpu)?,
         })
-    }
-
-    fn conv_for(&self, g: &Geometry) -> &Conv {
-        if (g.w as u64 * g.h as u64) < 64 * 64 * 16 {
-            &self.conv_small
-        } else {
-            &self.conv
-        }
     }
 }
 
@@ -234,7 +223,7 @@ impl UnetActs {
         ];
         let b = &k.blocks;
         rec.stage(DOWN_STAGES[0]);
-        k.conv_for(&self.down[0].geom).record(
+        k.conv.record(
             rec,
             &w.down[0],
             &[&self.image],
@@ -247,7 +236,7 @@ impl UnetActs {
             let alpha = w.down_alpha[i].as_ref().expect("PReLU");
             b.norm(rec, &self.pooled[i], alpha, 0, &self.moments);
             rec.stage(DOWN_STAGES[i]);
-            k.conv_for(&self.pooled[i].geom).record(
+            k.conv.record(
                 rec,
                 &w.down[i],
                 &[&self.pooled[i]],
@@ -269,7 +258,7 @@ impl UnetActs {
             rec.stage(UP_STAGES[j]);
             let inputs = [u, skip];
             if j < 3 {
-                k.conv_for(&u.geom)
+                k.conv
                     .record(rec, &w.up[j], &inputs, &self.up[j], 0, UP[j] as u32);
             } else {
                 match self.head {

@@ -5,13 +5,19 @@ use std::sync::Arc;
 use crate::error::{Error, Result};
 
 use super::pipeline::PipelineCache;
+use super::prepare::PrepareHook;
 
 /// Features we use when the adapter has them; none is required.
 const OPTIONAL_FEATURES: wgpu::Features = wgpu::Features::SHADER_F16
     .union(wgpu::Features::SUBGROUP)
     .union(wgpu::Features::TIMESTAMP_QUERY)
     .union(wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS)
-    .union(wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES);
+    .union(wgpu::Features::TIMESTAMP_QUERY_INSIDE_PASSES)
+    .union(wgpu::Features::PIPELINE_CACHE);
+
+/// Environment variable naming the folder of wgpu's pipeline cache files (see
+/// [`ContextOptions::pipeline_cache_dir`]); an empty value turns the file off.
+pub const PIPELINE_CACHE_ENV: &str = "LIGHTGLUE_PIPELINE_CACHE_DIR";
 
 /// What we know of the adapter behind a device.
 #[derive(Clone, Debug)]
@@ -54,6 +60,25 @@ pub struct ContextOptions {
     pub backends: Option<wgpu::Backends>,
     /// Substring of the adapter name; `None` honours `WGPU_ADAPTER_NAME`.
     pub adapter_name: Option<String>,
+    /// Folder of wgpu's pipeline cache file (one file per adapter, where the device has
+    /// `PIPELINE_CACHE`: Vulkan), so a second process reuses the driver's compiled
+    /// pipelines. `None` honours `LIGHTGLUE_PIPELINE_CACHE_DIR`, else the platform cache
+    /// (`~/.cache/lightglue-wgpu/pipelines` on Linux), beside the weights. An empty path
+    /// turns the file off.
+    pub pipeline_cache_dir: Option<std::path::PathBuf>,
+}
+
+impl ContextOptions {
+    fn pipeline_cache_dir(&self) -> Option<std::path::PathBuf> {
+        if let Some(d) = &self.pipeline_cache_dir {
+            return (!d.as_os_str().is_empty()).then(|| d.clone());
+        }
+        match std::env::var_os(PIPELINE_CACHE_ENV) {
+            Some(d) if d.is_empty() => None,
+            Some(d) => Some(d.into()),
+            None => dirs::cache_dir().map(|d| d.join("lightglue-wgpu").join("pipelines")),
+        }
+    }
 }
 
 /// A wgpu device and queue with what the kernels need to know about them.
@@ -78,6 +103,8 @@ struct Inner {
     loop_budget: std::sync::OnceLock<Option<u32>>,
     /// Subgroup probes done: (lanes, whether shuffles work), see `subgroups.rs`.
     subgroups: std::sync::Mutex<Vec<(u32, bool)>>,
+    /// Told as pipelines are prepared (see `prepare.rs`).
+    prepare_hook: std::sync::Mutex<Option<PrepareHook>>,
 }
 
 impl std::fmt::Debug for GpuContext {
@@ -110,6 +137,7 @@ impl GpuContext {
         });
         let wanted = opts
             .adapter_name
+            .clone()
             .or_else(|| std::env::var("WGPU_ADAPTER_NAME").ok())
             .map(|s| s.to_lowercase());
         let adapter = match wanted {
@@ -148,7 +176,14 @@ impl GpuContext {
             })
             .await
             .map_err(Error::RequestDevice)?;
-        let ctx = Self::from_device(device, queue, Some(&adapter.get_info()));
+        let info = adapter.get_info();
+        let ctx = Self::from_device(device, queue, Some(&info));
+        if let (Some(dir), Some(key)) = (
+            opts.pipeline_cache_dir(),
+            wgpu::util::pipeline_cache_key(&info),
+        ) {
+            ctx.pipelines().use_file(dir.join(key));
+        }
         let lost = ctx.inner.lost.clone();
         ctx.inner
             .device
@@ -196,6 +231,7 @@ impl GpuContext {
                 lost: Default::default(),
                 loop_budget: Default::default(),
                 subgroups: Default::default(),
+                prepare_hook: Default::default(),
             }),
         }
     }
@@ -252,5 +288,24 @@ impl GpuContext {
     /// The per-device pipeline cache.
     pub fn pipelines(&self) -> &PipelineCache {
         &self.inner.pipelines
+    }
+
+    /// Sets (or, with `None`, removes) the hook told as pipelines are prepared, for a
+    /// progress line while a cold driver compiles (see [`GpuContext::prepare_pipelines`]).
+    /// Clones of this context share it.
+    pub fn set_prepare_hook(&self, hook: Option<PrepareHook>) {
+        *self
+            .inner
+            .prepare_hook
+            .lock()
+            .unwrap_or_else(|p| p.into_inner()) = hook;
+    }
+
+    pub(super) fn prepare_hook(&self) -> Option<PrepareHook> {
+        self.inner
+            .prepare_hook
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
     }
 }

@@ -1,7 +1,9 @@
 //! Compute pipelines, compiled once per device and specialisation.
 
 use std::collections::HashMap;
+use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
 use crate::error::{Error, Result};
 
@@ -29,6 +31,8 @@ pub struct Binding {
     pub kind: BindKind,
     /// Whether this entry point writes it (a dispatch must bind it with `gpu::write`).
     pub writes: bool,
+    /// The smallest buffer the binding takes, bytes (a runtime-sized array's one element).
+    pub min_size: u64,
 }
 
 /// A compiled compute kernel with its reflected interface.
@@ -109,24 +113,143 @@ struct Key {
     consts: Vec<(String, u32)>,
 }
 
-/// Caches kernels by (file, entry point, specialisation constants).
+/// How long one pipeline took to get ready: what [`PipelineCache::timings`] reports, so
+/// the kernels that are slow to compile on a driver are known.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PipelineTiming {
+    /// `file:entry[CONST=value,...]`.
+    pub name: String,
+    /// Creating it: naga's validation and reflection, wgpu's translation, and whatever the
+    /// driver does at creation (most drivers compile here).
+    pub create: Duration,
+    /// Its first dispatch, an empty one made by [`super::GpuContext::prepare_pipelines`]:
+    /// where drivers that compile lazily do so (lavapipe compiles each pipeline with LLVM
+    /// here). `None` until prepared.
+    pub first_dispatch: Option<Duration>,
+}
+
+impl PipelineTiming {
+    /// Creation and first dispatch together.
+    pub fn total(&self) -> Duration {
+        self.create + self.first_dispatch.unwrap_or_default()
+    }
+}
+
+/// wgpu's pipeline cache (the driver's compiled pipelines as a blob), kept in a file.
+struct StoredCache {
+    cache: wgpu::PipelineCache,
+    path: PathBuf,
+    /// Whether pipelines were created through it since it was last written.
+    dirty: bool,
+}
+
+#[derive(Default)]
+struct State {
+    kernels: HashMap<Key, Arc<Kernel>>,
+    /// Created but not yet dispatched (see [`super::GpuContext::prepare_pipelines`]).
+    pending: Vec<Arc<Kernel>>,
+    timings: Vec<PipelineTiming>,
+}
+
+/// Caches kernels by (file, entry point, specialisation constants), records how long each
+/// took to create and to prepare, and, where the device has `PIPELINE_CACHE`, creates them
+/// through wgpu's pipeline cache stored in a file, so that a second process reuses the
+/// driver's compiled pipelines even where the driver keeps no cache of its own.
 pub struct PipelineCache {
     device: wgpu::Device,
-    kernels: Mutex<HashMap<Key, Arc<Kernel>>>,
+    state: Mutex<State>,
+    stored: Mutex<Option<StoredCache>>,
 }
 
 impl PipelineCache {
     pub(crate) fn new(device: wgpu::Device) -> Self {
         Self {
             device,
-            kernels: Mutex::new(HashMap::new()),
+            state: Mutex::new(State::default()),
+            stored: Mutex::new(None),
+        }
+    }
+
+    /// Creates pipelines through wgpu's pipeline cache kept in `path` (read now if it exists,
+    /// written by [`PipelineCache::store`]). A file the driver does not accept (another driver
+    /// version, a damaged file) is ignored and replaced. Without `PIPELINE_CACHE` this does
+    /// nothing and returns `false`.
+    pub fn use_file(&self, path: PathBuf) -> bool {
+        if !self
+            .device
+            .features()
+            .contains(wgpu::Features::PIPELINE_CACHE)
+        {
+            return false;
+        }
+        let data = std::fs::read(&path).ok();
+        // SAFETY: `fallback: true` makes wgpu and the driver check the blob's header
+        // (vendor, device, driver version, checksum) and start empty when it does not match;
+        // the data is only ever what `get_data` returned for this key.
+        let cache = unsafe {
+            self.device
+                .create_pipeline_cache(&wgpu::PipelineCacheDescriptor {
+                    label: Some("lightglue-wgpu pipelines"),
+                    data: data.as_deref(),
+                    fallback: true,
+                })
+        };
+        *self.lock_stored() = Some(StoredCache {
+            cache,
+            path,
+            dirty: false,
+        });
+        true
+    }
+
+    /// Writes wgpu's pipeline cache to its file if pipelines were created since it was last
+    /// written (atomically: a reader sees the old file or the new one).
+    pub fn store(&self) -> Result<()> {
+        let mut stored = self.lock_stored();
+        let Some(s) = stored.as_mut().filter(|s| s.dirty) else {
+            return Ok(());
+        };
+        if let Some(data) = s.cache.get_data() {
+            crate::files::write_atomic(&s.path, &data)?;
+        }
+        s.dirty = false;
+        Ok(())
+    }
+
+    /// The file of wgpu's pipeline cache, when one is in use.
+    pub fn file(&self) -> Option<PathBuf> {
+        self.lock_stored().as_ref().map(|s| s.path.clone())
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, State> {
+        // A panic elsewhere while holding the lock leaves the cache intact: read it anyway.
+        self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn lock_stored(&self) -> std::sync::MutexGuard<'_, Option<StoredCache>> {
+        self.stored.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// How long each kernel took to create and, once prepared, to dispatch first, in the
+    /// order they were created.
+    pub fn timings(&self) -> Vec<PipelineTiming> {
+        self.lock().timings.clone()
+    }
+
+    /// Kernels created since the last call, for their first dispatch.
+    pub(crate) fn take_pending(&self) -> Vec<Arc<Kernel>> {
+        std::mem::take(&mut self.lock().pending)
+    }
+
+    pub(crate) fn record_first_dispatch(&self, name: &str, took: Duration) {
+        if let Some(t) = self.lock().timings.iter_mut().find(|t| t.name == name) {
+            t.first_dispatch = Some(took);
         }
     }
 
     /// Number of distinct kernels compiled so far.
     pub fn len(&self) -> usize {
-        // A panic elsewhere while holding the lock leaves the cache intact: read it anyway.
-        self.kernels.lock().unwrap_or_else(|p| p.into_inner()).len()
+        self.lock().kernels.len()
     }
 
     /// Whether nothing has been compiled yet.
@@ -172,19 +295,21 @@ impl PipelineCache {
             entry,
             consts: consts.iter().map(|(n, v)| (n.to_string(), *v)).collect(),
         };
-        if let Some(k) = self
-            .kernels
-            .lock()
-            .expect("pipeline cache poisoned")
-            .get(&key)
-        {
+        if let Some(k) = self.lock().kernels.get(&key) {
             return Ok(k.clone());
         }
+        let start = Instant::now();
         let kernel = Arc::new(self.compile(src, entry, consts)?);
-        self.kernels
-            .lock()
-            .expect("pipeline cache poisoned")
-            .insert(key, kernel.clone());
+        let create = start.elapsed();
+        log::debug!("pipeline {}: created in {create:.1?}", kernel.name);
+        let mut state = self.lock();
+        state.timings.push(PipelineTiming {
+            name: kernel.name.clone(),
+            create,
+            first_dispatch: None,
+        });
+        state.pending.push(kernel.clone());
+        state.kernels.insert(key, kernel.clone());
         Ok(kernel)
     }
 
@@ -268,6 +393,8 @@ impl PipelineCache {
                 label: Some(name),
                 source: wgpu::ShaderSource::Wgsl(text.to_string().into()),
             });
+        // Cloned out of the lock: pipelines are created on several threads at once.
+        let cache = self.lock_stored().as_ref().map(|s| s.cache.clone());
         let pipeline = self
             .device
             .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
@@ -276,8 +403,11 @@ impl PipelineCache {
                 module: &shader,
                 entry_point: Some(entry),
                 compilation_options: Default::default(),
-                cache: None,
+                cache: cache.as_ref(),
             });
+        if let Some(s) = self.lock_stored().as_mut() {
+            s.dirty = true;
+        }
         if let Some(e) = pollster::block_on(scope.pop()) {
             return Err(shader_error(format!("wgpu rejected {name}: {e}")));
         }
@@ -310,9 +440,10 @@ fn reflect_bindings(
         if binding.group != 0 {
             return Err(format!("binding group {} unsupported", binding.group));
         }
+        let min_size = module.types[var.ty].inner.size(module.to_ctx()) as u64;
         let kind = match var.space {
             naga::AddressSpace::Uniform => {
-                params_size = module.types[var.ty].inner.size(module.to_ctx());
+                params_size = min_size as u32;
                 BindKind::Uniform
             }
             naga::AddressSpace::Storage { access } => {
@@ -329,6 +460,7 @@ fn reflect_bindings(
             name: var.name.clone().unwrap_or_default(),
             kind,
             writes: usage[handle].contains(naga::valid::GlobalUse::WRITE),
+            min_size,
         });
     }
     found.sort_by_key(|b| b.index);

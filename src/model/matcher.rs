@@ -143,7 +143,7 @@ pub struct RunStats {
 }
 
 impl Matcher {
-    /// Uploads the weights and compiles every kernel.
+    /// Uploads the weights and compiles every kernel (see [`GpuContext::prepare_pipelines`]).
     pub fn new(gpu: &GpuContext, weights: &Weights, config: MatcherConfig) -> Result<Self> {
         let v = weights.variant;
         check_config(&config, v)?;
@@ -172,13 +172,16 @@ impl Matcher {
                 },
             });
         }
+        let posenc = gpu.upload("posenc.Wr", &weights.posenc.data)?;
+        // Compiled now, not inside the first match (lavapipe compiles at first dispatch).
+        gpu.prepare_pipelines()?;
         Ok(Self {
             gpu: gpu.clone(),
             config,
             variant: v,
             kernels,
             input_proj,
-            posenc: gpu.upload("posenc.Wr", &weights.posenc.data)?,
+            posenc,
             layers,
             pool: Mutex::new(Vec::new()),
         })
