@@ -310,18 +310,16 @@ impl Pipeline {
         matcher_weights: impl AsRef<Path>,
         config: PipelineConfig,
     ) -> Result<Self> {
-        let disk_weights = disk_weights.as_ref();
-        // Built side by side: reading weights and creating pipelines (where most drivers
-        // compile) proceed on two threads; lavapipe compiles at first dispatch, in its one
-        // queue thread, which both feed.
-        let (disk, matcher) = std::thread::scope(|s| {
-            let disk = s.spawn(|| Disk::from_file(gpu, disk_weights));
-            let matcher = Weights::from_file(matcher_weights)
-                .and_then(|w| Matcher::new(gpu, &w, config.matcher.clone()));
-            let disk = disk.join().unwrap_or_else(|p| std::panic::resume_unwind(p));
-            (disk, matcher)
-        });
-        Ok(Self::new(gpu, disk?, matcher?, config))
+        // One after the other: built side by side on two threads, they took longer on
+        // lavapipe (46 s against 34 s for the pair command's first run), whose single queue
+        // thread compiles every pipeline at its first dispatch.
+        let disk = Disk::from_file(gpu, disk_weights)?;
+        let matcher = Matcher::new(
+            gpu,
+            &Weights::from_file(matcher_weights)?,
+            config.matcher.clone(),
+        )?;
+        Ok(Self::new(gpu, disk, matcher, config))
     }
 
     /// The released DISK and DISK LightGlue weights, from the cache (fetched when absent).

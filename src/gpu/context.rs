@@ -69,7 +69,7 @@ pub struct ContextOptions {
 }
 
 impl ContextOptions {
-    fn pipeline_cache_dir(&self) -> Option<std::path::PathBuf> {
+    fn resolved_pipeline_cache_dir(&self) -> Option<std::path::PathBuf> {
         if let Some(d) = &self.pipeline_cache_dir {
             return (!d.as_os_str().is_empty()).then(|| d.clone());
         }
@@ -179,7 +179,7 @@ impl GpuContext {
         let info = adapter.get_info();
         let ctx = Self::from_device(device, queue, Some(&info));
         if let (Some(dir), Some(key)) = (
-            opts.pipeline_cache_dir(),
+            opts.resolved_pipeline_cache_dir(),
             wgpu::util::pipeline_cache_key(&info),
         ) {
             ctx.pipelines().use_file(dir.join(key));

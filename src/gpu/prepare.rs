@@ -138,47 +138,39 @@ impl GpuContext {
     }
 }
 
-/// A hook that tells a person on standard error that GPU kernels are being compiled, with
-/// the count done, for [`GpuContext::set_prepare_hook`]. On a terminal the line is rewritten
-/// in place and cleared again if the whole preparation took under a second (a warm driver
-/// cache); elsewhere (a log file) it writes a line once a pipeline has taken over a second
-/// and one at the end, so warm runs print nothing.
+/// A hook that tells a person at a terminal (standard error) that GPU kernels are being
+/// compiled, with the count done, for [`GpuContext::set_prepare_hook`]: the line is rewritten
+/// in place, then replaced by one with the total time if preparing took a second or more (a
+/// cold driver cache, typically a device's first run), or cleared if it was quick. When
+/// standard error is not a terminal it prints nothing, so logs and error output stay as they
+/// were.
 pub fn stderr_progress() -> PrepareHook {
     use std::io::{IsTerminal, Write};
-    struct Shown {
-        start: Instant,
-        announced: bool,
-    }
+    let start = std::sync::Mutex::new(Instant::now());
     let terminal = std::io::stderr().is_terminal();
-    let state = std::sync::Mutex::new(Shown {
-        start: Instant::now(),
-        announced: false,
-    });
     Arc::new(move |p: &PrepareProgress| {
-        let mut s = state.lock().unwrap_or_else(|e| e.into_inner());
-        if p.done == 0 {
-            s.start = Instant::now();
-            s.announced = false;
+        if !terminal {
+            return;
         }
-        let elapsed = s.start.elapsed().as_secs_f64();
-        let what = format!(
-            "Compiling GPU kernels for {} (once per device and driver)",
-            p.adapter
-        );
+        let mut start = start.lock().unwrap_or_else(|e| e.into_inner());
+        if p.done == 0 {
+            *start = Instant::now();
+        }
+        let elapsed = start.elapsed().as_secs_f64();
         let mut err = std::io::stderr().lock();
-        if p.next.is_none() {
-            if terminal {
-                let _ = write!(err, "\r\x1b[2K");
+        let _ = write!(err, "\r\x1b[2K");
+        match p.next {
+            Some(_) => {
+                let _ = write!(
+                    err,
+                    "Compiling GPU kernels for {} (once per device and driver): {}/{}",
+                    p.adapter, p.done, p.total
+                );
             }
-            if s.announced || (terminal && elapsed >= 1.0) {
+            None if elapsed >= 1.0 => {
                 let _ = writeln!(err, "Compiled {} GPU kernels in {elapsed:.1} s", p.total);
             }
-        } else if terminal {
-            let _ = write!(err, "\r\x1b[2K{what}: {}/{}", p.done, p.total);
-            s.announced |= elapsed >= 1.0;
-        } else if !s.announced && elapsed >= 1.0 {
-            let _ = writeln!(err, "{what}: {}/{} ...", p.done, p.total);
-            s.announced = true;
+            None => {}
         }
         let _ = err.flush();
     })

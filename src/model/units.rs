@@ -32,15 +32,22 @@ const D: u32 = DIM as u32;
 pub(crate) struct Kernels {
     pub linear: LinearKernel,
     pub rotary: Rotary,
-    pub self_attention: SelfAttention,
-    pub cross_attention: CrossAttention,
     pub layernorm_gelu: LayerNormGelu,
-    pub assignment: Assignment,
     pub filter: Filter,
     pub confidence: Confidence,
     pub compact: Compact,
     /// The GPU variant of the products, attention and assignment, when chosen.
     pub tiled: Option<Tiled>,
+    /// The per-point attention and assignment, when the tiled ones are not chosen (compiling
+    /// both sets cost the tiled set's first run 12 s more on lavapipe).
+    pub layered: Option<Layered>,
+}
+
+/// The kernels only the per-point (layered) set uses.
+pub(crate) struct Layered {
+    pub self_attention: SelfAttention,
+    pub cross_attention: CrossAttention,
+    pub assignment: Assignment,
 }
 
 /// The kernels of `shaders/tiled/`.
@@ -83,6 +90,13 @@ pub(crate) fn check_precision(gpu: &GpuContext, tiled: bool, precision: Precisio
 }
 
 impl Kernels {
+    /// The per-point kernels; only their recording paths call this.
+    pub fn layered(&self) -> &Layered {
+        self.layered
+            .as_ref()
+            .expect("per-point kernels used by a matcher built with the tiled ones")
+    }
+
     pub fn new(gpu: &GpuContext, tiled: bool, precision: Precision) -> Result<Self> {
         check_precision(gpu, tiled, precision)?;
         Ok(Self {
@@ -96,12 +110,18 @@ impl Kernels {
             } else {
                 None
             },
+            layered: if tiled {
+                None
+            } else {
+                Some(Layered {
+                    self_attention: SelfAttention::new(gpu)?,
+                    cross_attention: CrossAttention::new(gpu)?,
+                    assignment: Assignment::new(gpu)?,
+                })
+            },
             linear: LinearKernel::new(gpu)?,
             rotary: Rotary::new(gpu)?,
-            self_attention: SelfAttention::new(gpu)?,
-            cross_attention: CrossAttention::new(gpu)?,
             layernorm_gelu: LayerNormGelu::with_precision(gpu, precision)?,
-            assignment: Assignment::new(gpu)?,
             filter: Filter::new(gpu)?,
             confidence: Confidence::new(gpu)?,
             compact: Compact::new(gpu)?,
@@ -124,7 +144,7 @@ pub(crate) struct LoopDemand {
 pub(crate) fn loop_demands(k: &Kernels, n: [u32; 2]) -> Vec<LoopDemand> {
     match &k.tiled {
         Some(t) => tiled_loop_demands(&t.attention, n),
-        None => layered_loop_demands(k.self_attention.tiles(), n),
+        None => layered_loop_demands(k.layered().self_attention.tiles(), n),
     }
 }
 
@@ -393,7 +413,9 @@ impl SelfAttentionUnit {
         );
         rec.stage("self_attention");
         k.rotary.split(rec, &s.qkv, enc, &s.q, &s.k, &s.v, n);
-        k.self_attention.record(rec, &s.q, &s.k, &s.v, &s.attn, n);
+        k.layered()
+            .self_attention
+            .record(rec, &s.q, &s.k, &s.v, &s.attn, n);
         rec.stage("projections");
         self.out_proj.record(
             &k.linear,
@@ -567,9 +589,9 @@ impl CrossAttentionUnit {
                     accumulate: false,
                 },
             );
-            k.cross_attention.rows(rec, &c, &s.sim, &b.v, &a.cmsg);
-            k.cross_attention
-                .cols(rec, &c, &s.sim, &a.v, &b.cmsg, &s.col_stats, &s.col_acc);
+            let cross = &k.layered().cross_attention;
+            cross.rows(rec, &c, &s.sim, &b.v, &a.cmsg);
+            cross.cols(rec, &c, &s.sim, &a.v, &b.cmsg, &s.col_stats, &s.col_acc);
         }
         for (img, &count) in ws.img.iter().zip(&n) {
             rec.stage("projections");
@@ -714,16 +736,16 @@ impl AssignmentHead {
         };
         for c in &chunks {
             sim(rec, c);
-            k.assignment.lse(rec, c, &bufs);
+            k.layered().assignment.lse(rec, c, &bufs);
         }
         for c in &chunks {
             // With one chunk, S is still in place from pass 1.
             if chunks.len() > 1 {
                 sim(rec, c);
             }
-            k.assignment.best(rec, c, &bufs);
+            k.layered().assignment.best(rec, c, &bufs);
             if let Some(out) = scores {
-                k.assignment.scores(rec, c, &bufs, out);
+                k.layered().assignment.scores(rec, c, &bufs, out);
             }
         }
     }
