@@ -30,7 +30,6 @@ struct Params {
 
 const TQ: u32 = 4u;
 #import shared/constants
-#import shared/registers
 
 // Image 0 <- 1: v_src = v1, msg = m0. Invocation: TQ rows of the chunk, one head.
 @compute @workgroup_size(64)
@@ -72,9 +71,8 @@ fn rows(@builtin(global_invocation_id) gid: vec3<u32>) {
             break;
         }
         let inv = 1.0 / l[t];
-        // One store in a loop, not 16 (see shared/registers.wgsl).
-        for (var d = 0u; d < min(D4, arrayLength(&msg)); d++) {
-            msg[(p.i0 + r) * ROW4 + h * D4 + d] = sel16(acc[t], d) * inv;
+        for (var d = 0u; d < D4; d++) {
+            msg[(p.i0 + r) * ROW4 + h * D4 + d] = acc[t][d] * inv;
         }
     }
 }
@@ -99,12 +97,9 @@ fn cols(@builtin(global_invocation_id) gid: vec3<u32>) {
             let st = col_stats[h * p.n + j[t]];
             m[t] = st.x;
             l[t] = st.y;
-            // One load in a loop, not 16 (see shared/registers.wgsl); the stores below too.
-            var carried: array<vec4<f32>, D4>;
-            for (var d = 0u; d < min(D4, arrayLength(&col_acc)); d++) {
-                put16(&carried, d, col_acc[(h * p.n + j[t]) * D4 + d]);
+            for (var d = 0u; d < D4; d++) {
+                acc[t][d] = col_acc[(h * p.n + j[t]) * D4 + d];
             }
-            acc[t] = carried;
         }
     }
     // Rescale the carried state once per chunk to the chunk's new maximum.
@@ -143,13 +138,13 @@ fn cols(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
         if (p.last != 0u) {
             let inv = 1.0 / l[t];
-            for (var d = 0u; d < min(D4, arrayLength(&msg)); d++) {
-                msg[j[t] * ROW4 + h * D4 + d] = sel16(acc[t], d) * inv;
+            for (var d = 0u; d < D4; d++) {
+                msg[j[t] * ROW4 + h * D4 + d] = acc[t][d] * inv;
             }
         } else {
             col_stats[h * p.n + j[t]] = vec2<f32>(mb[t], l[t]);
-            for (var d = 0u; d < min(D4, arrayLength(&col_acc)); d++) {
-                col_acc[(h * p.n + j[t]) * D4 + d] = sel16(acc[t], d);
+            for (var d = 0u; d < D4; d++) {
+                col_acc[(h * p.n + j[t]) * D4 + d] = acc[t][d];
             }
         }
     }

@@ -34,10 +34,3 @@ fn sel16(acc: array<vec4<f32>, 16>, j: u32) -> vec4<f32> {
         j >> 2u,
     );
 }
-
-// acc[k] = x where k == j, for every k < 16: writing a tile element at a dynamic index.
-fn put16(acc: ptr<function, array<vec4<f32>, 16>>, j: u32, x: vec4<f32>) {
-    for (var k = 0u; k < 16u; k++) {
-        (*acc)[k] = select((*acc)[k], x, k == j);
-    }
-}

@@ -88,11 +88,12 @@ pub struct UnetKernels {
 /// Loop iterations of the worst invocation of the U-Net's kernels on a `w × h` (padded)
 /// image: the instance-norm statistics of a full-resolution channel dominate (one workgroup
 /// of 256 walks every row; Mesa 22.3.6's count, see `kernels::self_attention`), the
-/// convolutions loop over at most 128 input channels of 5 rows.
+/// convolutions loop over at most 128 input channels of 5 rows, then store their tile in a
+/// loop of at most 16 vec4s.
 pub fn loop_iterations(w: u32, h: u32) -> u64 {
     let cols = (w as u64 + 5) / 4;
     let stats = h as u64 * (cols.div_ceil(256) + 2) + 11;
-    let conv = 128 * 6 + 1;
+    let conv = 128 * 6 + 1 + 17;
     stats.max(conv)
 }
 
@@ -281,7 +282,7 @@ mod tests {
     fn statistics_dominate_large_images() {
         assert_eq!(super::loop_iterations(1024, 512), 2059);
         assert_eq!(super::loop_iterations(2048, 1024), 5131);
-        assert_eq!(super::loop_iterations(64, 64), 769);
+        assert_eq!(super::loop_iterations(64, 64), 786);
         // Mesa 22.3.6's budget holds a 7,000-pixel square, not a 7,168 one.
         assert!(super::loop_iterations(7000, 7000) <= 65_535);
         assert!(super::loop_iterations(7168, 7168) > 65_535);
