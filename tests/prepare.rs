@@ -9,7 +9,7 @@ use lightglue_wgpu::gpu::{ContextOptions, PrepareProgress};
 use lightglue_wgpu::{GpuContext, Matcher, MatcherConfig};
 
 fn context(pipeline_cache_dir: std::path::PathBuf) -> GpuContext {
-    let _ = common::gpu(); // fails with the install hint when there is no adapter
+    let _ = common::gpu(); // panics, naming lavapipe, when wgpu finds none
     pollster::block_on(GpuContext::new_async(ContextOptions {
         pipeline_cache_dir: Some(pipeline_cache_dir),
         ..Default::default()
