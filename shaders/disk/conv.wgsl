@@ -235,7 +235,7 @@ fn feed(acc: ptr<function, array<vec4<f32>, 16>>, j: u32, at: u32, w: array<arra
 }
 
 // The host runs it at TY = 4: the heatmap is one channel of 129, so its speed matters little,
-// and 8 rows took 5 s to compile cold against 2 (12 input rows of loads instead of 8).
+// and 8 rows took 5.1 s to compile cold against 3.5 (12 input rows of loads instead of 8).
 @compute @workgroup_size(64, 1, 1)
 fn conv_c1(@builtin(global_invocation_id) gid: vec3<u32>) {
     let o = tile_origin(gid.x);
@@ -347,7 +347,8 @@ fn put4(i: u32, n: u32, ch: u32, v: vec4<f32>) {
 // 16 output channels at 4 kept keypoints per invocation (the dense descriptors are needed
 // nowhere else); the workgroup row picks the channels. Each weight load serves 4 points:
 // weights are uniform across the workgroup, one load rather than one per lane, so 8 points
-// ran no faster and took twice as long to compile cold.
+// saved little (the whole extraction took as long with 4) and took 4.1 s to compile cold
+// against 3.1.
 @compute @workgroup_size(64, 1, 1)
 fn describe(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(workgroup_id) wg: vec3<u32>) {
     let n = state[3];

@@ -183,9 +183,10 @@ impl PipelineCache {
             return false;
         }
         let data = std::fs::read(&path).ok();
-        // SAFETY: `fallback: true` makes wgpu and the driver check the blob's header
-        // (vendor, device, driver version, checksum) and start empty when it does not match;
-        // the data is only ever what `get_data` returned for this key.
+        // SAFETY: the file is only ever written (atomically) from `get_data` of a device with
+        // this cache key, and `fallback: true` makes wgpu check its own header (version,
+        // backend, adapter key, size) and the driver its header (vendor, device, UUID),
+        // starting empty when either does not match.
         let cache = unsafe {
             self.device
                 .create_pipeline_cache(&wgpu::PipelineCacheDescriptor {
