@@ -7,7 +7,7 @@ use crate::error::{Error, Result};
 
 /// Writes through a temporary file in the same folder, synced, then renamed over `path`, so
 /// that readers see the old file or the complete new one, never a part.
-pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     use std::io::Write;
     static COUNTER: AtomicUsize = AtomicUsize::new(0);
     let io = |source| Error::Io {

@@ -9,6 +9,7 @@
 //! - [`Weights`]: the matcher's weights, checked tensor by tensor.
 //! - [`Matcher`]: weights in, matches out ([`model`] holds the paper's units and rules).
 //! - [`Disk`]: the DISK extractor (image in, keypoints and descriptors out, on the GPU).
+//! - [`files`]: files written atomically (a reader never sees a part).
 //! - [`pretrained`]: the authors' released weights, cached, downloaded and converted.
 //! - [`pipeline`]: images → DISK features → matches for many pairs, a feature store and
 //!   the feature files; [`image_io`]: images read upright by their EXIF orientation;
@@ -40,7 +41,7 @@ mod convert;
 pub mod cpu;
 pub mod disk;
 mod error;
-mod files;
+pub mod files;
 #[doc(hidden)]
 pub mod gpu;
 #[cfg(feature = "hdf5")]
