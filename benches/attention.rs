@@ -10,7 +10,7 @@
 use std::time::{Duration, Instant};
 
 use lightglue_wgpu::gpu::{Recorder, RecorderState};
-use lightglue_wgpu::kernels::self_attention::SelfAttention;
+use lightglue_wgpu::matcher::kernels::per_point::self_attention::SelfAttention;
 use lightglue_wgpu::GpuContext;
 
 fn main() {

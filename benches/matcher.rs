@@ -18,8 +18,8 @@
 use std::time::{Duration, Instant};
 
 use lightglue_wgpu::gpu::{Recorder, RecorderState};
-use lightglue_wgpu::kernels::linear::{LinearKernel, Product};
-use lightglue_wgpu::kernels::MatView;
+use lightglue_wgpu::matcher::kernels::linear::{LinearKernel, Product};
+use lightglue_wgpu::matcher::kernels::MatView;
 use lightglue_wgpu::{
     Features, GpuContext, KernelChoice, Matcher, MatcherConfig, Precision, Weights,
 };
@@ -36,6 +36,8 @@ struct Case {
 // matcher fixture).
 #[path = "../tests/common/mod.rs"]
 mod common;
+#[path = "support/cost.rs"]
+mod cost;
 
 fn fixture_case(file: &str, source: &'static str) -> Case {
     let pair = common::Pair::load(&common::fixture(file));
@@ -98,11 +100,11 @@ fn flops(points: &[[u32; 2]], final_points: [u32; 2], input: [usize; 2]) -> f64 
     total + lin(m + n, d, d) + 2.0 * m * n * d
 }
 
-/// The cost model (`lightglue_wgpu::model::cost`) of both variants at 1024² and 2048², per
+/// The cost model (`benches/support/cost.rs`) of both variants at 1024² and 2048², per
 /// kernel, and the roofline estimate of a full 9-layer forward on two GPU classes. A model
 /// from the shapes, not a measurement; returned as JSON for `target/bench/matcher.json`.
 fn cost_model() -> serde_json::Value {
-    use lightglue_wgpu::model::cost;
+    use crate::cost;
     let mut out = Vec::new();
     for tiled in [false, true] {
         let variant = if tiled { "gpu" } else { "cpu" };

@@ -6,16 +6,16 @@
 //! Each input holds `keypoints` (f32 [N, 2], pixels x, y), `descriptors` (f32 [N, D]) and
 //! `image_size` (f32 [2], width, height), as `lightglue_wgpu::pipeline::ImageFeatures::write`
 //! and `match_pairs --features DIR` write them. The JSON is the crate's pair report
-//! (`lightglue_wgpu::report`, version 1) with `matches0` and `matches1`.
+//! (`lightglue_wgpu::io::report`, version 1) with `matches0` and `matches1`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
 
 use clap::Parser;
-use lightglue_wgpu::report::{ConfigReport, DeviceReport, ImageReport, PairReport, Timings};
+use lightglue_wgpu::io::report::{ConfigReport, DeviceReport, ImageReport, PairReport, Timings};
 use lightglue_wgpu::{
-    FeatureSet, GpuContext, KernelChoice, Matcher, MatcherConfig, Precision, Weights,
+    GpuContext, ImageFeatures, KernelChoice, Matcher, MatcherConfig, Precision, Weights,
 };
 
 #[derive(Parser)]
@@ -58,8 +58,8 @@ struct Args {
 
 fn run(args: Args) -> Result<(), String> {
     let t0 = Instant::now();
-    let a = FeatureSet::open(&args.features0).map_err(|e| e.to_string())?;
-    let b = FeatureSet::open(&args.features1).map_err(|e| e.to_string())?;
+    let a = ImageFeatures::read(&args.features0).map_err(|e| e.to_string())?;
+    let b = ImageFeatures::read(&args.features1).map_err(|e| e.to_string())?;
     let weights = match &args.weights {
         Some(p) => Weights::from_file(p),
         None => Weights::disk(),
@@ -96,8 +96,8 @@ fn run(args: Args) -> Result<(), String> {
     {
         *entry = ImageReport {
             path: path.display().to_string(),
-            width: f.image_size[0] as u32,
-            height: f.image_size[1] as u32,
+            width: f.image_size[0],
+            height: f.image_size[1],
             keypoints: f.keypoints.len(),
         };
     }

@@ -18,18 +18,20 @@ use std::time::Instant;
 mod model_args;
 
 use clap::Parser;
-use lightglue_wgpu::image_io::{self, LoadOptions};
+use lightglue_wgpu::io::image::{self as image_io, LoadOptions};
+use lightglue_wgpu::io::report::{
+    self, ConfigReport, DeviceReport, ImageReport, PairReport, Timings,
+};
 use lightglue_wgpu::pipeline::{Pipeline, PipelineConfig};
-use lightglue_wgpu::pretrained::Pretrained;
-use lightglue_wgpu::report::{self, ConfigReport, DeviceReport, ImageReport, PairReport, Timings};
-use lightglue_wgpu::{viz, GpuContext};
+use lightglue_wgpu::weights::pretrained::Pretrained;
+use lightglue_wgpu::{io::viz, GpuContext};
 use model_args::ModelArgs;
 
 /// Match two images with DISK + LightGlue (WGSL on wgpu).
 ///
 /// Reads JPEG and PNG, turned upright by their EXIF orientation as the official pipeline's
 /// cv2.imread does (`--ignore-exif`: as stored, IMREAD_IGNORE_ORIENTATION). The JSON follows
-/// the crate's pair report schema (`lightglue_wgpu::report`, version 1).
+/// the crate's pair report schema (`lightglue_wgpu::io::report`, version 1).
 #[derive(Parser, Debug)]
 #[command(name = "match_pair", version)]
 struct Args {

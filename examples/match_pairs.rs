@@ -47,13 +47,16 @@ use std::time::Instant;
 mod model_args;
 
 use clap::{Parser, Subcommand};
-use lightglue_wgpu::colmap::{colmap_keypoints, pair_id, Camera, Database};
+use lightglue_wgpu::io::colmap::{colmap_keypoints, pair_id, Camera, Database};
 #[cfg(feature = "hdf5")]
-use lightglue_wgpu::hloc::{self, HlocFiles, ImageEntry, PairData, PairEntry, Precision};
-use lightglue_wgpu::image_io::{self, LoadOptions};
-use lightglue_wgpu::pipeline::{FeatureStore, ImageFeatures, Pipeline, PipelineConfig};
-use lightglue_wgpu::pretrained::Pretrained;
-use lightglue_wgpu::report::{self, ConfigReport, DeviceReport, ImageReport, PairReport, Timings};
+use lightglue_wgpu::io::hloc::{self, HlocFiles, ImageEntry, PairData, PairEntry, Precision};
+use lightglue_wgpu::io::image::{self as image_io, LoadOptions};
+use lightglue_wgpu::io::report::{
+    self, ConfigReport, DeviceReport, ImageReport, PairReport, Timings,
+};
+use lightglue_wgpu::pipeline::{FeatureStore, Pipeline, PipelineConfig};
+use lightglue_wgpu::weights::pretrained::Pretrained;
+use lightglue_wgpu::ImageFeatures;
 use lightglue_wgpu::{GpuContext, Matches};
 use model_args::ModelArgs;
 
@@ -465,7 +468,7 @@ impl DbOut {
         settings: &BTreeMap<String, String>,
         canonical: &BTreeMap<String, u32>,
     ) -> Res<Self> {
-        let e = |e: lightglue_wgpu::colmap::DbError| e.to_string();
+        let e = |e: lightglue_wgpu::io::colmap::DbError| e.to_string();
         let mut db = Database::open(path).map_err(e)?;
         db.begin().map_err(e)?;
         db.check_job_settings(settings).map_err(e)?;
@@ -511,7 +514,7 @@ impl DbOut {
     }
 
     fn image(&mut self, name: &str, f: &ImageFeatures, cam: &Camera) -> Res<()> {
-        let e = |e: lightglue_wgpu::colmap::DbError| e.to_string();
+        let e = |e: lightglue_wgpu::io::colmap::DbError| e.to_string();
         let id = self.ids[name];
         let kp = colmap_keypoints(&f.keypoints);
         if self.with_keypoints.contains(&id) {

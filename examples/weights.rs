@@ -12,7 +12,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
-use lightglue_wgpu::pretrained::{self, Cache, Kind, Pretrained};
+use lightglue_wgpu::weights::pretrained::{self, Cache, Kind, Pretrained};
 
 #[derive(Parser)]
 #[command(about = "Manage the cache of LightGlue / DISK weights")]

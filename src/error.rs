@@ -22,7 +22,7 @@ pub enum Error {
     /// A WGSL shader failed naga's parser or validator.
     #[error("shader {file}:{line}:{column}: {message}")]
     Shader {
-        /// The shader file, relative to the crate root (`shaders/linear.wgsl`).
+        /// The shader file, relative to the crate root (`shaders/matcher/linear.wgsl`).
         file: String,
         /// 1-based line of the error, 0 if unknown.
         line: u32,

@@ -1,21 +1,26 @@
 //! LightGlue ("LightGlue: Local Feature Matching at Light Speed", Lindenberger, Sarlin and
 //! Pollefeys, ICCV 2023) as WGSL compute shaders on wgpu.
 //!
-//! - [`GpuContext`]: the device, this crate's own or the caller's (`GpuContext::from_device`).
-//! - `gpu`, `kernels` (hidden from the docs, not a stable API): dispatch plumbing that knows
-//!   nothing of LightGlue, and the host side of each shader in `shaders/`.
-//! - `cpu` (feature `cpu-reference`): CPU references of the kernels, the oracles of the
+//! The crate's parts, each a folder of `src/` (and of `shaders/` where it has kernels):
+//!
+//! - `gpu` (hidden from the docs, not a stable API): GPU plumbing that knows nothing of
+//!   LightGlue; [`GpuContext`] is the device, this crate's own or the caller's
+//!   (`GpuContext::from_device`).
+//! - [`tensors`] and [`weights`]: checkpoints read (`.pth`, safetensors) and converted,
+//!   the matcher's [`Weights`] checked tensor by tensor, and [`weights::pretrained`], the
+//!   authors' released weights, cached, downloaded and converted.
+//! - [`matcher`]: [`Matcher`], weights in, matches out: its settings, the adaptive rules
+//!   ([`matcher::decisions`]), the Fig. 3 loop and the two kernel sets behind one engine
+//!   interface.
+//! - [`extract`]: local-feature extractors on the GPU; [`Disk`] today.
+//! - [`features`]: what extractors give and the matcher takes ([`ImageFeatures`] and the
+//!   matcher's view [`Features`]; [`GpuImageFeatures`] and [`GpuFeatures`] on the GPU).
+//! - [`io`]: images read upright by their EXIF orientation, the match picture, the pair
+//!   report's JSON schema (feature `serde`), COLMAP databases (feature `colmap`), hloc's
+//!   `features.h5` and `matches.h5` (feature `hdf5`); [`files`]: atomic writes.
+//! - [`pipeline`]: images → features → matches for many pairs, with a feature store.
+//! - `cpu` (feature `cpu-reference`): f64 references of the kernels, the oracles of the
 //!   kernel tests.
-//! - [`Weights`]: the matcher's weights, checked tensor by tensor.
-//! - [`Matcher`]: weights in, matches out ([`model`] holds the paper's units and rules).
-//! - [`Disk`]: the DISK extractor (image in, keypoints and descriptors out, on the GPU).
-//! - [`files`]: files written atomically (a reader never sees a part).
-//! - [`pretrained`]: the authors' released weights, cached, downloaded and converted.
-//! - [`pipeline`]: images → DISK features → matches for many pairs, a feature store and
-//!   the feature files; [`image_io`]: images read upright by their EXIF orientation;
-//!   [`viz`]: the match picture; `report`: the pair report's JSON schema (feature
-//!   `serde`); `colmap` (feature `colmap`): COLMAP databases; `hloc` (feature `hdf5`):
-//!   hloc's `features.h5` and `matches.h5`.
 //!
 //! ```no_run
 //! use lightglue_wgpu::{Disk, DiskConfig, GpuContext, Matcher, MatcherConfig, Weights};
@@ -34,38 +39,25 @@
 
 #![warn(missing_docs)]
 
-#[cfg(feature = "colmap")]
-pub mod colmap;
-mod convert;
 #[cfg(feature = "cpu-reference")]
 pub mod cpu;
-pub mod disk;
 mod error;
+pub mod extract;
+pub mod features;
 pub mod files;
 #[doc(hidden)]
 pub mod gpu;
-#[cfg(feature = "hdf5")]
-pub mod hloc;
-pub mod image_io;
-#[doc(hidden)]
-pub mod kernels;
-pub mod model;
+pub mod io;
+pub mod matcher;
 pub mod pipeline;
-pub mod pretrained;
-mod pth;
-#[cfg(feature = "serde")]
-pub mod report;
-mod tensors;
-pub mod viz;
-mod weights;
+pub mod tensors;
+pub mod weights;
 
-pub use disk::{Disk, DiskConfig, DiskWeights};
 pub use error::{Error, Result};
+pub use extract::disk::{Disk, DiskConfig, DiskWeights};
+pub use features::{Features, GpuFeatures, GpuImageFeatures, ImageFeatures};
 pub use gpu::{AdapterSummary, ContextOptions, GpuContext};
-pub use model::{
-    FeatureSet, Features, GpuFeatures, KernelChoice, Matcher, MatcherConfig, Matches, Precision,
-    Trace,
-};
+pub use matcher::{KernelChoice, Matcher, MatcherConfig, Matches, Precision, Trace};
 pub use tensors::{DType, Tensor, TensorFile};
 pub use weights::{
     AssignmentWeights, CrossWeights, FfnWeights, SelfWeights, Variant, Weights, DIM, HEADS,

@@ -17,151 +17,20 @@
 //!
 //! Feature files are safetensors with `keypoints` (f32 `[N, 2]`, pixels x, y), `descriptors`
 //! (f32 `[N, D]`), `image_size` (f32 `[2]`, width, height) and `scores` (f32 `[N]`): what
-//! [`crate::FeatureSet`] and the `match_features` example read.
+//! [`ImageFeatures`] writes and reads.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
-use crate::disk::{Disk, DiskConfig, Keypoints};
 use crate::error::{Error, Result};
+use crate::extract::disk::{Disk, DiskConfig};
+use crate::features::ImageFeatures;
 use crate::gpu::GpuContext;
-use crate::image_io::{self, LoadOptions, LoadedImage};
-use crate::model::{Features, Matcher, MatcherConfig, Matches};
-use crate::pretrained::Pretrained;
-use crate::tensors::TensorFile;
+use crate::io::image::{self as image_io, LoadOptions, LoadedImage};
+use crate::matcher::{Matcher, MatcherConfig, Matches};
+use crate::weights::pretrained::Pretrained;
 use crate::weights::Weights;
-
-/// Keypoints, descriptors and scores of one image, on the CPU.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ImageFeatures {
-    /// (x, y) in pixels of the image as matched (OpenCV's convention: pixel centres at
-    /// integers).
-    pub keypoints: Vec<[f32; 2]>,
-    /// Detection score of each keypoint (DISK: the heatmap logit).
-    pub scores: Vec<f32>,
-    /// Row-major `[N, descriptor_dim]`.
-    pub descriptors: Vec<f32>,
-    /// D.
-    pub descriptor_dim: usize,
-    /// (width, height) in pixels.
-    pub image_size: [u32; 2],
-}
-
-/// `metadata["format"]` of the feature files written here.
-pub const FEATURE_FORMAT: &str = "lightglue-wgpu features";
-
-impl From<Keypoints> for ImageFeatures {
-    fn from(k: Keypoints) -> Self {
-        Self {
-            keypoints: k.keypoints,
-            scores: k.scores,
-            descriptors: k.descriptors,
-            descriptor_dim: crate::disk::DESC_DIM,
-            image_size: k.image_size,
-        }
-    }
-}
-
-fn f32_bytes(v: &[f32]) -> Vec<u8> {
-    v.iter().flat_map(|x| x.to_le_bytes()).collect()
-}
-
-impl ImageFeatures {
-    /// Number of keypoints.
-    pub fn len(&self) -> usize {
-        self.keypoints.len()
-    }
-
-    /// Whether there are none.
-    pub fn is_empty(&self) -> bool {
-        self.keypoints.is_empty()
-    }
-
-    /// The matcher's view.
-    pub fn features(&self) -> Features<'_> {
-        Features::new(
-            &self.keypoints,
-            &self.descriptors,
-            [self.image_size[0] as f32, self.image_size[1] as f32],
-        )
-    }
-
-    /// The feature file's bytes (safetensors, little-endian f32).
-    pub fn to_safetensors(&self) -> Result<Vec<u8>> {
-        let n = self.len();
-        let k: Vec<f32> = self.keypoints.iter().flatten().copied().collect();
-        let size = [self.image_size[0] as f32, self.image_size[1] as f32];
-        let bufs = [
-            ("keypoints", vec![n, 2], f32_bytes(&k)),
-            (
-                "descriptors",
-                vec![n, self.descriptor_dim],
-                f32_bytes(&self.descriptors),
-            ),
-            ("image_size", vec![2], f32_bytes(&size)),
-            ("scores", vec![n], f32_bytes(&self.scores)),
-        ];
-        let bad = |e: safetensors::SafeTensorError| Error::SafeTensors {
-            path: "<features>".into(),
-            message: e.to_string(),
-        };
-        let mut views = Vec::new();
-        for (name, shape, bytes) in &bufs {
-            views.push((
-                *name,
-                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), bytes)
-                    .map_err(bad)?,
-            ));
-        }
-        let meta = HashMap::from([("format".to_string(), FEATURE_FORMAT.to_string())]);
-        safetensors::serialize(views, Some(meta)).map_err(bad)
-    }
-
-    /// Writes the feature file, under a temporary name renamed into place (a failure or a
-    /// kill never leaves a partial file).
-    pub fn write(&self, path: impl AsRef<Path>) -> Result<()> {
-        crate::files::write_atomic(path.as_ref(), &self.to_safetensors()?)
-    }
-
-    /// Reads a feature file (`scores` may be absent: zeros then).
-    pub fn read(path: impl AsRef<Path>) -> Result<Self> {
-        Self::from_tensors(&TensorFile::open(path)?)
-    }
-
-    /// The features held by a parsed feature file.
-    pub fn from_tensors(f: &TensorFile) -> Result<Self> {
-        let set = crate::FeatureSet::from_tensors(f)?;
-        let n = set.keypoints.len();
-        let scores = if f.contains("scores") {
-            let s = f.f32("scores")?;
-            if s.data.len() != n {
-                return Err(Error::InvalidInput(format!(
-                    "{}: {n} keypoints but scores is {:?}",
-                    f.name(),
-                    s.shape
-                )));
-            }
-            s.data
-        } else {
-            vec![0.0; n]
-        };
-        let [w, h] = set.image_size;
-        if !(w >= 1.0 && h >= 1.0 && w.fract() == 0.0 && h.fract() == 0.0) {
-            return Err(Error::InvalidInput(format!(
-                "{}: image_size {w} × {h} is not a pixel size",
-                f.name()
-            )));
-        }
-        Ok(Self {
-            keypoints: set.keypoints,
-            scores,
-            descriptors: set.descriptors,
-            descriptor_dim: set.descriptor_dim,
-            image_size: [w as u32, h as u32],
-        })
-    }
-}
 
 /// Features by image name, in memory and optionally in a folder of feature files
 /// (`DIR/<name>.safetensors`) that outlives the process: a later job reads them instead of
@@ -340,15 +209,12 @@ impl Pipeline {
 
     /// DISK features of an RGB image.
     pub fn extract(&self, image: &image::RgbImage) -> Result<ImageFeatures> {
-        Ok(self
-            .disk
-            .extract_rgb8(
-                image.as_raw(),
-                image.width(),
-                image.height(),
-                &self.config.disk,
-            )?
-            .into())
+        self.disk.extract_rgb8(
+            image.as_raw(),
+            image.width(),
+            image.height(),
+            &self.config.disk,
+        )
     }
 
     /// Reads and extracts an image; errors name the file.
@@ -400,12 +266,6 @@ mod tests {
             let p = dir.join(format!("sub/f{n}.safetensors"));
             f.write(&p).unwrap();
             assert_eq!(ImageFeatures::read(&p).unwrap(), f);
-            // The matcher's reader takes the same file.
-            let set = crate::FeatureSet::open(&p).unwrap();
-            assert_eq!(
-                (set.keypoints, set.descriptor_dim),
-                (f.keypoints.clone(), 4)
-            );
         }
         let store = FeatureStore::with_dir(&dir);
         let a = store

@@ -157,7 +157,7 @@ fn a_device_owned_by_the_caller() {
     );
     // This device was created without SHADER_F16: f16 storage is refused, not emulated.
     let f16 = MatcherConfig::default()
-        .with_kernels(lightglue_wgpu::KernelChoice::Gpu)
+        .with_kernels(lightglue_wgpu::KernelChoice::Tiled)
         .with_precision(lightglue_wgpu::Precision::F16);
     match Matcher::new(&g, &weights(), f16) {
         Err(lightglue_wgpu::Error::InvalidInput(e)) => assert!(e.contains("SHADER_F16"), "{e}"),

@@ -7,7 +7,7 @@ mod common;
 use lightglue_wgpu::gpu::{read, write, Recorder, RecorderState};
 use lightglue_wgpu::{shader, Error};
 
-/// The compaction's gather (`shaders/compact.wgsl`), whose uniform block is 16 bytes.
+/// The compaction's gather (`shaders/matcher/compact.wgsl`), whose uniform block is 16 bytes.
 type Params = [u32; 4];
 
 #[test]
@@ -15,7 +15,7 @@ fn swapped_buffers_are_a_named_error() {
     let gpu = common::gpu();
     let gather = gpu
         .pipelines()
-        .get::<Params>(&shader!("compact"), "gather", &[])
+        .get::<Params>(&shader!("matcher/compact"), "gather", &[])
         .unwrap();
     let buf = |name| gpu.storage(name, 1024).unwrap();
     let (keep, pos, x, enc, ind) = (buf("keep"), buf("pos"), buf("x"), buf("enc"), buf("ind"));
@@ -46,7 +46,7 @@ fn swapped_buffers_are_a_named_error() {
         Err(e @ Error::Binding { .. }) => {
             let msg = e.to_string();
             assert!(
-                msg.contains("shaders/compact.wgsl:gather")
+                msg.contains("shaders/matcher/compact.wgsl:gather")
                     && msg.contains(&format!("`{binding}`"))
                     && msg.contains(says),
                 "{msg}"
@@ -78,7 +78,7 @@ fn parameter_blocks_must_match_the_shader() {
     let gpu = common::gpu();
     let err = gpu
         .pipelines()
-        .get::<[u32; 3]>(&shader!("compact"), "gather", &[])
+        .get::<[u32; 3]>(&shader!("matcher/compact"), "gather", &[])
         .unwrap_err();
     let msg = err.to_string();
     assert!(

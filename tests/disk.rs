@@ -10,14 +10,17 @@ use std::time::Instant;
 
 use common::{fixture, gpu, max_abs_diff, path, random};
 use lightglue_wgpu::cpu::disk as reference;
-use lightglue_wgpu::disk::act::{Act, Geometry};
-use lightglue_wgpu::disk::blocks::{Blocks, EPS};
-use lightglue_wgpu::disk::conv::{Conv, ConvSingle, ConvWeights, Describe, Tile};
-use lightglue_wgpu::disk::detect::{Detect, DetectBuffers, Outputs, Selection, STATE_COUNT};
-use lightglue_wgpu::disk::preprocess::{Preprocess, Resampling};
-use lightglue_wgpu::disk::{Disk, DiskConfig, Keypoints, DESC_DIM};
+use lightglue_wgpu::extract::disk::act::{Act, Geometry};
+use lightglue_wgpu::extract::disk::blocks::{Blocks, EPS};
+use lightglue_wgpu::extract::disk::conv::{Conv, ConvSingle, ConvWeights, Describe, Tile};
+use lightglue_wgpu::extract::disk::detect::{
+    Detect, DetectBuffers, Outputs, Selection, STATE_COUNT,
+};
+use lightglue_wgpu::extract::disk::preprocess::{Preprocess, Resampling};
+use lightglue_wgpu::extract::disk::{Disk, DiskConfig, DESC_DIM};
 use lightglue_wgpu::gpu::{Recorder, RecorderState};
-use lightglue_wgpu::pretrained::Pretrained;
+use lightglue_wgpu::weights::pretrained::Pretrained;
+use lightglue_wgpu::ImageFeatures;
 use lightglue_wgpu::{Error, GpuContext, Tensor};
 
 /// The extractor with the depth weights, built once for all tests.
@@ -542,7 +545,7 @@ struct Parity {
 }
 
 /// Compares keypoint sets, and scores and descriptors at the common keypoints.
-fn compare(ours: &Keypoints, scores: &[f32], kpts: &[[f32; 2]], desc: &[f32]) -> Parity {
+fn compare(ours: &ImageFeatures, scores: &[f32], kpts: &[[f32; 2]], desc: &[f32]) -> Parity {
     let a = pixel_set(&ours.keypoints);
     let b = pixel_set(kpts);
     let common = a.intersection(&b).count();
@@ -576,7 +579,7 @@ fn compare(ours: &Keypoints, scores: &[f32], kpts: &[[f32; 2]], desc: &[f32]) ->
 /// A fixture's image as RGB bytes: raw `image` [H, W, 3], or lossless `image_png`.
 /// Our keypoints against a fixture's (`keypoints`, `scores`, `descriptors`), reported.
 fn fixture_parity(
-    ours: &Keypoints,
+    ours: &ImageFeatures,
     f: &lightglue_wgpu::TensorFile,
     theirs: &str,
 ) -> (Vec<[f32; 2]>, Parity) {
@@ -798,7 +801,7 @@ fn gpu_keypoints_feed_the_matcher() {
 fn bad_input_is_an_error() {
     let d = disk();
     let c = DiskConfig::default();
-    let invalid = |r: lightglue_wgpu::Result<Keypoints>| match r {
+    let invalid = |r: lightglue_wgpu::Result<ImageFeatures>| match r {
         Err(Error::InvalidInput(m)) => m,
         other => panic!("expected InvalidInput, got {other:?}"),
     };

@@ -4,7 +4,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use lightglue_wgpu::pretrained::{Cache, Kind, Pretrained, Source};
+use lightglue_wgpu::weights::pretrained::{Cache, Kind, Pretrained, Source};
 use lightglue_wgpu::{DiskWeights, Error, TensorFile, Weights};
 use sha2::{Digest, Sha256};
 

@@ -18,14 +18,16 @@ use std::sync::OnceLock;
 use common::{gpu, random};
 use lightglue_wgpu::cpu;
 use lightglue_wgpu::gpu::{Recorder, RecorderState};
-use lightglue_wgpu::kernels::assignment::{self, Assignment, AssignmentBuffers};
-use lightglue_wgpu::kernels::compact::{Compact, CompactBuffers};
-use lightglue_wgpu::kernels::confidence::{self, Confidence, ConfidenceBuffers};
-use lightglue_wgpu::kernels::cross_attention::{self, CrossAttention};
-use lightglue_wgpu::kernels::filter::{Filter, FilterSide};
-use lightglue_wgpu::kernels::mlp::LayerNormGelu;
-use lightglue_wgpu::kernels::rotary::Rotary;
-use lightglue_wgpu::kernels::self_attention::SelfAttention;
+use lightglue_wgpu::matcher::kernels::compact::{Compact, CompactBuffers};
+use lightglue_wgpu::matcher::kernels::confidence::{self, Confidence, ConfidenceBuffers};
+use lightglue_wgpu::matcher::kernels::filter::{Filter, FilterSide};
+use lightglue_wgpu::matcher::kernels::mlp::LayerNormGelu;
+use lightglue_wgpu::matcher::kernels::per_point::assignment::{
+    self, Assignment, AssignmentBuffers,
+};
+use lightglue_wgpu::matcher::kernels::per_point::cross_attention::{self, CrossAttention};
+use lightglue_wgpu::matcher::kernels::per_point::self_attention::SelfAttention;
+use lightglue_wgpu::matcher::kernels::rotary::Rotary;
 use lightglue_wgpu::GpuContext;
 
 /// State width, head count and width, encoding width (floats).

@@ -4,7 +4,7 @@
 mod common;
 
 use lightglue_wgpu::gpu::{measure_loops, probe_loops};
-use lightglue_wgpu::pretrained::Pretrained;
+use lightglue_wgpu::weights::pretrained::Pretrained;
 
 /// The budget this run expects: none (Mesa 25, what CI installs), unless
 /// `LIGHTGLUE_EXPECT_LOOP_BUDGET` names one (CI's run on the unpacked Mesa 22.3.6).
@@ -104,13 +104,16 @@ fn measure_with(
 #[test]
 #[ignore = "needs a driver with a loop budget: CI runs it on the unpacked Mesa 22.3.6"]
 fn loop_models_are_the_measured_counts() {
-    use lightglue_wgpu::kernels::{
-        assignment::Assignment, compact::Compact, cross_attention::CrossAttention,
+    use lightglue_wgpu::matcher::kernels::compact::Compact;
+    use lightglue_wgpu::matcher::kernels::per_point::{
+        assignment::Assignment, cross_attention::CrossAttention,
     };
     use lightglue_wgpu::shader;
     let b = budget() as u64;
     let f = |x: f32| x.to_bits();
-    let sa = |n: u32| lightglue_wgpu::kernels::self_attention::loop_iterations(1, 8, n);
+    let sa = |n: u32| {
+        lightglue_wgpu::matcher::kernels::per_point::self_attention::loop_iterations(1, 8, n)
+    };
     let largest =
         |model: &dyn Fn(u32) -> u64| (1..=b as u32).rev().find(|&n| model(n) <= b).unwrap();
     let (sa_max, rows_max) = (
@@ -125,7 +128,7 @@ fn loop_models_are_the_measured_counts() {
             model: sa(n),
             measured: measure(
                 "main",
-                shader!("self_attention"),
+                shader!("matcher/per_point/self_attention"),
                 &[("TQ", 1), ("TK", 8)],
                 &[n, f(0.125)],
                 ((n as u64 * 1024) >> 20) + 1,
@@ -140,7 +143,7 @@ fn loop_models_are_the_measured_counts() {
             model: CrossAttention::rows_loop_iterations(n),
             measured: measure(
                 "rows",
-                shader!("cross_attention"),
+                shader!("matcher/per_point/cross_attention"),
                 &[("TQ", 1)],
                 &[64, n, 0, 1, 1],
                 mib,
@@ -152,7 +155,7 @@ fn loop_models_are_the_measured_counts() {
             model: CrossAttention::cols_loop_iterations(n),
             measured: measure(
                 "cols",
-                shader!("cross_attention"),
+                shader!("matcher/per_point/cross_attention"),
                 &[("TQ", 1)],
                 &[n, 64, 0, 0, 0],
                 mib,
@@ -164,7 +167,7 @@ fn loop_models_are_the_measured_counts() {
             model: Assignment::row_loop_iterations(n),
             measured: measure(
                 "row_lse_pass",
-                shader!("assignment"),
+                shader!("matcher/per_point/assignment"),
                 &[],
                 &[64, n, 0, 64, 1, 1],
                 mib,
@@ -176,7 +179,7 @@ fn loop_models_are_the_measured_counts() {
             model: Assignment::col_loop_iterations(n),
             measured: measure(
                 "col_lse_pass",
-                shader!("assignment"),
+                shader!("matcher/per_point/assignment"),
                 &[],
                 &[n, 64, 0, n, 0, 1],
                 mib,
@@ -186,10 +189,13 @@ fn loop_models_are_the_measured_counts() {
     // The tiled (gpu) attention, for a caller who asks for those kernels on such a driver:
     // one block of 32 queries against n keys of the same image (slot 0 of its live counts),
     // with either reduction where the driver has subgroup shuffles.
-    use lightglue_wgpu::kernels::tiled::attention::{loop_iterations, Reduction};
-    let mut reductions = vec![(Reduction::Workgroup, shader!("tiled/attention"))];
+    use lightglue_wgpu::matcher::kernels::tiled::attention::{loop_iterations, Reduction};
+    let mut reductions = vec![(Reduction::Workgroup, shader!("matcher/tiled/attention"))];
     if common::gpu().subgroup_shuffles(8).unwrap() {
-        reductions.push((Reduction::Subgroups, shader!("tiled/attention_subgroups")));
+        reductions.push((
+            Reduction::Subgroups,
+            shader!("matcher/tiled/attention_subgroups"),
+        ));
     }
     for (reduction, src) in reductions {
         for (bk, n) in [(32u32, 1000u32), (32, 2048), (16, 1000), (16, 2048)] {
@@ -213,7 +219,7 @@ fn loop_models_are_the_measured_counts() {
             kernel: "compact.scan",
             size: format!("n={n}"),
             model: Compact::scan_loop_iterations(n),
-            measured: measure("scan", shader!("compact"), &[], &[n, 1], 1),
+            measured: measure("scan", shader!("matcher/compact"), &[], &[n, 1], 1),
         });
     }
     for (w, h) in [(1024u32, 768u32), (4096, 4096)] {
@@ -222,10 +228,10 @@ fn loop_models_are_the_measured_counts() {
         cases.push(Case {
             kernel: "disk.unet (stats)",
             size: format!("{w}x{h}"),
-            model: lightglue_wgpu::disk::unet::loop_iterations(w, h),
+            model: lightglue_wgpu::extract::disk::unet::loop_iterations(w, h),
             measured: measure(
                 "stats",
-                shader!("disk/unet"),
+                shader!("extract/disk/unet"),
                 &[],
                 &[w, h, stride, plane, w, h, stride, plane, 0, 0, 0, f(1e-5)],
                 ((plane as u64 * 4) >> 20) + 1,
@@ -318,7 +324,7 @@ fn guard_refuses_what_the_budget_cannot_hold() {
 #[test]
 fn attention_tiles_agree_at_4096_points() {
     use lightglue_wgpu::gpu::{Recorder, RecorderState};
-    use lightglue_wgpu::kernels::self_attention::SelfAttention;
+    use lightglue_wgpu::matcher::kernels::per_point::self_attention::SelfAttention;
     let gpu = common::gpu();
     let n = 4096u32;
     let len = n as usize * 256;

@@ -4,8 +4,8 @@ mod common;
 
 use common::{fixture, gpu, max_abs_diff, random};
 use lightglue_wgpu::gpu::{Recorder, RecorderState};
-use lightglue_wgpu::kernels::linear::{Linear, LinearKernel};
-use lightglue_wgpu::kernels::MatView;
+use lightglue_wgpu::matcher::kernels::linear::{Linear, LinearKernel};
+use lightglue_wgpu::matcher::kernels::MatView;
 use lightglue_wgpu::{cpu, Tensor};
 
 fn run_linear(rows: usize, inp: usize, out: usize, accumulate: bool, window: bool) {

@@ -41,7 +41,7 @@ fn check_layers_with(name: &str, kernels: KernelChoice) {
     let cfg = MatcherConfig::full().with_kernels(kernels);
     let matcher = Matcher::new(&g, &w, cfg).unwrap();
     let name = &format!("{name} [{} kernels]", kernels.name());
-    let layered = kernels == KernelChoice::Cpu;
+    let layered = kernels == KernelChoice::PerPoint;
     let (m, trace) = matcher
         .match_traced(&pair.features(0), &pair.features(1), layered)
         .unwrap();
@@ -178,7 +178,7 @@ fn hard_per_layer() {
 }
 
 /// Every variant of the kernels runs every parity check.
-const KERNELS: [KernelChoice; 2] = [KernelChoice::Cpu, KernelChoice::Gpu];
+const KERNELS: [KernelChoice; 2] = [KernelChoice::PerPoint, KernelChoice::Tiled];
 
 fn check_full(name: &str) {
     for kernels in KERNELS {
@@ -199,7 +199,7 @@ fn run(name: &str, cfg: MatcherConfig) -> (TensorFile, Matches) {
     // layer after the first, and one more that an exit discards.
     let early = m.stop_layer < matcher.config().n_layers;
     let (ahead, discarded) = match matcher.kernels() {
-        KernelChoice::Gpu if matcher.config().early_exit() || matcher.config().pruning() => {
+        KernelChoice::Tiled if matcher.config().early_exit() || matcher.config().pruning() => {
             let discarded = early as u32;
             ((m.stop_layer as u32 - 1) + discarded, discarded)
         }
@@ -286,7 +286,7 @@ fn real_pair_difficult_2048() {
     // they are about twice as slow as the cpu kernels.
     check_full_with(
         "disk_sacre_2048",
-        MatcherConfig::full().with_kernels(KernelChoice::Cpu),
+        MatcherConfig::full().with_kernels(KernelChoice::PerPoint),
     );
     check_adaptive("disk_sacre_2048");
 }
@@ -297,7 +297,7 @@ fn aliked_weights_1024() {
     // layers: the gpu kernels' full depth is checked on the DISK fixtures.
     check_full_with(
         "aliked_sacre_1024",
-        MatcherConfig::full().with_kernels(KernelChoice::Cpu),
+        MatcherConfig::full().with_kernels(KernelChoice::PerPoint),
     );
     check_adaptive("aliked_sacre_1024");
 }
@@ -342,7 +342,7 @@ fn pruning_everything_stops() {
         assert_eq!(m.stop_layer, 2, "{kernels:?}: pruned after layer 0");
         assert!(m.matches.is_empty() && m.matches0.iter().all(|&v| v == -1));
         assert!(m.prune0.iter().chain(&m.prune1).all(|&p| p == 1));
-        let ahead = (matcher.kernels() == KernelChoice::Gpu) as u32;
+        let ahead = (matcher.kernels() == KernelChoice::Tiled) as u32;
         assert_eq!(
             (stats.speculative_layers, stats.discarded_layers),
             (ahead, 0)
@@ -423,7 +423,7 @@ fn f16_config(adaptive: bool) -> MatcherConfig {
     } else {
         MatcherConfig::full()
     };
-    cfg.with_kernels(KernelChoice::Gpu)
+    cfg.with_kernels(KernelChoice::Tiled)
         .with_precision(Precision::F16)
 }
 
@@ -464,14 +464,14 @@ fn f16_agrees_with_official_on_small_fixtures() {
 #[test]
 fn f16_needs_the_gpu_kernels() {
     let cfg = MatcherConfig::default()
-        .with_kernels(KernelChoice::Cpu)
+        .with_kernels(KernelChoice::PerPoint)
         .with_precision(Precision::F16);
     match Matcher::new(&gpu(), &common::disk_lightglue(), cfg) {
         Err(lightglue_wgpu::Error::InvalidInput(e)) => assert!(e.contains("gpu kernels"), "{e}"),
         Err(e) => panic!("expected InvalidInput, got {e}"),
         Ok(_) => panic!("f16 with the cpu kernels must be refused"),
     }
-    let cfg = MatcherConfig::default().with_kernels(KernelChoice::Gpu);
+    let cfg = MatcherConfig::default().with_kernels(KernelChoice::Tiled);
     let m = Matcher::new(&gpu(), &common::disk_lightglue(), cfg.clone()).unwrap();
     assert_eq!(m.precision(), Precision::F32);
     if gpu().features().contains(wgpu::Features::SHADER_F16) {

@@ -11,8 +11,8 @@ use std::process::{Command, Output};
 use std::sync::{Mutex, OnceLock};
 
 use common::path;
-use lightglue_wgpu::colmap::{Contents, Database, MAX_IMAGE_ID};
-use lightglue_wgpu::pipeline::ImageFeatures;
+use lightglue_wgpu::io::colmap::{Contents, Database, MAX_IMAGE_ID};
+use lightglue_wgpu::ImageFeatures;
 
 /// Builds the example (this profile, these features) and returns its path.
 fn binary() -> &'static Path {
@@ -27,7 +27,7 @@ fn binary() -> &'static Path {
 
 /// What an `--h5` folder holds (nothing to compare without the feature).
 #[cfg(feature = "hdf5")]
-type H5 = lightglue_wgpu::hloc::H5Contents;
+type H5 = lightglue_wgpu::io::hloc::H5Contents;
 #[cfg(not(feature = "hdf5"))]
 #[derive(Debug, PartialEq)]
 struct H5;
@@ -43,7 +43,7 @@ fn h5_args(dir: &Path) -> Vec<String> {
 
 #[cfg(feature = "hdf5")]
 fn h5_contents(dir: &Path) -> H5 {
-    let (files, _) = lightglue_wgpu::hloc::HlocFiles::existing(dir).unwrap();
+    let (files, _) = lightglue_wgpu::io::hloc::HlocFiles::existing(dir).unwrap();
     files.contents().unwrap()
 }
 #[cfg(not(feature = "hdf5"))]
@@ -279,7 +279,7 @@ fn database_reads_back_what_was_written() {
     assert_eq!(got, want, "columns swapped: image 1's index first");
     #[cfg(feature = "hdf5")]
     {
-        use lightglue_wgpu::hloc::{keypoint_uncertainty, Precision};
+        use lightglue_wgpu::io::hloc::{keypoint_uncertainty, Precision};
         let c = h5_contents(&dir.join("h5"));
         for name in ["sacre_coeur1.jpg", "sacre_coeur2.jpg"] {
             let f = ImageFeatures::read(feats.join(format!("{name}.safetensors"))).unwrap();

@@ -5,9 +5,10 @@ mod common;
 use std::collections::HashMap;
 
 use common::{fixture, gpu, path, Pair};
-use lightglue_wgpu::pretrained::Pretrained;
+use lightglue_wgpu::weights::pretrained::Pretrained;
 use lightglue_wgpu::{
-    Error, FeatureSet, Features, GpuContext, Matcher, MatcherConfig, Matches, TensorFile, Weights,
+    Error, Features, GpuContext, ImageFeatures, Matcher, MatcherConfig, Matches, TensorFile,
+    Weights,
 };
 
 fn weights() -> Weights {
@@ -308,7 +309,7 @@ fn mutated_files_never_panic() {
     assert!(err > 100, "most mutations must be rejected");
     // A feature file missing a tensor, or of the wrong shape, is a precise error.
     let f = TensorFile::from_bytes(&feats, "tiny").unwrap();
-    let e = FeatureSet::from_tensors(&f).unwrap_err().to_string();
+    let e = ImageFeatures::from_tensors(&f).unwrap_err().to_string();
     assert!(e.contains("keypoints"), "{e}");
 }
 

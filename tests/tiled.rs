@@ -1,4 +1,4 @@
-//! The GPU variant of the kernels (`shaders/tiled/`) against the CPU references (`src/cpu`),
+//! The GPU variant of the kernels (`shaders/matcher/tiled/`) against the CPU references (`src/cpu`),
 //! on shapes that cross the 64-row blocks and the 32-query and key tiles unevenly, images of
 //! different sizes in one dispatch; and the whole matcher with `gpu` kernels against the
 //! `cpu` kernels beyond 4096 points.
@@ -11,11 +11,13 @@ mod common;
 use common::{gpu, max_abs_diff, random};
 use lightglue_wgpu::cpu;
 use lightglue_wgpu::gpu::{GpuContext, GpuCounts, Recorder, RecorderState, Source};
-use lightglue_wgpu::kernels::linear::Linear;
-use lightglue_wgpu::kernels::mlp::LayerNormGelu;
-use lightglue_wgpu::kernels::tiled::assignment::{TiledAssignment, TiledAssignmentBuffers};
-use lightglue_wgpu::kernels::tiled::attention::{Heads, Reduction, TiledAttention};
-use lightglue_wgpu::kernels::tiled::product::{Projection, Rows, TiledProduct};
+use lightglue_wgpu::matcher::kernels::linear::Linear;
+use lightglue_wgpu::matcher::kernels::mlp::LayerNormGelu;
+use lightglue_wgpu::matcher::kernels::tiled::assignment::{
+    TiledAssignment, TiledAssignmentBuffers,
+};
+use lightglue_wgpu::matcher::kernels::tiled::attention::{Heads, Reduction, TiledAttention};
+use lightglue_wgpu::matcher::kernels::tiled::product::{Projection, Rows, TiledProduct};
 use lightglue_wgpu::{Features, KernelChoice, Matcher, MatcherConfig, Precision, Tensor};
 
 /// Points of (image 0, image 1) in one dispatch: a single point, either side of a 64-row
@@ -571,8 +573,8 @@ fn gpu_kernels_agree_with_cpu_kernels_beyond_4096_points() {
         assert_eq!(m.kernels(), kernels);
         m.match_traced(&f[0], &f[1], false).unwrap()
     };
-    let (cm, ct) = run(KernelChoice::Cpu);
-    let (gm, gt) = run(KernelChoice::Gpu);
+    let (cm, ct) = run(KernelChoice::PerPoint);
+    let (gm, gt) = run(KernelChoice::Tiled);
     for (l, (c, t)) in ct.layers.iter().zip(&gt.layers).enumerate() {
         for i in 0..2 {
             let (e, at) = max_abs_diff(&t.states[i], &c.states[i]);
@@ -601,7 +603,7 @@ fn a_layer_is_one_pass_of_twelve_dispatches_in_full_mode() {
     let g = gpu();
     let f = common::fixture("disk_synth_tiny_32");
     let pair = common::Pair::load(&f);
-    let cfg = MatcherConfig::full().with_kernels(KernelChoice::Gpu);
+    let cfg = MatcherConfig::full().with_kernels(KernelChoice::Tiled);
     let m = Matcher::new(&g, &common::disk_lightglue(), cfg).unwrap();
     let (_, stats) = m
         .match_profiled(&pair.features(0), &pair.features(1), false)
@@ -612,7 +614,7 @@ fn a_layer_is_one_pass_of_twelve_dispatches_in_full_mode() {
     let adaptive = Matcher::new(
         &g,
         &common::disk_lightglue(),
-        MatcherConfig::default().with_kernels(KernelChoice::Gpu),
+        MatcherConfig::default().with_kernels(KernelChoice::Tiled),
     )
     .unwrap();
     let (m2, stats) = adaptive

@@ -5,7 +5,7 @@ mod common;
 use std::collections::HashMap;
 
 use common::weights_path;
-use lightglue_wgpu::pretrained::Pretrained;
+use lightglue_wgpu::weights::pretrained::Pretrained;
 use lightglue_wgpu::{Error, TensorFile, Weights};
 use safetensors::tensor::TensorView;
 use safetensors::Dtype;

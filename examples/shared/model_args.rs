@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use lightglue_wgpu::pretrained::Pretrained;
+use lightglue_wgpu::weights::pretrained::Pretrained;
 use lightglue_wgpu::{DiskConfig, KernelChoice, MatcherConfig, Precision};
 
 /// Extraction and matching settings, and where the weights are.

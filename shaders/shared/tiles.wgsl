@@ -1,4 +1,4 @@
-// The workgroup-tiled product shared by the GPU kernels (shaders/tiled/): a workgroup of
+// The workgroup-tiled product shared by the GPU kernels (shaders/matcher/tiled/): a workgroup of
 // 16 × 16 invocations computes a 64 × 64 block of Y = A Wᵀ, each invocation a 4 × 4 tile, with
 // 16-wide slices of A and W staged in workgroup memory so that every global load feeds 64 FMAs
 // and neighbouring lanes read neighbouring vec4s.

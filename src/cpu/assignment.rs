@@ -1,4 +1,4 @@
-//! Reference of `shaders/assignment.wgsl`: the double log-softmax assignment of lightglue.py
+//! Reference of `shaders/matcher/per_point/assignment.wgsl`: the double log-softmax assignment of lightglue.py
 //! (`MatchAssignment`, `sigmoid_log_double_softmax`),
 //!
 //! `P_ij = log_softmax_j(S)_ij + log_softmax_i(S)_ij + logσ(z0_i) + logσ(z1_j)`,

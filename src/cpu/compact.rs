@@ -1,4 +1,4 @@
-//! Reference of `shaders/compact.wgsl`: point pruning as lightglue.py `_forward` does it with
+//! Reference of `shaders/matcher/compact.wgsl`: point pruning as lightglue.py `_forward` does it with
 //! `index_select` on the states, the encodings and the index map, and the official
 //! `prune0` / `prune1` counters (the number of layers each original point took part in).
 //!

@@ -1,4 +1,4 @@
-//! Reference of `shaders/confidence.wgsl`: lightglue.py `TokenConfidence` (eq. 9), the
+//! Reference of `shaders/matcher/confidence.wgsl`: lightglue.py `TokenConfidence` (eq. 9), the
 //! matchability of the layer's assignment head (eq. 13), the pruning mask of
 //! `get_pruning_mask` and the two counts behind `check_if_stop` and the pruning decision.
 //!

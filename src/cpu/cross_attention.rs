@@ -1,4 +1,4 @@
-//! Reference of `shaders/cross_attention.wgsl`: both messages of bidirectional
+//! Reference of `shaders/matcher/per_point/cross_attention.wgsl`: both messages of bidirectional
 //! cross-attention (lightglue.py `CrossBlock`) from one similarity `S [4, M, N]`, taken, as the
 //! shader takes it, one chunk of `R` rows of image 0 at a time (`S` chunk `[4, R, N]`).
 //!

@@ -1,4 +1,4 @@
-//! References of `shaders/disk/*.wgsl`: DISK's U-Net operations, resize and detection,
+//! References of `shaders/extract/disk/*.wgsl`: DISK's U-Net operations, resize and detection,
 //! following the PyTorch / kornia code they port. Tensors are planar `[C][H][W]`.
 
 /// `torch.nn.functional.conv2d(x, weight, bias, padding="same")` for odd square kernels:

@@ -1,4 +1,4 @@
-//! Reference of `shaders/filter.wgsl`: lightglue.py `filter_matches` (mutual argmax of `P`,
+//! Reference of `shaders/matcher/filter.wgsl`: lightglue.py `filter_matches` (mutual argmax of `P`,
 //! kept when `exp(max) > threshold`) over the surviving points, scattered back to original
 //! point indices through the index maps of pruning (official `ind0` / `ind1`).
 //!

@@ -1,4 +1,4 @@
-//! Reference of `shaders/linear.wgsl`.
+//! Reference of `shaders/matcher/linear.wgsl`.
 
 /// `y[r, o] = Σ_k x[r, k] w[o, k] + b[o]`, accumulated in f64.
 pub fn linear(x: &[f32], w: &[f32], b: Option<&[f32]>, inp: usize, out: usize) -> Vec<f32> {

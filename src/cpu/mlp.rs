@@ -1,4 +1,4 @@
-//! Reference of `shaders/mlp.wgsl`: the middle of the update MLP (lightglue.py
+//! Reference of `shaders/matcher/mlp.wgsl`: the middle of the update MLP (lightglue.py
 //! `SelfBlock.ffn` / `CrossBlock.ffn`), `LayerNorm(512, eps, affine)` then the exact GELU
 //! `x · Φ(x) = x/2 · (1 + erf(x/√2))` (torch's default, not the tanh approximation).
 //!

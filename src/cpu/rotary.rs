@@ -1,4 +1,4 @@
-//! Reference of `shaders/rotary.wgsl`: the keypoints' Fourier encoding (`encode`) and its
+//! Reference of `shaders/matcher/rotary.wgsl`: the keypoints' Fourier encoding (`encode`) and its
 //! rotary application to the self-attention projection (`split`).
 //!
 //! Follows lightglue.py: `normalize_keypoints`, `LearnableFourierPositionalEncoding`

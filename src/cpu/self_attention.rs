@@ -1,4 +1,4 @@
-//! Reference of `shaders/self_attention.wgsl`: multi-head attention within one image
+//! Reference of `shaders/matcher/per_point/self_attention.wgsl`: multi-head attention within one image
 //! (lightglue.py `Attention`, i.e. `F.scaled_dot_product_attention`).
 //!
 //! The shader visits keys in blocks with an online softmax; the reference does the textbook

@@ -1,4 +1,4 @@
-//! Counts that live on the GPU (`shaders/counts.wgsl`), in slots, with the indirect dispatch
+//! Counts that live on the GPU (`shaders/gpu/counts.wgsl`), in slots, with the indirect dispatch
 //! sizes that follow from them: work whose size a kernel has just computed can be recorded
 //! and submitted before the host reads that size back.
 
@@ -18,7 +18,7 @@ pub const ENTRIES: usize = 2;
 const LARGEST: u32 = u32::MAX;
 
 /// A dispatch size that follows a count: `groups` with `groups[axis]` replaced by
-/// ⌈count / per_group⌉. Mirrors `Rule` in `shaders/counts.wgsl`.
+/// ⌈count / per_group⌉. Mirrors `Rule` in `shaders/gpu/counts.wgsl`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Pod, Zeroable)]
 pub struct GridRule {
@@ -61,7 +61,7 @@ impl GridRule {
     }
 }
 
-/// Mirrors `Params` in `shaders/counts.wgsl`.
+/// Mirrors `Params` in `shaders/gpu/counts.wgsl`.
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct Params {
@@ -160,7 +160,7 @@ impl GpuCounts {
             rules,
             kernel: gpu
                 .pipelines()
-                .get::<Params>(&crate::shader!("counts"), "update", &[])?,
+                .get::<Params>(&crate::shader!("gpu/counts"), "update", &[])?,
             slots,
             unused: gpu.storage("counts.unused", 64)?,
         })

@@ -72,7 +72,7 @@ impl Kernel {
 /// ```ignore
 /// kernels! {
 ///     /// The scan and gather kernels.
-///     pub struct Compact from "compact" with Params {
+///     pub struct Compact from "matcher/compact" with Params {
 ///         scan: "scan",
 ///         gather: "gather",
 ///     }

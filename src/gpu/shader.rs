@@ -8,7 +8,7 @@ include!(concat!(env!("OUT_DIR"), "/shaders.rs"));
 /// and compiled into the binary.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct ShaderSource {
-    /// Path relative to the crate root, used in error messages (`shaders/linear.wgsl`).
+    /// Path relative to the crate root, used in error messages (`shaders/matcher/linear.wgsl`).
     pub file: &'static str,
     /// The composed WGSL text.
     pub text: &'static str,
@@ -29,7 +29,7 @@ impl ShaderSource {
     }
 }
 
-/// `shader!("linear")` is the [`ShaderSource`] of `shaders/linear.wgsl`.
+/// `shader!("matcher/linear")` is the [`ShaderSource`] of `shaders/matcher/linear.wgsl`.
 #[macro_export]
 macro_rules! shader {
     ($name:literal) => {
@@ -88,15 +88,15 @@ mod tests {
 
     #[test]
     fn every_shader_is_in_the_build() {
-        assert!(ShaderSource::named("linear").is_some());
-        assert!(ShaderSource::named("disk/conv").is_some());
+        assert!(ShaderSource::named("matcher/linear").is_some());
+        assert!(ShaderSource::named("extract/disk/conv").is_some());
         assert!(
             ShaderSource::named("shared/math").is_none(),
             "imports are not shaders"
         );
         assert_eq!(
-            ShaderSource::named("compact").unwrap().file,
-            "shaders/compact.wgsl"
+            ShaderSource::named("matcher/compact").unwrap().file,
+            "shaders/matcher/compact.wgsl"
         );
     }
 

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 use std::sync::OnceLock;
 
-use lightglue_wgpu::pretrained::Pretrained;
+use lightglue_wgpu::weights::pretrained::Pretrained;
 use lightglue_wgpu::{GpuContext, TensorFile, Weights};
 
 /// The test GPU. Fails (never skips) when wgpu finds none: the tests are meant to run on

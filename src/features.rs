@@ -1,0 +1,339 @@
+//! Local features of an image, what the extractors give and the matcher takes: on the CPU
+//! ([`ImageFeatures`], the matcher's view [`Features`]) or in GPU buffers
+//! ([`GpuImageFeatures`], the matcher's view [`GpuFeatures`]).
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use crate::error::{Error, Result};
+use crate::gpu::GpuContext;
+use crate::tensors::TensorFile;
+
+/// Local features of one image, on the CPU.
+#[derive(Clone, Copy, Debug)]
+pub struct Features<'a> {
+    /// Keypoints in pixels, (x, y), as the extractor returns them. Points outside the image
+    /// are matched as the official code does: they are not clamped.
+    pub keypoints: &'a [[f32; 2]],
+    /// Descriptors, row-major `[N, D]`.
+    pub descriptors: &'a [f32],
+    /// Image size (width, height) in pixels; keypoints are normalised by it.
+    pub image_size: [f32; 2],
+    /// (scale, orientation) per keypoint, for models with a 4-D positional encoding
+    /// (SIFT, DoG-HardNet); `None` otherwise.
+    pub scale_orientation: Option<&'a [[f32; 2]]>,
+}
+
+impl<'a> Features<'a> {
+    /// Keypoints, descriptors and image size.
+    pub fn new(keypoints: &'a [[f32; 2]], descriptors: &'a [f32], image_size: [f32; 2]) -> Self {
+        Self {
+            keypoints,
+            descriptors,
+            image_size,
+            scale_orientation: None,
+        }
+    }
+
+    /// [`Features::new`] from `glam` points (the same memory, no copy).
+    pub fn from_points(
+        keypoints: &'a [glam::Vec2],
+        descriptors: &'a [f32],
+        image_size: glam::Vec2,
+    ) -> Self {
+        Self::new(
+            bytemuck::cast_slice(keypoints),
+            descriptors,
+            image_size.to_array(),
+        )
+    }
+
+    /// The keypoints as `glam` points (the same memory, no copy).
+    pub fn points(&self) -> &'a [glam::Vec2] {
+        bytemuck::cast_slice(self.keypoints)
+    }
+
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.keypoints.len()
+    }
+
+    /// Whether there are no points.
+    pub fn is_empty(&self) -> bool {
+        self.keypoints.is_empty()
+    }
+
+    /// Checks shapes and values against a model taking `dim`-wide descriptors and `pos_dims`
+    /// positional inputs. `name` is "image0" or "image1" in messages.
+    pub(crate) fn validate(&self, name: &str, dim: usize, pos_dims: usize) -> Result<()> {
+        let n = self.keypoints.len();
+        if self.descriptors.len() != n * dim {
+            let got = if n > 0 && self.descriptors.len().is_multiple_of(n) {
+                format!(
+                    "{} values ({n} × {})",
+                    self.descriptors.len(),
+                    self.descriptors.len() / n
+                )
+            } else {
+                format!("{} values", self.descriptors.len())
+            };
+            return Err(Error::InvalidInput(format!(
+                "{name}: {n} keypoints need {n} × {dim} descriptor values, got {got}"
+            )));
+        }
+        let [w, h] = self.image_size;
+        if !(w.is_finite() && h.is_finite() && w > 0.0 && h > 0.0) {
+            return Err(Error::InvalidInput(format!(
+                "{name}: image size must be positive and finite, got {w} × {h}"
+            )));
+        }
+        if let Some(i) = self
+            .keypoints
+            .iter()
+            .position(|k| !k.iter().all(|v| v.is_finite()))
+        {
+            return Err(Error::InvalidInput(format!(
+                "{name}: keypoints[{i}] = {:?} is not finite",
+                self.keypoints[i]
+            )));
+        }
+        if let Some(i) = self.descriptors.iter().position(|v| !v.is_finite()) {
+            return Err(Error::InvalidInput(format!(
+                "{name}: descriptors[{}][{}] = {} is not finite",
+                i / dim,
+                i % dim,
+                self.descriptors[i]
+            )));
+        }
+        match (pos_dims, self.scale_orientation) {
+            (2, None) => {}
+            (2, Some(_)) => {
+                return Err(Error::InvalidInput(format!(
+                    "{name}: this model's positional encoding takes (x, y) only; drop scale_orientation"
+                )))
+            }
+            (_, None) => {
+                return Err(Error::InvalidInput(format!(
+                    "{name}: this model needs (scale, orientation) per keypoint"
+                )))
+            }
+            (_, Some(so)) => {
+                if so.len() != n {
+                    return Err(Error::InvalidInput(format!(
+                        "{name}: {n} keypoints but {} (scale, orientation) pairs",
+                        so.len()
+                    )));
+                }
+                if let Some(i) = so.iter().position(|k| !k.iter().all(|v| v.is_finite())) {
+                    return Err(Error::InvalidInput(format!("{name}: scale_orientation[{i}] is not finite")));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Rows of the positional input: (x, y) or (x, y, scale, orientation).
+    pub(crate) fn positional_rows(&self, pos_dims: usize) -> Vec<f32> {
+        let mut out = Vec::with_capacity(self.len() * pos_dims);
+        for (i, k) in self.keypoints.iter().enumerate() {
+            out.extend_from_slice(k);
+            if let Some(so) = self.scale_orientation.filter(|_| pos_dims == 4) {
+                out.extend_from_slice(&so[i]);
+            }
+        }
+        out
+    }
+}
+
+/// Local features of one image already on the GPU (from an extractor on the same device).
+#[derive(Clone, Copy, Debug)]
+pub struct GpuFeatures<'a> {
+    /// `[count, pos_dims]` f32: (x, y) pixels, plus (scale, orientation) for 4-D models.
+    pub keypoints: &'a wgpu::Buffer,
+    /// `[count, D]` f32 descriptors.
+    pub descriptors: &'a wgpu::Buffer,
+    /// Number of points.
+    pub count: usize,
+    /// Image size (width, height) in pixels.
+    pub image_size: [f32; 2],
+}
+
+/// Keypoints, descriptors and scores of one image, on the CPU: what an extractor returns,
+/// the feature files hold, and [`ImageFeatures::features`] lends the matcher.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImageFeatures {
+    /// (x, y) in pixels of the image as matched (OpenCV's convention: pixel centres at
+    /// integers).
+    pub keypoints: Vec<[f32; 2]>,
+    /// Detection score of each keypoint (DISK: the heatmap logit).
+    pub scores: Vec<f32>,
+    /// Row-major `[N, descriptor_dim]`.
+    pub descriptors: Vec<f32>,
+    /// D.
+    pub descriptor_dim: usize,
+    /// (width, height) in pixels.
+    pub image_size: [u32; 2],
+}
+
+/// `metadata["format"]` of the feature files written here.
+pub const FEATURE_FORMAT: &str = "lightglue-wgpu features";
+
+fn f32_bytes(v: &[f32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+impl ImageFeatures {
+    /// Number of keypoints.
+    pub fn len(&self) -> usize {
+        self.keypoints.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.keypoints.is_empty()
+    }
+
+    /// The matcher's view.
+    pub fn features(&self) -> Features<'_> {
+        Features::new(
+            &self.keypoints,
+            &self.descriptors,
+            [self.image_size[0] as f32, self.image_size[1] as f32],
+        )
+    }
+
+    /// The feature file's bytes (safetensors, little-endian f32).
+    pub fn to_safetensors(&self) -> Result<Vec<u8>> {
+        let n = self.len();
+        let k: Vec<f32> = self.keypoints.iter().flatten().copied().collect();
+        let size = [self.image_size[0] as f32, self.image_size[1] as f32];
+        let bufs = [
+            ("keypoints", vec![n, 2], f32_bytes(&k)),
+            (
+                "descriptors",
+                vec![n, self.descriptor_dim],
+                f32_bytes(&self.descriptors),
+            ),
+            ("image_size", vec![2], f32_bytes(&size)),
+            ("scores", vec![n], f32_bytes(&self.scores)),
+        ];
+        let bad = |e: safetensors::SafeTensorError| Error::SafeTensors {
+            path: "<features>".into(),
+            message: e.to_string(),
+        };
+        let mut views = Vec::new();
+        for (name, shape, bytes) in &bufs {
+            views.push((
+                *name,
+                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), bytes)
+                    .map_err(bad)?,
+            ));
+        }
+        let meta = HashMap::from([("format".to_string(), FEATURE_FORMAT.to_string())]);
+        safetensors::serialize(views, Some(meta)).map_err(bad)
+    }
+
+    /// Writes the feature file, under a temporary name renamed into place (a failure or a
+    /// kill never leaves a partial file).
+    pub fn write(&self, path: impl AsRef<Path>) -> Result<()> {
+        crate::files::write_atomic(path.as_ref(), &self.to_safetensors()?)
+    }
+
+    /// Reads a feature file (`scores` may be absent: zeros then).
+    pub fn read(path: impl AsRef<Path>) -> Result<Self> {
+        Self::from_tensors(&TensorFile::open(path)?)
+    }
+
+    /// The features held by a parsed feature file: `keypoints` `[N, 2]`, `descriptors`
+    /// `[N, D]`, `image_size` `[2]` (whole pixels) and, if present, `scores` `[N]`.
+    pub fn from_tensors(f: &TensorFile) -> Result<Self> {
+        let bad = |what: String| Error::InvalidInput(format!("{}: {what}", f.name()));
+        let k = f.f32("keypoints")?;
+        let d = f.f32("descriptors")?;
+        let s = f.f32("image_size")?;
+        if k.shape.len() != 2 || k.shape[1] != 2 {
+            return Err(bad(format!("keypoints must be [N, 2], are {:?}", k.shape)));
+        }
+        if d.shape.len() != 2 || d.shape[0] != k.shape[0] {
+            return Err(bad(format!(
+                "descriptors must be [{}, D], are {:?}",
+                k.shape[0], d.shape
+            )));
+        }
+        if s.data.len() != 2 {
+            return Err(bad(format!("image_size must be [2], is {:?}", s.shape)));
+        }
+        let n = k.shape[0];
+        let scores = if f.contains("scores") {
+            let s = f.f32("scores")?;
+            if s.data.len() != n {
+                return Err(bad(format!("{n} keypoints but scores is {:?}", s.shape)));
+            }
+            s.data
+        } else {
+            vec![0.0; n]
+        };
+        let [w, h] = [s.data[0], s.data[1]];
+        if !(w >= 1.0 && h >= 1.0 && w.fract() == 0.0 && h.fract() == 0.0) {
+            return Err(bad(format!("image_size {w} × {h} is not a pixel size")));
+        }
+        Ok(Self {
+            keypoints: k.data.chunks_exact(2).map(|c| [c[0], c[1]]).collect(),
+            scores,
+            descriptor_dim: d.shape[1],
+            descriptors: d.data,
+            image_size: [w as u32, h as u32],
+        })
+    }
+}
+
+/// ImageFeatures of one image left on the GPU: `count` rows of each buffer are valid.
+#[derive(Debug)]
+pub struct GpuImageFeatures {
+    /// `[count, 2]` f32 (x, y) in original-image pixels.
+    pub keypoints: wgpu::Buffer,
+    /// `[count]` f32 heatmap logits.
+    pub scores: wgpu::Buffer,
+    /// `[count, descriptor_dim]` f32 descriptors.
+    pub descriptors: wgpu::Buffer,
+    /// D.
+    pub descriptor_dim: usize,
+    /// Number of keypoints.
+    pub count: usize,
+    /// Original image size (width, height).
+    pub image_size: [u32; 2],
+}
+
+impl GpuImageFeatures {
+    /// The matcher's view of them ([`crate::Matcher::match_gpu_features`]).
+    pub fn features(&self) -> GpuFeatures<'_> {
+        GpuFeatures {
+            keypoints: &self.keypoints,
+            descriptors: &self.descriptors,
+            count: self.count,
+            image_size: [self.image_size[0] as f32, self.image_size[1] as f32],
+        }
+    }
+
+    /// Copies them to the CPU.
+    pub fn download(&self, gpu: &GpuContext) -> Result<ImageFeatures> {
+        let n = self.count;
+        if n == 0 {
+            return Ok(ImageFeatures {
+                keypoints: Vec::new(),
+                scores: Vec::new(),
+                descriptors: Vec::new(),
+                descriptor_dim: self.descriptor_dim,
+                image_size: self.image_size,
+            });
+        }
+        let k: Vec<f32> = gpu.read(&self.keypoints, 0, 2 * n)?;
+        Ok(ImageFeatures {
+            keypoints: k.chunks_exact(2).map(|c| [c[0], c[1]]).collect(),
+            scores: gpu.read(&self.scores, 0, n)?,
+            descriptors: gpu.read(&self.descriptors, 0, n * self.descriptor_dim)?,
+            descriptor_dim: self.descriptor_dim,
+            image_size: self.image_size,
+        })
+    }
+}

@@ -1,0 +1,84 @@
+//! `shaders/matcher/rotary.wgsl`: positional encoding of the keypoints and its rotary application.
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::gpu::{kernels, read, write, Recorder};
+use crate::weights::HEADS;
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct Params {
+    n: u32,
+    pos_dims: u32,
+    width: f32,
+    height: f32,
+}
+
+kernels! {
+    /// The `encode` and `split` kernels.
+    pub struct Rotary from "matcher/rotary" with Params {
+        encode: "encode",
+        split: "split",
+    }
+}
+
+impl Rotary {
+    #[allow(clippy::too_many_arguments)]
+    /// `enc [n, 32] × (cos, sin)` from keypoints `[n, pos_dims]` in pixels of an image of
+    /// `size` (W, H), with `wr` `[32, pos_dims]`.
+    pub fn encode(
+        &self,
+        rec: &mut Recorder,
+        kpts: &wgpu::Buffer,
+        wr: &wgpu::Buffer,
+        enc: &wgpu::Buffer,
+        n: u32,
+        pos_dims: u32,
+        size: [f32; 2],
+    ) {
+        let params = Params {
+            n,
+            pos_dims,
+            width: size[0],
+            height: size[1],
+        };
+        rec.dispatch(
+            &self.encode,
+            &params,
+            &[read("kpts", kpts), read("wr", wr), write("enc", enc)],
+            self.encode.groups([n, 1, 1]),
+        );
+    }
+
+    /// De-interleaves `qkv [n, 768]` into rotated `q`, `k` and plain `v`, each `[n, 256]`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn split(
+        &self,
+        rec: &mut Recorder,
+        qkv: &wgpu::Buffer,
+        enc: &wgpu::Buffer,
+        q: &wgpu::Buffer,
+        k: &wgpu::Buffer,
+        v: &wgpu::Buffer,
+        n: u32,
+    ) {
+        let params = Params {
+            n,
+            pos_dims: 0,
+            width: 0.0,
+            height: 0.0,
+        };
+        rec.dispatch(
+            &self.split,
+            &params,
+            &[
+                read("qkv", qkv),
+                read("enc_in", enc),
+                write("q", q),
+                write("k", k),
+                write("v", v),
+            ],
+            self.split.groups([n, HEADS as u32, 1]),
+        );
+    }
+}

@@ -1,0 +1,250 @@
+//! The matcher: weights in, matches out, on the kernel set chosen when it is built.
+
+use crate::error::{Error, Result};
+use crate::features::{Features, GpuFeatures};
+use crate::gpu::GpuContext;
+use crate::matcher::config::{KernelChoice, MatcherConfig, Precision};
+use crate::matcher::engine::{self, per_point::PerPoint, tiled::Tiled, Engine};
+use crate::matcher::forward::{Run, Wait};
+use crate::matcher::matches::{Matches, Trace};
+use crate::matcher::model::Model;
+use crate::weights::{Variant, Weights};
+
+/// LightGlue on a GPU: built once from weights, then matches image pairs.
+///
+/// `Send + Sync`: calls from several threads each take a workspace of their own and share the
+/// device's queue.
+pub struct Matcher {
+    gpu: GpuContext,
+    config: MatcherConfig,
+    variant: Variant,
+    model: Sets,
+}
+
+/// The model on the kernel set chosen in [`Matcher::new`].
+enum Sets {
+    Tiled(Model<Tiled>),
+    PerPoint(Model<PerPoint>),
+}
+
+/// `$body` with `$m` bound to the model, whichever set it runs on.
+macro_rules! with_model {
+    ($self:expr, $m:ident => $body:expr) => {
+        match &$self.model {
+            Sets::Tiled($m) => $body,
+            Sets::PerPoint($m) => $body,
+        }
+    };
+}
+
+/// Where the time of one call went.
+#[derive(Clone, Debug, Default)]
+pub struct RunStats {
+    /// From the call to the result.
+    pub wall: std::time::Duration,
+    /// Time the host spent waiting for the per-layer counts (GPU work of the layer included).
+    pub readback_wait: std::time::Duration,
+    /// Live points of (image 0, image 1) in each layer run.
+    pub points: Vec<[u32; 2]>,
+    /// GPU milliseconds and pass count per stage (`projections`, `self_attention`,
+    /// `cross_attention`, `ffn`, `assignment`, `confidence`, `compaction`, `encode`), when
+    /// profiled on a device with timestamp queries; empty otherwise.
+    pub gpu_ms: std::collections::BTreeMap<&'static str, (f64, u32)>,
+    /// (dispatches, compute passes) of each layer's submission.
+    pub layer_work: Vec<(u32, u32)>,
+    /// Bytes of the largest GPU buffer of the workspace used.
+    pub largest_buffer_bytes: u64,
+    /// Layers recorded and submitted before the counts of the layer before them came back
+    /// (the tiled kernels, in adaptive mode).
+    pub speculative_layers: u32,
+    /// Speculative layers thrown away by an exit (0 or 1).
+    pub discarded_layers: u32,
+}
+
+impl Matcher {
+    /// Uploads the weights and compiles every kernel (see [`GpuContext::prepare_pipelines`]).
+    pub fn new(gpu: &GpuContext, weights: &Weights, config: MatcherConfig) -> Result<Self> {
+        let v = weights.variant;
+        check_config(&config, v)?;
+        // The one place that knows the kernel sets.
+        let model = match engine::choose(gpu, config.kernels)? {
+            KernelChoice::PerPoint => Sets::PerPoint(Model::new(gpu, weights, &config)?),
+            _ => Sets::Tiled(Model::new(gpu, weights, &config)?),
+        };
+        // Compiled now, not inside the first match (lavapipe compiles at first dispatch).
+        gpu.prepare_pipelines()?;
+        Ok(Self {
+            gpu: gpu.clone(),
+            config,
+            variant: v,
+            model,
+        })
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &MatcherConfig {
+        &self.config
+    }
+
+    /// The model variant of the weights.
+    pub fn variant(&self) -> Variant {
+        self.variant
+    }
+
+    /// The kernel set compiled: [`KernelChoice::Tiled`] or [`KernelChoice::PerPoint`].
+    pub fn kernels(&self) -> KernelChoice {
+        with_model!(self, m => m.engine.set())
+    }
+
+    /// The storage precision of the activations compiled: [`Precision::F16`] only where it
+    /// was asked for (and could run), else [`Precision::F32`].
+    pub fn precision(&self) -> Precision {
+        with_model!(self, m => m.engine.precision())
+    }
+
+    /// The GPU context.
+    pub fn gpu(&self) -> &GpuContext {
+        &self.gpu
+    }
+
+    /// The most points per image this device can take: the largest buffer of a size class
+    /// (the self-attention projections, `[n, 768]`, of one image for the per-point kernels
+    /// and of both at the activations' precision for the tiled ones; the tiled assignment's
+    /// partials, `[n, ⌈n/64⌉]` of 8 bytes, beyond 32,768 f16 points) must fit one storage
+    /// binding.
+    pub fn max_points(&self) -> usize {
+        with_model!(self, m => m.engine.max_points(&self.gpu))
+    }
+
+    /// Bytes of the largest single GPU buffer a call with `m` and `n` points uses (the
+    /// workspace of that size class is allocated if none is pooled).
+    pub fn largest_buffer_bytes(&self, m: usize, n: usize) -> Result<u64> {
+        with_model!(self, model => model.largest_buffer_bytes(m, n))
+    }
+
+    /// Bytes of GPU memory the matcher's workspaces hold now.
+    pub fn workspace_bytes(&self) -> u64 {
+        with_model!(self, m => m.workspace_bytes())
+    }
+
+    /// Matches two images' features, blocking the thread until done.
+    pub fn match_features(&self, f0: &Features, f1: &Features) -> Result<Matches> {
+        self.match_features_with(f0, f1, &self.config)
+    }
+
+    /// [`Matcher::match_features`] with other settings for this call: early exit, pruning,
+    /// the filter threshold and the number of layers change nothing on the GPU, so no weight
+    /// is uploaded again (`similarity_chunk_bytes`, `kernels` and `precision` stay the
+    /// matcher's).
+    pub fn match_features_with(
+        &self,
+        f0: &Features,
+        f1: &Features,
+        config: &MatcherConfig,
+    ) -> Result<Matches> {
+        check_config(config, self.variant)?;
+        let mut run = Run::new(config, Wait::Block);
+        pollster::block_on(self.match_host(f0, f1, &mut run))
+    }
+
+    /// Matches one query against many candidates (localisation against retrieved images),
+    /// blocking: the query's input projection and positional encodings are computed once and
+    /// one workspace serves every candidate. Each result is what [`Matcher::match_features`]
+    /// gives for (query, candidate).
+    pub fn match_one_to_many(
+        &self,
+        query: &Features,
+        candidates: &[Features],
+    ) -> Result<Vec<Matches>> {
+        with_model!(self, m => m.match_one_to_many(query, candidates))
+    }
+
+    /// Matches and reports where the time went; with `gpu_timestamps`, also the GPU time per
+    /// stage (each submission is then waited for, so the wall time is not representative).
+    pub fn match_profiled(
+        &self,
+        f0: &Features,
+        f1: &Features,
+        gpu_timestamps: bool,
+    ) -> Result<(Matches, RunStats)> {
+        let mut run = Run::new(&self.config, Wait::Block);
+        run.profile = gpu_timestamps;
+        let m = pollster::block_on(self.match_host(f0, f1, &mut run))?;
+        Ok((m, run.stats))
+    }
+
+    /// Matches without blocking the thread: between layers the future yields while the GPU
+    /// works, so it can be polled from a render loop or an async executor.
+    pub async fn match_features_async(
+        &self,
+        f0: &Features<'_>,
+        f1: &Features<'_>,
+    ) -> Result<Matches> {
+        let mut run = Run::new(&self.config, Wait::Async);
+        self.match_host(f0, f1, &mut run).await
+    }
+
+    /// Matches and records intermediate tensors (slow: reads back every layer).
+    /// `log_assignment` also returns the final log-assignment matrix, which must fit one
+    /// similarity chunk.
+    pub fn match_traced(
+        &self,
+        f0: &Features,
+        f1: &Features,
+        log_assignment: bool,
+    ) -> Result<(Matches, Trace)> {
+        let mut trace = Trace {
+            log_assignment: log_assignment.then(Vec::new),
+            ..Default::default()
+        };
+        let mut run = Run::new(&self.config, Wait::Block);
+        run.trace = Some(&mut trace);
+        let m = pollster::block_on(self.match_host(f0, f1, &mut run))?;
+        Ok((m, trace))
+    }
+
+    /// Matches features that are already in GPU buffers on this matcher's device; nothing
+    /// goes through the CPU but the per-layer counts and the results. The buffers must be
+    /// `COPY_SRC`; their values are not checked (NaNs propagate).
+    pub fn match_gpu_features(&self, f0: &GpuFeatures, f1: &GpuFeatures) -> Result<Matches> {
+        pollster::block_on(self.match_on_gpu(f0, f1, Wait::Block))
+    }
+
+    /// [`Matcher::match_gpu_features`] without blocking the thread, as
+    /// [`Matcher::match_features_async`].
+    pub async fn match_gpu_features_async(
+        &self,
+        f0: &GpuFeatures<'_>,
+        f1: &GpuFeatures<'_>,
+    ) -> Result<Matches> {
+        self.match_on_gpu(f0, f1, Wait::Async).await
+    }
+
+    async fn match_on_gpu(
+        &self,
+        f0: &GpuFeatures<'_>,
+        f1: &GpuFeatures<'_>,
+        wait: Wait,
+    ) -> Result<Matches> {
+        with_model!(self, m => m.match_on_gpu(f0, f1, wait).await)
+    }
+
+    async fn match_host(
+        &self,
+        f0: &Features<'_>,
+        f1: &Features<'_>,
+        run: &mut Run<'_>,
+    ) -> Result<Matches> {
+        with_model!(self, m => m.match_host(f0, f1, run).await)
+    }
+}
+
+fn check_config(config: &MatcherConfig, v: Variant) -> Result<()> {
+    if config.n_layers == 0 || config.n_layers > v.n_layers {
+        return Err(Error::InvalidInput(format!(
+            "n_layers = {} but the weights have {} layers",
+            config.n_layers, v.n_layers
+        )));
+    }
+    Ok(())
+}

@@ -1,0 +1,210 @@
+//! The units every kernel set shares: the input encoding, the token confidence (eq. 9) and
+//! matchability (eq. 7), the pruning's compaction (eq. 13) and the match filter. Each holds
+//! its weights and records its kernels; the attention layers and the assignment's
+//! similarity are the engines' (`super::engine`).
+
+// Per-image loops index several per-image arrays at once (counts, buffers, flags).
+#![allow(clippy::needless_range_loop)]
+
+use crate::error::Result;
+use crate::gpu::{GpuContext, Recorder};
+use crate::matcher::kernels::compact::{Compact, CompactBuffers};
+use crate::matcher::kernels::confidence::pack_weights;
+use crate::matcher::kernels::filter::{Filter, FilterSide};
+use crate::matcher::kernels::linear::{Linear, LinearKernel};
+use crate::matcher::kernels::rotary::Rotary;
+use crate::matcher::kernels::MatView;
+use crate::matcher::workspace::ImageBuffers;
+use crate::tensors::Tensor;
+use crate::weights::{AssignmentWeights, FfnWeights, Variant, Weights, DIM};
+
+const D: u32 = DIM as u32;
+
+/// A linear layer from its `(weight, bias)` pair.
+pub(crate) fn linear(gpu: &GpuContext, label: &str, w: &(Tensor, Tensor)) -> Result<Linear> {
+    Linear::new(gpu, label, &w.0, Some(&w.1), 1.0)
+}
+
+/// The assignment head's projection of `layer`, m = final_proj(x) / 256^¼ (eq. 6): the power
+/// of two folds exactly into the weights.
+pub(crate) fn final_proj(gpu: &GpuContext, layer: usize, w: &AssignmentWeights) -> Result<Linear> {
+    let scale = 1.0 / (DIM as f32).powf(0.25);
+    let (weight, bias) = &w.final_proj;
+    let label = format!("log_assignment.{layer}.final_proj");
+    Linear::new(gpu, &label, weight, Some(bias), scale)
+}
+
+/// The update MLP's LayerNorm γ and β.
+pub(crate) struct Norm {
+    pub gamma: wgpu::Buffer,
+    pub beta: wgpu::Buffer,
+}
+
+impl Norm {
+    pub fn new(gpu: &GpuContext, label: &str, w: &FfnWeights) -> Result<Self> {
+        Ok(Self {
+            gamma: gpu.upload(&format!("{label}.ffn.1.weight"), &w.norm.0.data)?,
+            beta: gpu.upload(&format!("{label}.ffn.1.bias"), &w.norm.1.data)?,
+        })
+    }
+}
+
+/// The kernels of the shared units (compiled once per device: the pipeline cache hands the
+/// engines the same ones).
+pub(crate) struct Shared {
+    pub linear: LinearKernel,
+    pub rotary: Rotary,
+    pub compact: Compact,
+    pub filter: Filter,
+}
+
+impl Shared {
+    pub fn new(gpu: &GpuContext) -> Result<Self> {
+        Ok(Self {
+            linear: LinearKernel::new(gpu)?,
+            rotary: Rotary::new(gpu)?,
+            compact: Compact::new(gpu)?,
+            filter: Filter::new(gpu)?,
+        })
+    }
+
+    /// Records the compaction of an image's `n` live points into its spare buffers
+    /// (pruning), or (`prune` false) their move there whole, so that a layer recorded ahead
+    /// leaves the states of the layer before it intact; then the spare set is live.
+    pub fn record_move(&self, rec: &mut Recorder, img: &mut ImageBuffers, n: u32, prune: bool) {
+        rec.stage("compaction");
+        let b = CompactBuffers {
+            keep: &img.keep,
+            pos: &img.pos,
+            from: img.live(),
+            to: img.spare(),
+            prune: &img.prune,
+        };
+        if prune {
+            self.compact.record(rec, n, &b);
+        } else {
+            self.compact.carry(rec, n, &b);
+        }
+        img.flip();
+    }
+
+    /// Mutual check and threshold, scattered to original indices (after the head).
+    pub fn record_filter(
+        &self,
+        rec: &mut Recorder,
+        img: &[ImageBuffers; 2],
+        n: [u32; 2],
+        threshold: f32,
+    ) {
+        let [a, b] = img;
+        for side in 0..2 {
+            let (me, other) = if side == 0 { (a, b) } else { (b, a) };
+            let s = FilterSide {
+                n: n[side],
+                arg_self: &me.arg,
+                arg_other: &other.arg,
+                ind: (me.live().2, other.live().2),
+                out: (&me.matches, &me.scores),
+            };
+            self.filter.record(rec, side, &s, &a.best, threshold);
+        }
+    }
+}
+
+/// The inputs as the layers take them: the descriptors (projected to 256 for models with
+/// other widths) and the keypoints' rotary encodings (eq. 4).
+pub(crate) struct InputEncoding {
+    input_proj: Option<Linear>,
+    posenc: wgpu::Buffer,
+    variant: Variant,
+}
+
+impl InputEncoding {
+    pub fn new(gpu: &GpuContext, weights: &Weights) -> Result<Self> {
+        Ok(Self {
+            input_proj: match &weights.input_proj {
+                Some(w) => Some(linear(gpu, "input_proj", w)?),
+                None => None,
+            },
+            posenc: gpu.upload("posenc.Wr", &weights.posenc.data)?,
+            variant: weights.variant,
+        })
+    }
+
+    /// Records image `img`'s states and encodings from its `n` keypoints and descriptors in
+    /// an image of `size` pixels.
+    pub fn record(
+        &self,
+        k: &Shared,
+        rec: &mut Recorder,
+        img: &ImageBuffers,
+        n: u32,
+        size: [f32; 2],
+    ) {
+        let (x, enc, _) = img.live();
+        match &self.input_proj {
+            Some(p) => {
+                let d = self.variant.input_dim as u32;
+                let (desc, x) = (MatView::full(&img.desc, d), MatView::full(x, D));
+                p.record(&k.linear, rec, desc, x, n, false)
+            }
+            None => rec.copy(&img.desc, 0, x, 0, n as u64 * DIM as u64 * 4),
+        }
+        let pd = self.variant.pos_dims as u32;
+        k.rotary
+            .encode(rec, &img.kpts, &self.posenc, enc, n, pd, size);
+    }
+}
+
+/// One layer's token confidence classifier (eq. 9) and the matchability of its assignment
+/// head (eq. 7), for the exit and pruning rules and for the head.
+pub(crate) struct LayerHead {
+    matchability: Linear,
+    /// Confidence and matchability weights packed for the confidence kernel; absent after
+    /// the last layer, which never exits or prunes.
+    pub confidence: Option<wgpu::Buffer>,
+}
+
+impl LayerHead {
+    pub fn new(gpu: &GpuContext, layer: usize, weights: &Weights) -> Result<Self> {
+        let m = &weights.assignment[layer];
+        let label = format!("log_assignment.{layer}.matchability");
+        let confidence = if layer + 1 < weights.variant.n_layers {
+            // `None` only for a checkpoint whose last confidence is absent: the matchability
+            // alone then serves the pruning rule.
+            let zeros = (
+                Tensor::new(vec![1, DIM], vec![0.0; DIM]),
+                Tensor::new(vec![1], vec![0.0]),
+            );
+            let c = weights.confidence.get(layer).unwrap_or(&zeros);
+            let packed = pack_weights(
+                &c.0.data,
+                &m.matchability.0.data,
+                [c.1.data[0], m.matchability.1.data[0]],
+            );
+            let name = format!("token_confidence.{layer}+{label}");
+            Some(gpu.upload(&name, &packed)?)
+        } else {
+            None
+        };
+        Ok(Self {
+            matchability: linear(gpu, &label, &m.matchability)?,
+            confidence,
+        })
+    }
+
+    /// Records the matchability logits z of both images' live points (eq. 7).
+    pub fn record_matchability(
+        &self,
+        k: &Shared,
+        rec: &mut Recorder,
+        img: &[ImageBuffers; 2],
+        n: [u32; 2],
+    ) {
+        for i in 0..2 {
+            let x = MatView::full(img[i].live().0, D);
+            let z = MatView::full(&img[i].logits, 1);
+            self.matchability.record(&k.linear, rec, x, z, n[i], false);
+        }
+    }
+}

@@ -1,0 +1,34 @@
+//! The cost model of the benches (`benches/support/cost.rs`): what `docs/BENCHMARKS.md`
+//! quotes of it.
+
+#[allow(dead_code)]
+#[path = "../benches/support/cost.rs"]
+mod cost;
+
+use cost::*;
+
+fn total(v: &[KernelCost]) -> (f64, f64) {
+    v.iter()
+        .fold((0.0, 0.0), |a, k| (a.0 + k.flops, a.1 + k.bytes))
+}
+
+#[test]
+fn a_full_2048_forward_is_the_benches_flop_count() {
+    // benches/matcher.rs counts 230.0 GFLOP for 9 layers at 2048 × 2048 (products and
+    // attention only); the model adds the softmax and element-wise work, a few per cent.
+    let (f, _) = total(&layer(false, 2048.0, 2048.0));
+    let (a, _) = total(&assignment(false, 2048.0, 2048.0));
+    let gflop = (9.0 * f + a) / 1e9;
+    assert!((230.0..245.0).contains(&gflop), "{gflop}");
+}
+
+#[test]
+fn the_tiled_layer_moves_no_m_by_n_bytes() {
+    let (_, small) = total(&layer(true, 2048.0, 2048.0));
+    let (_, big) = total(&layer(true, 4096.0, 4096.0));
+    assert!(big < 2.1 * small, "{small} → {big}");
+    let (_, layered) = total(&layer(false, 2048.0, 2048.0));
+    // The similarity chunk's 64 MiB, written and read 4 times, dominate the layered layer.
+    assert!(layered > 3.0 * small, "{layered} vs {small}");
+    assert_eq!(layer(true, 1.0, 1.0).len(), 12);
+}
