@@ -12,7 +12,7 @@ use common::{fixture, gpu, max_abs_diff, path, random};
 use lightglue_wgpu::cpu::disk as reference;
 use lightglue_wgpu::extract::disk::act::{Act, Geometry};
 use lightglue_wgpu::extract::disk::blocks::{Blocks, EPS};
-use lightglue_wgpu::extract::disk::conv::{Conv, ConvSingle, ConvWeights, Describe, Tile};
+use lightglue_wgpu::extract::disk::conv::{Conv, ConvSingle, ConvWeights, Describe, Sampled, Tile};
 use lightglue_wgpu::extract::disk::detect::{
     Detect, DetectBuffers, Outputs, Selection, STATE_COUNT,
 };
@@ -187,17 +187,15 @@ fn describe_matches_reference() {
     let desc = g.storage("desc", (n as u64 + 10) * dim as u64 * 4).unwrap();
     let k = Describe::new(&g).unwrap();
     run(&g, |rec| {
-        k.record(
-            rec,
-            &weights,
-            &[&a, &c],
+        let at = Sampled {
+            index: &ib,
             w,
+            state: &sb,
+            desc: &desc,
             dim,
-            &ib,
-            &sb,
-            &desc,
-            n as u32 + 10,
-        )
+            cap: n as u32 + 10,
+        };
+        k.record(rec, &weights, &[&a, &c], &at)
     });
     let got: Vec<f32> = g.read(&desc, 0, n * dim as usize).unwrap();
     let want = reference::conv2d_same(&x, cin, hu, wu, &wt, &b, 5);

@@ -27,7 +27,7 @@ use lightglue_wgpu::matcher::kernels::per_point::assignment::{
 };
 use lightglue_wgpu::matcher::kernels::per_point::cross_attention::{self, CrossAttention};
 use lightglue_wgpu::matcher::kernels::per_point::self_attention::SelfAttention;
-use lightglue_wgpu::matcher::kernels::rotary::Rotary;
+use lightglue_wgpu::matcher::kernels::rotary::{Encode, Rotary};
 use lightglue_wgpu::GpuContext;
 
 /// State width, head count and width, encoding width (floats).
@@ -177,8 +177,17 @@ fn rotary_encode_matches_reference() {
         let wb = g.upload("wr", &wr).unwrap();
         let enc = sentinel(&g, "enc", n * ENC);
         record(&g, "encode", |rec| {
-            k.rotary
-                .encode(rec, &kb, &wb, &enc, n as u32, pos_dims as u32, size)
+            k.rotary.encode(
+                rec,
+                &Encode {
+                    kpts: &kb,
+                    wr: &wb,
+                    enc: &enc,
+                    pos_dims: pos_dims as u32,
+                },
+                n as u32,
+                size,
+            )
         });
         let want = cpu::rotary::encode(&kpts, pos_dims, &wr, size);
         if n == 0 {
@@ -215,7 +224,7 @@ fn rotary_split_matches_reference() {
             .collect();
         record(&g, "split", |rec| {
             k.rotary
-                .split(rec, &qkvb, &encb, &out[0], &out[1], &out[2], n as u32)
+                .split(rec, (&qkvb, &encb), [&out[0], &out[1], &out[2]], n as u32)
         });
         if n == 0 {
             for b in &out {
@@ -355,7 +364,8 @@ fn cross_attention_matches_reference_over_chunks() {
                 _pad: [0; 3],
             };
             k.cross.rows(rec, &ch, &sims[c], &v1b, &m0b);
-            k.cross.cols(rec, &ch, &sims[c], &v0b, &m1b, &stats, &acc);
+            k.cross
+                .cols(rec, &ch, &sims[c], (&v0b, &m1b), (&stats, &acc));
         };
         for (c, &(i0, r)) in chunks.iter().enumerate() {
             let part = cpu::cross_attention::chunk(&sim, m, n, i0, r);
@@ -526,20 +536,12 @@ fn assignment_matches_reference_over_chunks() {
         for (a, b) in whole.iter().zip(&cpu_col_lse) {
             assert!((a - b).abs() < 1e-12, "chunked CPU col_lse {b} vs {a}");
         }
-        let cpu_row = cpu::assignment::row_max(&sim, m, 0, &cpu_row_lse, &cpu_col_lse, &z0, &z1);
+        let (lse, z) = ((&cpu_row_lse[..], &cpu_col_lse[..]), (&z0[..], &z1[..]));
+        let cpu_row = cpu::assignment::row_max(&sim, m, 0, lse, z);
         let mut cpu_col = vec![(0f64, 0u32); n];
         for (c, &(i0, r)) in chunks.iter().enumerate() {
-            cpu::assignment::col_max(
-                &mut cpu_col,
-                &sim[i0 * n..(i0 + r) * n],
-                r,
-                i0,
-                &cpu_row_lse,
-                &cpu_col_lse,
-                &z0,
-                &z1,
-                c == 0,
-            );
+            let part = &sim[i0 * n..(i0 + r) * n];
+            cpu::assignment::col_max(&mut cpu_col, part, (r, i0), lse, z, c == 0);
         }
         let cpu_scores = cpu::assignment::scores(&sim, &cpu_row_lse, &cpu_col_lse, &z0, &z1);
 
@@ -712,12 +714,10 @@ fn filter_matches_reference_with_index_maps() {
         });
         let (mut m0, mut s0) = cpu::filter::init(o0);
         let (mut m1, mut s1) = cpu::filter::init(o1);
-        cpu::filter::filter(
-            0, &arg0, &arg1, &max0, &ind0, &ind1, threshold, &mut m0, &mut s0,
-        );
-        cpu::filter::filter(
-            1, &arg1, &arg0, &max0, &ind1, &ind0, threshold, &mut m1, &mut s1,
-        );
+        let cpu0 = (&mut m0[..], &mut s0[..]);
+        cpu::filter::filter(0, (&arg0, &arg1), &max0, (&ind0, &ind1), threshold, cpu0);
+        let cpu1 = (&mut m1[..], &mut s1[..]);
+        cpu::filter::filter(1, (&arg1, &arg0), &max0, (&ind1, &ind0), threshold, cpu1);
         let got_m0: Vec<i32> = g.read(&out0.0, 0, o0).unwrap();
         let got_m1: Vec<i32> = g.read(&out1.0, 0, o1).unwrap();
         assert_eq!(got_m0, m0, "matches0 ({n0} of {o0}, {n1} of {o1})");

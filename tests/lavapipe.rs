@@ -3,7 +3,7 @@
 
 mod common;
 
-use lightglue_wgpu::gpu::{measure_loops, probe_loops};
+use lightglue_wgpu::gpu::{measure_loops, probe_loops, Metered};
 use lightglue_wgpu::weights::pretrained::Pretrained;
 
 /// The budget this run expects: none (Mesa 25, what CI installs), unless
@@ -85,17 +85,16 @@ fn measure_with(
     mib: u64,
     inputs: &[(&str, &[u32])],
 ) -> u32 {
-    measure_loops(
-        &common::gpu(),
-        &src,
+    let m = Metered {
+        src: &src,
         entry,
         consts,
         params,
-        mib << 20,
-        [1, 1, 1],
+        buffer_bytes: mib << 20,
         inputs,
-    )
-    .unwrap()
+        groups: [1, 1, 1],
+    };
+    measure_loops(&common::gpu(), &m).unwrap()
 }
 
 /// The loop models of the kernels whose loops grow with the input are the driver's own

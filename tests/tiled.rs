@@ -520,11 +520,10 @@ fn assignment_statistics_from_partials() {
                 "{n:?}: log-sum-exp of image {i} off by {e} at {at}"
             );
         }
-        let rows = cpu::assignment::row_max(&sim, n[0], 0, &row_lse, &col_lse, &z[0], &z[1]);
+        let (lse, zz) = ((&row_lse[..], &col_lse[..]), (&z[0][..], &z[1][..]));
+        let rows = cpu::assignment::row_max(&sim, n[0], 0, lse, zz);
         let mut cols = vec![(0f64, 0u32); n[1]];
-        cpu::assignment::col_max(
-            &mut cols, &sim, n[0], 0, &row_lse, &col_lse, &z[0], &z[1], true,
-        );
+        cpu::assignment::col_max(&mut cols, &sim, (n[0], 0), lse, zz, true);
         for (i, want) in [&rows, &cols].iter().enumerate() {
             let got_v: Vec<f32> = g.read(&best[i], 0, n[i]).unwrap();
             let got_a: Vec<u32> = g.read(&arg[i], 0, n[i]).unwrap();

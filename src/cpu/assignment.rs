@@ -94,15 +94,12 @@ pub fn score(s: f32, row_lse: f64, col_lse: f64, z0: f32, z1: f32) -> f64 {
 /// `i0..i0 + rows`. Ties keep the lowest `j` (a strict `>` scan from j = 0), as torch's CPU
 /// argmax and the shader. `row_lse` and `z0` are over all of image 0, `col_lse` and `z1`
 /// over image 1. An empty row gives `(−∞, 0)` (the shader: `(−1e30, 0)`).
-#[allow(clippy::too_many_arguments)]
 pub fn row_max(
     sim: &[f32],
     rows: usize,
     i0: usize,
-    row_lse: &[f64],
-    col_lse: &[f64],
-    z0: &[f32],
-    z1: &[f32],
+    (row_lse, col_lse): (&[f64], &[f64]),
+    (z0, z1): (&[f32], &[f32]),
 ) -> Vec<(f64, u32)> {
     let n = col_lse.len();
     assert_eq!(sim.len(), rows * n);
@@ -125,16 +122,12 @@ pub fn row_max(
 /// `(max_i P_ij, argmax_i)` of every column (`best`, `[n]`; reset on the `first` chunk).
 /// Ties keep the lowest `i`: within a chunk by the strict `>` scan, across chunks because a
 /// later chunk must beat the carried max strictly.
-#[allow(clippy::too_many_arguments)]
 pub fn col_max(
     best: &mut [(f64, u32)],
     sim: &[f32],
-    rows: usize,
-    i0: usize,
-    row_lse: &[f64],
-    col_lse: &[f64],
-    z0: &[f32],
-    z1: &[f32],
+    (rows, i0): (usize, usize),
+    (row_lse, col_lse): (&[f64], &[f64]),
+    (z0, z1): (&[f32], &[f32]),
     first: bool,
 ) {
     let n = col_lse.len();

@@ -106,7 +106,6 @@ impl ColState {
 /// carried max and the chunk first, the carried sum and message are rescaled once by
 /// `exp(max − mb)`, then the chunk's `exp(S − mb)` are added. `sim` is the chunk
 /// `[4, rows, n]`, `v0` all of image 0 `[M, 256]`.
-#[allow(clippy::too_many_arguments)]
 pub fn cols(
     state: &mut ColState,
     sim: &[f32],

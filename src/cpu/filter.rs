@@ -25,19 +25,15 @@ fn exp_score(max0: f32) -> f64 {
 /// Entry point `filter` for image `side`'s `arg_self.len()` survivors: point `k`'s partner
 /// is `arg_self[k]` (a survivor of the other image), mutual when `arg_other[partner] == k`;
 /// its score is image 0's row max at the pair's image-0 point (`k` on side 0, the partner on
-/// side 1). Writes at the original index `ind_self[k]`; a match names the partner's original
-/// index `ind_other[partner]`.
-#[allow(clippy::too_many_arguments)]
+/// side 1). Writes `(matches, scores)` at the original index `ind_self[k]`; a match names
+/// the partner's original index `ind_other[partner]`.
 pub fn filter(
     side: usize,
-    arg_self: &[u32],
-    arg_other: &[u32],
+    (arg_self, arg_other): (&[u32], &[u32]),
     max0: &[f32],
-    ind_self: &[u32],
-    ind_other: &[u32],
+    (ind_self, ind_other): (&[u32], &[u32]),
     threshold: f32,
-    matches: &mut [i32],
-    scores: &mut [f32],
+    (matches, scores): (&mut [i32], &mut [f32]),
 ) {
     assert!(side < 2);
     for (k, &other) in arg_self.iter().enumerate() {

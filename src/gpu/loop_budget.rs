@@ -92,23 +92,38 @@ impl GpuContext {
 /// Binding of the meter that [`measure_loops`] adds to a shader.
 const METER_BINDING: u32 = 60;
 
-/// Measures how many loop iterations the worst invocation of `entry` takes, on a device with
-/// a loop budget: the entry point is wrapped so that, after its own work, every invocation
-/// runs a loop to the end of the budget, and the smallest remainder is what the worst
-/// invocation left. Every storage binding gets a zeroed buffer of `buffer_bytes`, but those
-/// named in `inputs`, which start with the words given there; `params` fills the uniform
-/// block. For calibrating the loop models of kernels (tests and tools).
-#[allow(clippy::too_many_arguments)]
-pub fn measure_loops(
-    gpu: &GpuContext,
-    src: &ShaderSource,
-    entry: &str,
-    consts: &[(&str, u32)],
-    params: &[u32],
-    buffer_bytes: u64,
-    groups: [u32; 3],
-    inputs: &[(&str, &[u32])],
-) -> Result<u32> {
+/// A dispatch whose loops [`measure_loops`] counts.
+pub struct Metered<'a> {
+    /// The shader.
+    pub src: &'a ShaderSource,
+    /// Its entry point.
+    pub entry: &'a str,
+    /// Its specialisation.
+    pub consts: &'a [(&'a str, u32)],
+    /// Words of the uniform block.
+    pub params: &'a [u32],
+    /// Bytes of every storage buffer (zeroed, but those in `inputs`).
+    pub buffer_bytes: u64,
+    /// Storage buffers that start with these words.
+    pub inputs: &'a [(&'a str, &'a [u32])],
+    /// Workgroups dispatched.
+    pub groups: [u32; 3],
+}
+
+/// Measures how many loop iterations the worst invocation of `m.entry` takes, on a device
+/// with a loop budget: the entry point is wrapped so that, after its own work, every
+/// invocation runs a loop to the end of the budget, and the smallest remainder is what the
+/// worst invocation left. For calibrating the loop models of kernels (tests and tools).
+pub fn measure_loops(gpu: &GpuContext, m: &Metered) -> Result<u32> {
+    let Metered {
+        src,
+        entry,
+        consts,
+        params,
+        buffer_bytes,
+        inputs,
+        groups,
+    } = *m;
     let Some(budget) = gpu.loop_budget()? else {
         return Err(Error::InvalidInput(format!(
             "measuring loops needs a driver with a loop budget; {} has none",

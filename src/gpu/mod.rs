@@ -18,7 +18,7 @@ pub use buffer::{size_class, Readback, STORAGE};
 pub use compose::F16;
 pub use context::{AdapterSummary, ContextOptions, GpuContext, PIPELINE_CACHE_ENV};
 pub use counts::{Counter, Counts, GpuCounts, GridRule, Source, ENTRIES};
-pub use loop_budget::{measure_loops, probe_loops, LoopProbe, PROBE_ITERATIONS};
+pub use loop_budget::{measure_loops, probe_loops, LoopProbe, Metered, PROBE_ITERATIONS};
 pub(crate) use pipeline::kernels;
 pub use pipeline::{BindKind, Binding, Kernel, PipelineCache, PipelineTiming};
 pub use prepare::{stderr_progress, PrepareHook, PrepareProgress};

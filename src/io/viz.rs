@@ -238,7 +238,7 @@ pub fn render_png(
     keypoints: [&[[f32; 2]]; 2],
     m: &Matches,
     cap: &Caption,
-) -> crate::Result<Vec<u8>> {
+) -> crate::error::Result<Vec<u8>> {
     let picture = render(images, keypoints, &m.matches, &m.scores, cap);
     let mut bytes = Vec::new();
     picture
@@ -246,7 +246,7 @@ pub fn render_png(
             &mut std::io::Cursor::new(&mut bytes),
             image::ImageFormat::Png,
         )
-        .map_err(|e| crate::Error::InvalidInput(format!("encoding the picture: {e}")))?;
+        .map_err(|e| crate::error::Error::InvalidInput(format!("encoding the picture: {e}")))?;
     Ok(bytes)
 }
 

@@ -7,6 +7,7 @@
 
 use crate::error::Result;
 use crate::gpu::{GpuContext, Readback, Recorder};
+use crate::matcher::buffers::Buffers;
 use crate::matcher::config::MatcherConfig;
 use crate::matcher::decisions::{confidence_threshold, keep_threshold, should_exit, should_prune};
 use crate::matcher::engine::{Engine, Head, Recount};
@@ -15,46 +16,9 @@ use crate::matcher::kernels::confidence::{
 };
 use crate::matcher::matches::{LayerTrace, Matches, Trace};
 use crate::matcher::model::Model;
-use crate::matcher::workspace::{Buffers, Workspace};
-use crate::matcher::RunStats;
+use crate::matcher::run::{EncodedQuery, Run, Wait};
+use crate::matcher::workspace::Workspace;
 use crate::weights::DIM;
-
-/// How the host waits for the per-layer counts.
-pub(crate) enum Wait {
-    Block,
-    Async,
-}
-
-/// The query of a one-to-many call: its projected states and positional encodings,
-/// computed once and copied into image 0's buffers for each candidate.
-pub(crate) struct EncodedQuery {
-    pub x: wgpu::Buffer,
-    pub enc: wgpu::Buffer,
-}
-
-/// One call's options and what it measured.
-pub(crate) struct Run<'t> {
-    pub config: MatcherConfig,
-    pub trace: Option<&'t mut Trace>,
-    /// Image 0 already encoded.
-    pub query: Option<&'t EncodedQuery>,
-    pub wait: Wait,
-    pub profile: bool,
-    pub stats: RunStats,
-}
-
-impl Run<'_> {
-    pub fn new(config: &MatcherConfig, wait: Wait) -> Self {
-        Self {
-            config: config.clone(),
-            trace: None,
-            query: None,
-            wait,
-            profile: false,
-            stats: RunStats::default(),
-        }
-    }
-}
 
 /// What every layer of one call records.
 struct Plan<'c> {

@@ -5,9 +5,9 @@ use crate::features::{Features, GpuFeatures};
 use crate::gpu::GpuContext;
 use crate::matcher::config::{KernelChoice, MatcherConfig, Precision};
 use crate::matcher::engine::{self, per_point::PerPoint, tiled::Tiled, Engine};
-use crate::matcher::forward::{Run, Wait};
 use crate::matcher::matches::{Matches, Trace};
 use crate::matcher::model::Model;
+use crate::matcher::run::{Run, RunStats, Wait};
 use crate::weights::{Variant, Weights};
 
 /// LightGlue on a GPU: built once from weights, then matches image pairs.
@@ -37,37 +37,13 @@ macro_rules! with_model {
     };
 }
 
-/// Where the time of one call went.
-#[derive(Clone, Debug, Default)]
-pub struct RunStats {
-    /// From the call to the result.
-    pub wall: std::time::Duration,
-    /// Time the host spent waiting for the per-layer counts (GPU work of the layer included).
-    pub readback_wait: std::time::Duration,
-    /// Live points of (image 0, image 1) in each layer run.
-    pub points: Vec<[u32; 2]>,
-    /// GPU milliseconds and pass count per stage (`projections`, `self_attention`,
-    /// `cross_attention`, `ffn`, `assignment`, `confidence`, `compaction`, `encode`), when
-    /// profiled on a device with timestamp queries; empty otherwise.
-    pub gpu_ms: std::collections::BTreeMap<&'static str, (f64, u32)>,
-    /// (dispatches, compute passes) of each layer's submission.
-    pub layer_work: Vec<(u32, u32)>,
-    /// Bytes of the largest GPU buffer of the workspace used.
-    pub largest_buffer_bytes: u64,
-    /// Layers recorded and submitted before the counts of the layer before them came back
-    /// (the tiled kernels, in adaptive mode).
-    pub speculative_layers: u32,
-    /// Speculative layers thrown away by an exit (0 or 1).
-    pub discarded_layers: u32,
-}
-
 impl Matcher {
     /// Uploads the weights and compiles every kernel (see [`GpuContext::prepare_pipelines`]).
     pub fn new(gpu: &GpuContext, weights: &Weights, config: MatcherConfig) -> Result<Self> {
         let v = weights.variant;
         check_config(&config, v)?;
         // The one place that knows the kernel sets.
-        let model = match engine::choose(gpu, config.kernels)? {
+        let model = match choose(gpu, config.kernels)? {
             KernelChoice::PerPoint => Sets::PerPoint(Model::new(gpu, weights, &config)?),
             _ => Sets::Tiled(Model::new(gpu, weights, &config)?),
         };
@@ -247,4 +223,25 @@ fn check_config(config: &MatcherConfig, v: Variant) -> Result<()> {
         )));
     }
     Ok(())
+}
+
+/// The set `choice` means on this device (`Auto` reads `LIGHTGLUE_KERNELS`).
+fn choose(gpu: &GpuContext, choice: KernelChoice) -> Result<KernelChoice> {
+    let choice = match (choice, std::env::var("LIGHTGLUE_KERNELS")) {
+        (KernelChoice::Auto, Ok(v)) if !v.is_empty() => v
+            .parse()
+            .map_err(|e: String| Error::InvalidInput(format!("LIGHTGLUE_KERNELS: {e}")))?,
+        (c, _) => c,
+    };
+    let tiled = engine::tiled::supported(gpu);
+    match choice {
+        KernelChoice::PerPoint => Ok(KernelChoice::PerPoint),
+        KernelChoice::Auto if !gpu.adapter().is_cpu() && tiled.is_ok() => Ok(KernelChoice::Tiled),
+        KernelChoice::Auto => Ok(KernelChoice::PerPoint),
+        KernelChoice::Tiled => tiled.map(|_| KernelChoice::Tiled).map_err(|e| {
+            Error::InvalidInput(format!(
+                "the tiled (gpu) kernels cannot run on this device: {e}"
+            ))
+        }),
+    }
 }

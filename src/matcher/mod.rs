@@ -9,6 +9,7 @@
 //! - `kernels` (hidden from the docs, not a stable API): the host side of each shader of
 //!   `shaders/matcher/`.
 
+mod buffers;
 mod config;
 pub mod decisions;
 mod engine;
@@ -18,9 +19,11 @@ pub mod kernels;
 mod lightglue;
 mod matches;
 mod model;
+mod run;
 mod units;
 mod workspace;
 
 pub use config::{KernelChoice, MatcherConfig, Precision};
-pub use lightglue::{Matcher, RunStats};
+pub use lightglue::Matcher;
 pub use matches::{LayerTrace, Matches, Trace};
+pub use run::RunStats;

@@ -8,13 +8,13 @@
 
 use crate::error::Result;
 use crate::gpu::{GpuContext, Recorder};
+use crate::matcher::buffers::ImageBuffers;
 use crate::matcher::kernels::compact::{Compact, CompactBuffers};
 use crate::matcher::kernels::confidence::pack_weights;
 use crate::matcher::kernels::filter::{Filter, FilterSide};
 use crate::matcher::kernels::linear::{Linear, LinearKernel};
-use crate::matcher::kernels::rotary::Rotary;
+use crate::matcher::kernels::rotary::{Encode, Rotary};
 use crate::matcher::kernels::MatView;
-use crate::matcher::workspace::ImageBuffers;
 use crate::tensors::Tensor;
 use crate::weights::{AssignmentWeights, FfnWeights, Variant, Weights, DIM};
 
@@ -150,9 +150,13 @@ impl InputEncoding {
             }
             None => rec.copy(&img.desc, 0, x, 0, n as u64 * DIM as u64 * 4),
         }
-        let pd = self.variant.pos_dims as u32;
-        k.rotary
-            .encode(rec, &img.kpts, &self.posenc, enc, n, pd, size);
+        let p = Encode {
+            kpts: &img.kpts,
+            wr: &self.posenc,
+            enc,
+            pos_dims: self.variant.pos_dims as u32,
+        };
+        k.rotary.encode(rec, &p, n, size);
     }
 }
 

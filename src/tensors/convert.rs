@@ -395,7 +395,7 @@ mod tests {
             &[0, 0, 128, 63, 0, 0, 0, 64]
         );
         assert_eq!(bytes[8 + padded + 8], 7);
-        let f = crate::TensorFile::from_bytes(&bytes, "x").unwrap();
+        let f = crate::tensors::TensorFile::from_bytes(&bytes, "x").unwrap();
         assert_eq!(f.metadata("k"), Some("v"));
     }
 
@@ -445,7 +445,7 @@ mod tests {
             ],
         );
         let out = convert(&pth, "x.pth", None, false).unwrap();
-        let f = crate::TensorFile::from_bytes(&out, "x").unwrap();
+        let f = crate::tensors::TensorFile::from_bytes(&out, "x").unwrap();
         assert_eq!(
             f.names().collect::<Vec<_>>(),
             ["posenc.Wr.weight", "self_attn.0.Wqkv.bias"]

@@ -18,9 +18,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use crate::error::{Error, Result};
-use crate::extract::disk::{Disk, DiskWeights};
 use crate::files::write_atomic;
-use crate::gpu::GpuContext;
 pub use crate::tensors::convert::Kind;
 use crate::tensors::convert::{convert, sha256_hex};
 use crate::weights::Weights;
@@ -406,19 +404,5 @@ impl Weights {
     /// The ALIKED LightGlue matcher from the cache (fetched first if needed).
     pub fn aliked() -> Result<Self> {
         Self::from_file(Pretrained::AlikedLightGlue.path()?)
-    }
-}
-
-impl DiskWeights {
-    /// The DISK "depth" extractor weights from the cache (fetched first if needed).
-    pub fn depth() -> Result<Self> {
-        Self::from_file(Pretrained::DiskDepth.path()?)
-    }
-}
-
-impl Disk {
-    /// The DISK "depth" extractor on `gpu`, its weights from the cache (fetched first if needed).
-    pub fn depth(gpu: &GpuContext) -> Result<Self> {
-        Self::from_file(gpu, Pretrained::DiskDepth.path()?)
     }
 }

@@ -336,6 +336,23 @@ kernels! {
     }
 }
 
+/// Where [`Describe::record`] samples and what it writes.
+#[derive(Clone, Copy)]
+pub struct Sampled<'a> {
+    /// Raster indices of the keypoints in a `w`-wide image.
+    pub index: &'a wgpu::Buffer,
+    /// The image's width.
+    pub w: u32,
+    /// The detection's state: word 3 is the number of keypoints.
+    pub state: &'a wgpu::Buffer,
+    /// `[cap, dim]` descriptors.
+    pub desc: &'a wgpu::Buffer,
+    /// Descriptor channels written.
+    pub dim: u32,
+    /// Keypoints at most (the dispatch's size).
+    pub cap: u32,
+}
+
 impl Describe {
     /// Output channels per workgroup row.
     const CHANNELS: u32 = 16;
@@ -344,19 +361,15 @@ impl Describe {
 
     /// Records `desc[i][0..dim] = conv(concat(inputs))[0..dim]` at pixel `index[i]` (a raster
     /// index into a `w`-wide image) for `i < state[3]`, at most `cap` points.
-    #[allow(clippy::too_many_arguments)]
-    pub fn record(
-        &self,
-        rec: &mut Recorder,
-        weights: &ConvWeights,
-        inputs: &[&Act],
-        w: u32,
-        dim: u32,
-        index: &wgpu::Buffer,
-        state: &wgpu::Buffer,
-        desc: &wgpu::Buffer,
-        cap: u32,
-    ) {
+    pub fn record(&self, rec: &mut Recorder, weights: &ConvWeights, inputs: &[&Act], at: &Sampled) {
+        let Sampled {
+            index,
+            w,
+            state,
+            desc,
+            dim,
+            cap,
+        } = *at;
         let g = inputs[0].geom;
         assert!(dim.is_multiple_of(Self::CHANNELS) && dim <= weights.cout);
         for_each_input(inputs, |chunk, w_c0, first| {

@@ -42,6 +42,7 @@ use crate::features::{GpuImageFeatures, ImageFeatures};
 use crate::gpu::{GpuContext, Profiler, Readback, Recorder, RecorderState};
 use preprocess::resized_size;
 
+use conv::Sampled;
 use detect::{Detect, DetectBuffers, Outputs, Selection, STATE_COUNT};
 use preprocess::{Preprocess, Resampling};
 use unet::{Head, UnetActs, UnetKernels, UnetWeights};
@@ -144,6 +145,14 @@ impl Disk {
         // Compiled now, not inside the first extraction (lavapipe compiles at first dispatch).
         gpu.prepare_pipelines()?;
         Ok(disk)
+    }
+
+    /// The DISK "depth" extractor on `gpu`, its weights from the cache (fetched first if needed).
+    pub fn depth(gpu: &GpuContext) -> Result<Self> {
+        Self::from_file(
+            gpu,
+            crate::weights::pretrained::Pretrained::DiskDepth.path()?,
+        )
     }
 
     /// Loads `weights/disk_depth.safetensors` (or another file with kornia's names).
@@ -339,17 +348,17 @@ impl Disk {
             self.detect
                 .select(&mut rec, &sel, &ws.acts.out, &d.bufs, &out);
             rec.stage("disk.describe");
-            self.unet.describe.record(
-                &mut rec,
-                self.weights.head(),
-                &ws.acts.head_inputs(),
-                dst.0,
-                DESC_DIM as u32,
-                &d.index,
-                &d.bufs.state,
-                &d.descriptors,
-                cap as u32,
-            );
+            let at = Sampled {
+                index: &d.index,
+                w: dst.0,
+                state: &d.bufs.state,
+                desc: &d.descriptors,
+                dim: DESC_DIM as u32,
+                cap: cap as u32,
+            };
+            let head = self.weights.head();
+            let inputs = ws.acts.head_inputs();
+            self.unet.describe.record(&mut rec, head, &inputs, &at);
             rec.stage("disk.detect");
             self.detect
                 .finish(&mut rec, &sel, &ws.acts.out, &d.bufs, &out, scale);

@@ -4,6 +4,7 @@ use std::path::Path;
 
 use crate::error::Result;
 use crate::tensors::{Tensor, TensorFile};
+use crate::weights::pretrained::Pretrained;
 
 /// Input channels of the down blocks' convolutions; block i maps `DOWN[i]` to `DOWN[i + 1]`.
 pub const DOWN: [usize; 6] = [3, 16, 32, 64, 64, 64];
@@ -35,6 +36,11 @@ pub struct DiskWeights {
 }
 
 impl DiskWeights {
+    /// The DISK "depth" extractor weights from the cache (fetched first if needed).
+    pub fn depth() -> Result<Self> {
+        Self::from_file(Pretrained::DiskDepth.path()?)
+    }
+
     /// Reads a safetensors file with kornia's tensor names.
     pub fn from_file(path: impl AsRef<Path>) -> Result<Self> {
         Self::from_tensors(&TensorFile::open(path)?)

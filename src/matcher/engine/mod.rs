@@ -3,16 +3,18 @@
 //! The Fig. 3 loop (`super::forward`) knows what a layer does, never how: an [`Engine`] owns
 //! its per-layer weights in the layout its kernels read, its scratch buffers, the recording
 //! of a layer and of the head, its loop demands and largest size, and says what it can do.
-//! A third kernel set is a third module here and one arm in [`choose`].
+//! A third kernel set is a third module here and one arm in `Matcher::new`
+//! (`super::lightglue`).
 
 pub(crate) mod per_point;
 pub(crate) mod tiled;
 
-use crate::error::{Error, Result};
+use crate::error::Result;
+use crate::gpu::size_class;
 use crate::gpu::{GpuContext, Recorder};
+use crate::matcher::buffers::ImageBuffers;
 use crate::matcher::config::{KernelChoice, Precision};
 use crate::matcher::kernels::confidence::{ConfidenceBuffers, Thresholds};
-use crate::matcher::workspace::{size_class, ImageBuffers};
 use crate::weights::Weights;
 
 /// One kernel set.
@@ -120,27 +122,6 @@ pub(crate) struct LoopDemand {
     pub kernel: &'static str,
     pub what: String,
     pub iterations: u64,
-}
-
-/// The set `choice` means on this device (`Auto` reads `LIGHTGLUE_KERNELS`).
-pub(crate) fn choose(gpu: &GpuContext, choice: KernelChoice) -> Result<KernelChoice> {
-    let choice = match (choice, std::env::var("LIGHTGLUE_KERNELS")) {
-        (KernelChoice::Auto, Ok(v)) if !v.is_empty() => v
-            .parse()
-            .map_err(|e: String| Error::InvalidInput(format!("LIGHTGLUE_KERNELS: {e}")))?,
-        (c, _) => c,
-    };
-    let tiled = tiled::supported(gpu);
-    match choice {
-        KernelChoice::PerPoint => Ok(KernelChoice::PerPoint),
-        KernelChoice::Auto if !gpu.adapter().is_cpu() && tiled.is_ok() => Ok(KernelChoice::Tiled),
-        KernelChoice::Auto => Ok(KernelChoice::PerPoint),
-        KernelChoice::Tiled => tiled.map(|_| KernelChoice::Tiled).map_err(|e| {
-            Error::InvalidInput(format!(
-                "the tiled (gpu) kernels cannot run on this device: {e}"
-            ))
-        }),
-    }
 }
 
 /// The most points per image such that `bytes(class)` of every buffer that grows with the

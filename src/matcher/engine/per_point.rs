@@ -8,6 +8,7 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{GpuContext, Recorder};
+use crate::matcher::buffers::ImageBuffers;
 use crate::matcher::config::{KernelChoice, Precision};
 use crate::matcher::kernels::compact::Compact;
 use crate::matcher::kernels::confidence::{Confidence, ConfidenceBuffers, Thresholds};
@@ -21,7 +22,6 @@ use crate::matcher::kernels::per_point::self_attention::{self, SelfAttention};
 use crate::matcher::kernels::rotary::Rotary;
 use crate::matcher::kernels::MatView;
 use crate::matcher::units::{linear, Norm};
-use crate::matcher::workspace::ImageBuffers;
 use crate::weights::{FfnWeights, Weights, DIM, HEADS, HEAD_DIM};
 
 use super::{most_points, Engine, Head, LoopDemand, Recount, Scratch};
@@ -358,7 +358,7 @@ impl PerPoint {
         l.wqkv
             .record(&self.linear, rec, MatView::full(x, D), qkv, n, false);
         rec.stage("self_attention");
-        self.rotary.split(rec, &s.qkv, enc, &s.q, &s.k, &s.v, n);
+        self.rotary.split(rec, (&s.qkv, enc), [&s.q, &s.k, &s.v], n);
         self.self_attention
             .record(rec, &s.q, &s.k, &s.v, &s.attn, n);
         rec.stage("projections");
@@ -418,7 +418,8 @@ impl PerPoint {
             );
             let cross = &self.cross_attention;
             cross.rows(rec, &c, &s.sim, &b.v, &a.cmsg);
-            cross.cols(rec, &c, &s.sim, &a.v, &b.cmsg, &s.col_stats, &s.col_acc);
+            let stats = (&s.col_stats, &s.col_acc);
+            cross.cols(rec, &c, &s.sim, (&a.v, &b.cmsg), stats);
         }
         for i in 0..2 {
             rec.stage("projections");

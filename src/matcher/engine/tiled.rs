@@ -6,6 +6,7 @@
 
 use crate::error::{Error, Result};
 use crate::gpu::{Counter, Counts, GpuContext, GpuCounts, GridRule, Recorder, Source};
+use crate::matcher::buffers::ImageBuffers;
 use crate::matcher::config::{KernelChoice, Precision};
 use crate::matcher::kernels::compact::Compact;
 use crate::matcher::kernels::confidence::{Confidence, ConfidenceBuffers, Thresholds};
@@ -16,7 +17,6 @@ use crate::matcher::kernels::tiled::attention::{Heads, TiledAttention};
 use crate::matcher::kernels::tiled::product::{Projection, Rows, TiledProduct};
 use crate::matcher::kernels::tiled::{check_precision, supported as kernels_supported};
 use crate::matcher::units::{linear, Norm};
-use crate::matcher::workspace::ImageBuffers;
 use crate::tensors::Tensor;
 use crate::weights::{FfnWeights, Weights, DIM, HEADS, HEAD_DIM};
 

@@ -22,20 +22,29 @@ kernels! {
     }
 }
 
+/// The buffers and width of [`Rotary::encode`].
+#[derive(Clone, Copy)]
+pub struct Encode<'a> {
+    /// Keypoints `[n, pos_dims]`.
+    pub kpts: &'a wgpu::Buffer,
+    /// The frequencies `[32, pos_dims]`.
+    pub wr: &'a wgpu::Buffer,
+    /// The encodings written, `[n, 32]` of (cos, sin).
+    pub enc: &'a wgpu::Buffer,
+    /// 2 for (x, y), 4 with (scale, orientation).
+    pub pos_dims: u32,
+}
+
 impl Rotary {
-    #[allow(clippy::too_many_arguments)]
     /// `enc [n, 32] × (cos, sin)` from keypoints `[n, pos_dims]` in pixels of an image of
     /// `size` (W, H), with `wr` `[32, pos_dims]`.
-    pub fn encode(
-        &self,
-        rec: &mut Recorder,
-        kpts: &wgpu::Buffer,
-        wr: &wgpu::Buffer,
-        enc: &wgpu::Buffer,
-        n: u32,
-        pos_dims: u32,
-        size: [f32; 2],
-    ) {
+    pub fn encode(&self, rec: &mut Recorder, p: &Encode, n: u32, size: [f32; 2]) {
+        let Encode {
+            kpts,
+            wr,
+            enc,
+            pos_dims,
+        } = *p;
         let params = Params {
             n,
             pos_dims,
@@ -51,15 +60,11 @@ impl Rotary {
     }
 
     /// De-interleaves `qkv [n, 768]` into rotated `q`, `k` and plain `v`, each `[n, 256]`.
-    #[allow(clippy::too_many_arguments)]
     pub fn split(
         &self,
         rec: &mut Recorder,
-        qkv: &wgpu::Buffer,
-        enc: &wgpu::Buffer,
-        q: &wgpu::Buffer,
-        k: &wgpu::Buffer,
-        v: &wgpu::Buffer,
+        (qkv, enc): (&wgpu::Buffer, &wgpu::Buffer),
+        [q, k, v]: [&wgpu::Buffer; 3],
         n: u32,
     ) {
         let params = Params {

@@ -84,17 +84,15 @@ impl CrossAttention {
         rec.dispatch(&self.rows, c, &binds, groups);
     }
 
-    /// Image 1 ← 0, accumulated over chunks: `m1 = softmax_i(S)ᵀ v0`, written on the last chunk.
-    #[allow(clippy::too_many_arguments)]
+    /// Image 1 ← 0, accumulated over chunks: `m1 = softmax_i(S)ᵀ v0`, written on the last
+    /// chunk; `(col_stats, col_acc)` carry the columns' softmax state between chunks.
     pub fn cols(
         &self,
         rec: &mut Recorder,
         c: &CrossChunk,
         sim: &wgpu::Buffer,
-        v0: &wgpu::Buffer,
-        m1: &wgpu::Buffer,
-        col_stats: &wgpu::Buffer,
-        col_acc: &wgpu::Buffer,
+        (v0, m1): (&wgpu::Buffer, &wgpu::Buffer),
+        (col_stats, col_acc): (&wgpu::Buffer, &wgpu::Buffer),
     ) {
         let groups = self.cols.groups([c.n.div_ceil(self.tq), HEADS as u32, 1]);
         let binds = [
