@@ -17,7 +17,7 @@ if weights verify >/dev/null 2>&1; then
     exit 0
 fi
 
-# Same sums as src/pretrained.rs (Pretrained::pth_sha256) and weights/README.md.
+# Same sums as src/weights/pretrained.rs (Pretrained::pth_sha256) and weights/README.md.
 sums='b5b21d47ea24f2c5e501aec9c91b9716e4c8c3429a4dc1e615c133c4c9378335  disk_lightglue.pth
 d975e965b105311a6143194852297dff4f02aea5cc2e10cecfed966ca0e22503  aliked_lightglue.pth
 9c2ee4ded238892dfa51569941372601e35e4a74aa6f84ea80053d2ab1c07abe  disk-depth-save.pth'

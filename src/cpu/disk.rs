@@ -146,7 +146,7 @@ pub fn upsample2(x: &[f32], c: usize, h: usize, w: usize) -> Vec<f32> {
 ///
 /// A literal port of kornia's `_side_to_image_size(side_size, aspect_ratio, side)` (which
 /// returns (h, w), with `aspect_ratio = w / h`), kept independent of the production copy in
-/// `src/disk` so the DISK tests compare two implementations.
+/// `src/extract/disk` so the DISK tests compare two implementations.
 pub fn resized_size(w: u32, h: u32, side_len: u32) -> (u32, u32) {
     let aspect_ratio = w as f64 / h as f64;
     let side_size = side_len as f64;
