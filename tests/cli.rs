@@ -1,4 +1,5 @@
-//! The `match_pair` example end to end: a small real pair, and bad input.
+//! The `lightglue` command end to end: `match` on a small real pair and on bad input, every
+//! subcommand's `--help`, `pairs --shard auto` outside a job array.
 
 mod common;
 
@@ -8,11 +9,10 @@ use std::sync::OnceLock;
 
 use common::path;
 
-/// Builds the example (in this profile and target directory) and returns its path, read
-/// from cargo's own report of what it built.
+/// The command (built in this profile and target directory).
 fn binary() -> &'static Path {
     static BIN: OnceLock<PathBuf> = OnceLock::new();
-    BIN.get_or_init(|| common::example("match_pair", &[]))
+    BIN.get_or_init(|| common::lightglue(&[]))
 }
 
 /// A fresh directory for one test.
@@ -20,12 +20,14 @@ fn scratch(name: &str) -> PathBuf {
     common::scratch("cli", name)
 }
 
+/// `lightglue match ARGS` in `dir`.
 fn run(dir: &Path, args: &[&str]) -> Output {
     Command::new(binary())
+        .arg("match")
         .args(args)
         .current_dir(dir)
         .output()
-        .expect("running match_pair")
+        .expect("running lightglue match")
 }
 
 /// Two small views of the DSC pair: a 320-wide PNG and a 300-wide JPEG crop.
@@ -191,5 +193,68 @@ fn bad_input_fails_cleanly() {
             .collect();
         assert!(left.is_empty(), "{args:?} left {left:?}");
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `--help` of the command and of each subcommand: exit 0, the usage on stdout.
+#[test]
+fn every_command_has_help() {
+    let subcommands: [&[&str]; 11] = [
+        &[],
+        &["match"],
+        &["match-features"],
+        &["pairs"],
+        &["merge"],
+        &["weights"],
+        &["weights", "path"],
+        &["weights", "fetch"],
+        &["weights", "verify"],
+        &["weights", "import"],
+        &["weights", "convert"],
+    ];
+    for sub in subcommands {
+        let out = Command::new(binary())
+            .args(sub)
+            .arg("--help")
+            .output()
+            .expect("running lightglue");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert_eq!(out.status.code(), Some(0), "{sub:?}: {stdout}");
+        assert!(stdout.contains("Usage: lightglue"), "{sub:?}: {stdout}");
+    }
+}
+
+/// `pairs --shard auto` outside a job array: exit 2 and one line naming the variables it
+/// looked for, before any GPU work.
+#[test]
+fn shard_auto_outside_a_job_array_fails_clearly() {
+    let dir = scratch("shard-auto");
+    let pairs = dir.join("pairs.txt");
+    std::fs::write(&pairs, "DSC_0410.JPG DSC_0411.JPG\n").unwrap();
+    let mut cmd = Command::new(binary());
+    cmd.args(["pairs", "--images"])
+        .arg(path("assets"))
+        .arg("--pairs")
+        .arg(&pairs)
+        .arg("--database")
+        .arg(dir.join("out.db"))
+        .args(["--shard", "auto"]);
+    for var in [
+        "SLURM_ARRAY_TASK_ID",
+        "SLURM_ARRAY_TASK_COUNT",
+        "SLURM_ARRAY_TASK_MIN",
+        "SLURM_ARRAY_TASK_STEP",
+        "JOB_COMPLETION_INDEX",
+    ] {
+        cmd.env_remove(var);
+    }
+    let out = cmd.output().expect("running lightglue pairs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "not one line: {stderr}");
+    for var in ["SLURM_ARRAY_TASK_ID", "JOB_COMPLETION_INDEX"] {
+        assert!(stderr.contains(var), "{var} not named: {stderr}");
+    }
+    assert!(!dir.join("out.db").exists(), "a database was created");
     let _ = std::fs::remove_dir_all(&dir);
 }

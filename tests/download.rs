@@ -341,7 +341,7 @@ fn cached_real_weights_have_the_published_sums() {
             Ok(Some(path)) => path,
             Ok(None) => panic!(
                 "{} is not in the weights cache ({:?}): run `tools/fetch_weights.sh` (or \
-                 `cargo run --release --example weights -- fetch`), or set \
+                 `cargo run --release --features cli --bin lightglue -- weights fetch`), or set \
                  LIGHTGLUE_WEIGHTS_DIR to a folder holding it",
                 p.cache_name(),
                 cache.dirs

@@ -1,4 +1,4 @@
-//! The `match_pairs` job end to end (cargo feature `colmap`): the COLMAP database read back,
+//! `lightglue pairs` and `merge` end to end (cargo feature `cli`): the COLMAP database read back,
 //! resume after an abort, shards merged, bad input. With feature `hdf5` the same runs also
 //! write hloc's h5 files, which are read back, resumed and merged alongside the database.
 //! GPU tests: they fail, never skip, without an adapter (the job exits 1 naming
@@ -14,15 +14,10 @@ use common::path;
 use lightglue_wgpu::colmap::{Contents, Database, MAX_IMAGE_ID};
 use lightglue_wgpu::pipeline::ImageFeatures;
 
-/// Builds the example (this profile, these features) and returns its path.
+/// The command, as cargo built it for this test (with this test's features).
 fn binary() -> &'static Path {
     static BIN: OnceLock<PathBuf> = OnceLock::new();
-    let features: &[&str] = if cfg!(feature = "hdf5") {
-        &["colmap", "hdf5"]
-    } else {
-        &["colmap"]
-    };
-    BIN.get_or_init(|| common::example("match_pairs", features))
+    BIN.get_or_init(|| common::lightglue(&[]))
 }
 
 /// What an `--h5` folder holds (nothing to compare without the feature).
@@ -56,13 +51,17 @@ fn scratch(name: &str) -> PathBuf {
     common::scratch("pairs", name)
 }
 
+/// `lightglue pairs ARGS`, or `lightglue merge ...` when ARGS start with `merge`.
 fn run(args: &[&str], env: &[(&str, &str)]) -> Output {
     let mut c = Command::new(binary());
+    if args.first() != Some(&"merge") {
+        c.arg("pairs");
+    }
     c.args(args);
     for (k, v) in env {
         c.env(k, v);
     }
-    c.output().expect("running match_pairs")
+    c.output().expect("running lightglue")
 }
 
 fn ok(out: &Output) -> String {

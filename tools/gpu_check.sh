@@ -43,9 +43,9 @@ for pair in "matcher-tests:$tests_bin" "matcher-bench:$bench_bin"; do
 done
 
 # The weights, verified against the published sum before they travel.
-weights=$(cargo run --quiet --release --example weights -- path | grep disk_lightglue)
+weights=$(cargo run --quiet --release --features cli --bin lightglue -- weights path | grep disk_lightglue)
 [ -f "$weights" ] || { echo "gpu_check: no $weights; run tools/fetch_weights.sh" >&2; exit 1; }
-cargo run --quiet --release --example weights -- verify >/dev/null
+cargo run --quiet --release --features cli --bin lightglue -- weights verify >/dev/null
 if [ ! -f "$pack/disk_lightglue.safetensors.xz" ] || [ "$weights" -nt "$pack/disk_lightglue.safetensors.xz" ]; then
     xz -T2 -9 -c "$weights" >"$pack/disk_lightglue.safetensors.xz"
 fi

@@ -132,15 +132,20 @@ impl Pair {
     }
 }
 
-/// Builds example `name` (this profile and target directory, with `features`) and returns the
-/// executable's path, read from cargo's own report of what it built.
-pub fn example(name: &str, features: &[&str]) -> PathBuf {
-    let mut cmd = std::process::Command::new(env!("CARGO"));
-    cmd.args(["build", "--example", name, "--message-format=json"])
-        .current_dir(env!("CARGO_MANIFEST_DIR"));
-    if !features.is_empty() {
-        cmd.args(["--features", &features.join(",")]);
+/// The `lightglue` command with feature `cli` and `features` besides: the one cargo built
+/// for this test when its features include `cli` (cargo builds a package's binaries for its
+/// integration tests), else built now in this profile and target directory, its path read
+/// from cargo's own report of what it built.
+pub fn lightglue(features: &[&str]) -> PathBuf {
+    if let Some(p) = option_env!("CARGO_BIN_EXE_lightglue") {
+        return PathBuf::from(p);
     }
+    let name = "lightglue";
+    let mut cmd = std::process::Command::new(env!("CARGO"));
+    cmd.args(["build", "--bin", name, "--message-format=json"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"));
+    let features = [&["cli"], features].concat();
+    cmd.args(["--features", &features.join(",")]);
     if !cfg!(debug_assertions) {
         cmd.arg("--release");
     }

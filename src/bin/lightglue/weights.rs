@@ -1,27 +1,30 @@
-//! The pretrained-weights cache from the command line.
+//! `lightglue weights`: the cache of released weights.
 //!
 //! ```sh
-//! cargo run --release --example weights -- path            # where each file is / would be
-//! cargo run --release --example weights -- fetch           # download what is missing
-//! cargo run --release --example weights -- import DIR      # install the .pth files in DIR
-//! cargo run --release --example weights -- verify          # exit 1 unless all are cached
-//! cargo run --release --example weights -- convert IN.pth OUT.safetensors
+//! lightglue weights path                 # where each file is / would be
+//! lightglue weights fetch                # download what is missing
+//! lightglue weights import DIR           # install the .pth files in DIR
+//! lightglue weights verify               # exit 1 unless all are cached
+//! lightglue weights convert IN.pth OUT.safetensors
 //! ```
 
 use std::path::PathBuf;
-use std::process::ExitCode;
 
-use clap::{Parser, Subcommand, ValueEnum};
+use anyhow::bail;
+use clap::{Subcommand, ValueEnum};
 use lightglue_wgpu::pretrained::{self, Cache, Kind, Pretrained};
 
-#[derive(Parser)]
-#[command(about = "Manage the cache of LightGlue / DISK weights")]
-struct Args {
+use crate::Outcome;
+
+/// Manage the cache of LightGlue / DISK weights (`$LIGHTGLUE_WEIGHTS_DIR`, else the platform
+/// cache).
+#[derive(clap::Args, Debug)]
+pub struct Args {
     #[command(subcommand)]
     command: Command,
 }
 
-#[derive(Subcommand)]
+#[derive(Subcommand, Debug)]
 enum Command {
     /// Print where each file is, or where it would be written.
     Path,
@@ -49,13 +52,15 @@ enum Command {
     },
 }
 
-#[derive(Clone, Copy, ValueEnum)]
+/// `--kind`: which conversion rules.
+#[derive(Clone, Copy, Debug, ValueEnum)]
 enum KindArg {
     Lightglue,
     Disk,
 }
 
-fn run(args: Args) -> lightglue_wgpu::Result<bool> {
+/// Runs `lightglue weights`.
+pub fn run(args: Args) -> anyhow::Result<Outcome> {
     let cache = Cache::from_env();
     match args.command {
         Command::Path => {
@@ -102,7 +107,9 @@ fn run(args: Args) -> lightglue_wgpu::Result<bool> {
                     }
                 }
             }
-            return Ok(ok);
+            if !ok {
+                bail!("not every file is cached with its expected sha256");
+            }
         }
         Command::Convert {
             input,
@@ -119,16 +126,5 @@ fn run(args: Args) -> lightglue_wgpu::Result<bool> {
             println!("{} -> {} (sha256 {sha})", input.display(), output.display());
         }
     }
-    Ok(true)
-}
-
-fn main() -> ExitCode {
-    match run(Args::parse()) {
-        Ok(true) => ExitCode::SUCCESS,
-        Ok(false) => ExitCode::FAILURE,
-        Err(e) => {
-            eprintln!("error: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    Ok(Outcome::Done)
 }
