@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
-"""A real client of match_pairs' COLMAP database: pycolmap (PyPI `pycolmap`, 4.x).
+"""A real client of `lightglue pairs`' COLMAP database: pycolmap (PyPI `pycolmap`, 4.x).
 
-1. Runs `match_pairs` on the bundled sacre_coeur pair (default settings: 2048 keypoints).
+1. Runs `lightglue pairs` on the bundled sacre_coeur pair (default settings: 2048 keypoints).
 2. Builds the same database from the official matches of that pair (the fixture
    tests/fixtures/disk_sacre_2048.safetensors: official DISK keypoints and adaptive LightGlue
    matches), imported the same way: our cameras, rigs, frames and images, keypoints + 0.5.
@@ -10,8 +10,8 @@
 4. Runs `pycolmap.incremental_mapping` on ours and prints the outcome (a two-view scene may
    be refused as a bad initial pair with default options; that is reported, not failed).
 
-Usage: python3 tests/python/check_colmap.py [--binary target/release/examples/match_pairs]
-(default: builds it with `cargo build --release --features colmap --example match_pairs`).
+Usage: python3 tests/python/check_colmap.py [--binary target/release/lightglue]
+(default: builds it with `cargo build --release --features cli --bin lightglue`).
 Exit status 0 when the check holds.
 """
 
@@ -40,11 +40,11 @@ def pair_id(a, b):
 
 def build_binary():
     subprocess.run(
-        ["cargo", "build", "--release", "--features", "colmap", "--example", "match_pairs"],
+        ["cargo", "build", "--release", "--features", "cli", "--bin", "lightglue"],
         cwd=ROOT,
         check=True,
     )
-    return os.path.join(ROOT, "target", "release", "examples", "match_pairs")
+    return os.path.join(os.environ.get("CARGO_TARGET_DIR", os.path.join(ROOT, "target")), "release", "lightglue")
 
 
 def verified(db_path, pairs_path):
@@ -120,7 +120,7 @@ def mapping(db, images, out):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--binary", help="match_pairs executable (default: build it)")
+    ap.add_argument("--binary", help="the lightglue executable (default: build it)")
     ap.add_argument("--keep", help="keep the work files in this folder")
     ap.add_argument("--min-ratio", type=float, default=0.95)
     args = ap.parse_args()
@@ -141,7 +141,7 @@ def main():
             os.remove(p)
     print("pycolmap", pycolmap.__version__, flush=True)
     subprocess.run(
-        [binary, "--images", images, "--pairs", pairs, "--database", ours], check=True
+        [binary, "pairs", "--images", images, "--pairs", pairs, "--database", ours], check=True
     )
     n_official = official_database(ours, official)
     ours_inl, ours_cfg, ours_m = verified(ours, pairs)

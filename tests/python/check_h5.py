@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
-"""hloc's own readers on match_pairs' h5 files (h5py from PyPI; no torch needed).
+"""hloc's own readers on `lightglue pairs`' h5 files (h5py from PyPI; no torch needed).
 
-1. Runs `match_pairs --database --h5 --json` on the bundled sacre_coeur pair, one image in a
+1. Runs `lightglue pairs --database --h5 --json` on the bundled sacre_coeur pair, one image in a
    sub-folder (its group nests) and the pair named as `sacre_coeur2.jpg sub/sacre_coeur1.jpg`.
 2. Reads features.h5 and matches.h5 with hloc's functions (copied below from
    cvg/Hierarchical-Localization, hloc/utils/io.py and hloc/utils/parsers.py at commit
@@ -11,8 +11,8 @@
    FeaturePairsDataset would load.
 3. Reruns: nothing to do, nothing duplicated; a rerun with --h5-half is refused.
 
-Usage: python3 tests/python/check_h5.py [--binary target/release/examples/match_pairs]
-(default: builds it with `cargo build --release --features colmap,hdf5 --example match_pairs`).
+Usage: python3 tests/python/check_h5.py [--binary target/release/lightglue]
+(default: builds it with `cargo build --release --features cli,hdf5 --bin lightglue`).
 Exit status 0 when every check holds.
 """
 
@@ -111,11 +111,11 @@ def check(ok, what):
 
 def build_binary():
     subprocess.run(
-        ["cargo", "build", "--release", "--features", "colmap,hdf5", "--example", "match_pairs"],
+        ["cargo", "build", "--release", "--features", "cli,hdf5", "--bin", "lightglue"],
         cwd=ROOT,
         check=True,
     )
-    return os.path.join(ROOT, "target", "release", "examples", "match_pairs")
+    return os.path.join(os.environ.get("CARGO_TARGET_DIR", os.path.join(ROOT, "target")), "release", "lightglue")
 
 
 def database(db):
@@ -153,7 +153,7 @@ def h5_tree(path):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--binary", help="match_pairs executable (default: build it)")
+    ap.add_argument("--binary", help="the lightglue executable (default: build it)")
     ap.add_argument("--keep", help="keep the work files in this folder")
     ap.add_argument("--max-keypoints", default="512")
     args = ap.parse_args()
@@ -173,7 +173,7 @@ def main():
         elif os.path.exists(p):
             os.remove(p)
     print("h5py", h5py.__version__, "HDF5", h5py.version.hdf5_version, flush=True)
-    cmd = [binary, "--images", images, "--pairs", pairs, "--database", db, "--h5", h5]
+    cmd = [binary, "pairs", "--images", images, "--pairs", pairs, "--database", db, "--h5", h5]
     cmd += ["--max-keypoints", args.max_keypoints]
     subprocess.run(cmd + ["--json", js], check=True)
     feats, matches = os.path.join(h5, "features.h5"), os.path.join(h5, "matches.h5")
