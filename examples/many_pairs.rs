@@ -19,7 +19,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let k: usize = args.next().map_or(Ok(1), |k| k.parse())?;
 
     let mut names: Vec<String> = std::fs::read_dir(&dir)?
-        .filter_map(|e| Some(e.ok()?.file_name().into_string().ok()?))
+        .filter_map(|e| e.ok()?.file_name().into_string().ok())
         .filter(|n| {
             let n = n.to_ascii_lowercase();
             n.ends_with(".jpg") || n.ends_with(".jpeg") || n.ends_with(".png")
@@ -36,7 +36,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     for (i, a) in names.iter().enumerate() {
         for b in names.iter().skip(i + 1).take(k) {
-            let m = pipeline.match_features(&features(a)?, &features(b)?)?;
+            let (fa, fb) = (features(a)?, features(b)?);
+            let m = pipeline.match_features(&fa, &fb)?;
             println!("{a} {b}: {} matches", m.matches.len());
         }
     }

@@ -1,7 +1,7 @@
 //! `lightglue match-features`: two feature files → their matches as JSON.
 //!
-//! Each input holds `keypoints` (f32 [N, 2], pixels x, y), `descriptors` (f32 [N, D]) and
-//! `image_size` (f32 [2], width, height), as `lightglue_wgpu::pipeline::ImageFeatures::write`
+//! Each input holds `keypoints` (f32 `[N, 2]`, pixels x, y), `descriptors` (f32 `[N, D]`)
+//! and `image_size` (f32 `[2]`, width, height), as `lightglue_wgpu::pipeline::ImageFeatures::write`
 //! and `lightglue pairs --features DIR` write them. The JSON is the crate's pair report
 //! (`lightglue_wgpu::report`, version 1) with `matches0` and `matches1`.
 
@@ -19,7 +19,7 @@ use crate::Outcome;
 /// Match two feature files (safetensors) with LightGlue.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Features of image 0: `keypoints` [N,2], `descriptors` [N,D], `image_size` [2].
+    /// Features of image 0: `keypoints` `[N, 2]`, `descriptors` `[N, D]`, `image_size` `[2]`.
     features0: PathBuf,
     /// Features of image 1.
     features1: PathBuf,

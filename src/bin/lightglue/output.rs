@@ -36,7 +36,7 @@ impl Output {
         &self.path
     }
 
-    /// Writes it whole (see [`write`]).
+    /// Writes it whole (see [`write()`]).
     pub fn write(&self, bytes: &[u8]) -> anyhow::Result<()> {
         write(&self.path, bytes)
     }
