@@ -15,10 +15,11 @@ Python loop of the official LightGlue over the same cached features, in one run.
    filter 0.1).
 5. Says how many pairs got the same matches from both, and writes target/bench/pairs.json.
 
-    python3 tools/bench_pairs_reference.py --binary target/release/examples/match_pairs \\
+    python3 tools/bench_pairs_reference.py --binary target/release/lightglue \\
         [--workers 1,2,3] [--max-keypoints 1024] [--resize 1024] [--threads 2] [--rounds 1]
 
-The binary is built with `cargo build --release --features colmap --example match_pairs`.
+The binary is built with `cargo build --release --features cli --bin lightglue` (the job is
+its `pairs` subcommand).
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ def make_images(out: Path) -> None:
 
 
 def run_job(binary: str, args: list[str], timed: bool = True) -> dict:
-    out = subprocess.run([binary, *args], capture_output=True, text=True)
+    out = subprocess.run([binary, "pairs", *args], capture_output=True, text=True)
     if out.returncode != 0:
         raise SystemExit(f"match_pairs failed ({out.returncode}):\n{out.stderr}\n{out.stdout}")
     if not timed:  # a rerun over a --work folder may find everything done
@@ -110,7 +111,7 @@ def ours_matches0(json_dir: Path, pairs) -> dict:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--binary", required=True, help="target/release/examples/match_pairs")
+    ap.add_argument("--binary", required=True, help="target/release/lightglue")
     ap.add_argument("--images", type=Path, help="image folder (default: made from assets/)")
     ap.add_argument("--workers", default="1,2,3")
     ap.add_argument("--max-keypoints", default="1024")
