@@ -23,7 +23,7 @@ use lightglue_wgpu::pipeline::{FeatureStore, Pipeline};
 use lightglue_wgpu::ImageFeatures;
 use lightglue_wgpu::Matches;
 
-use crate::outputs::Outputs;
+use crate::job_outputs::Outputs;
 use crate::pairs::PREFIX;
 use crate::progress::Progress;
 

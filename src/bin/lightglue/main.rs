@@ -20,7 +20,7 @@ mod match_pair;
 mod merge;
 mod model_args;
 mod output;
-mod outputs;
+mod job_outputs;
 mod pair_list;
 mod pairs;
 mod progress;

@@ -45,7 +45,7 @@ use lightglue_wgpu::GpuContext;
 
 use crate::job::{Job, ReportBase, Tally};
 use crate::model_args::ModelArgs;
-use crate::outputs::Outputs;
+use crate::job_outputs::Outputs;
 use crate::pair_list;
 use crate::progress::{self, Progress};
 use crate::shard::ShardSpec;
