@@ -1,6 +1,6 @@
 //! Local features of an image, what the extractors give and the matcher takes: on the CPU
-//! ([`ImageFeatures`], the matcher's view [`Features`]) or in GPU buffers
-//! ([`GpuImageFeatures`], the matcher's view [`GpuFeatures`]).
+//! ([`ImageFeatures`], and [`Features`], the matcher's view of keypoints and descriptors
+//! in arrays of the caller's) or in GPU buffers ([`GpuFeatures`]).
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -145,19 +145,6 @@ impl<'a> Features<'a> {
     }
 }
 
-/// Local features of one image already on the GPU (from an extractor on the same device).
-#[derive(Clone, Copy, Debug)]
-pub struct GpuFeatures<'a> {
-    /// `[count, pos_dims]` f32: (x, y) pixels, plus (scale, orientation) for 4-D models.
-    pub keypoints: &'a wgpu::Buffer,
-    /// `[count, D]` f32 descriptors.
-    pub descriptors: &'a wgpu::Buffer,
-    /// Number of points.
-    pub count: usize,
-    /// Image size (width, height) in pixels.
-    pub image_size: [f32; 2],
-}
-
 /// Keypoints, descriptors and scores of one image, on the CPU: what an extractor returns,
 /// the feature files hold, and [`ImageFeatures::features`] lends the matcher.
 #[derive(Clone, Debug, PartialEq)]
@@ -287,53 +274,45 @@ impl ImageFeatures {
     }
 }
 
-/// ImageFeatures of one image left on the GPU: `count` rows of each buffer are valid.
-#[derive(Debug)]
-pub struct GpuImageFeatures {
-    /// `[count, 2]` f32 (x, y) in original-image pixels.
+/// Local features of one image in GPU buffers on the matcher's device: an extractor's output
+/// kept there ([`crate::Disk::extract_gpu`]), or buffers of the caller's own (a
+/// `wgpu::Buffer` is a shared handle: clone it in). `count` rows of each buffer are valid;
+/// [`crate::Matcher::match_gpu_features`] needs them `COPY_SRC`.
+#[derive(Clone, Debug)]
+pub struct GpuFeatures {
+    /// `[count, pos_dims]` f32: (x, y) pixels, plus (scale, orientation) for 4-D models.
     pub keypoints: wgpu::Buffer,
-    /// `[count]` f32 heatmap logits.
-    pub scores: wgpu::Buffer,
     /// `[count, descriptor_dim]` f32 descriptors.
     pub descriptors: wgpu::Buffer,
+    /// `[count]` f32 detection scores (DISK: the heatmap logits), where there are any.
+    pub scores: Option<wgpu::Buffer>,
     /// D.
     pub descriptor_dim: usize,
     /// Number of keypoints.
     pub count: usize,
-    /// Original image size (width, height).
-    pub image_size: [u32; 2],
+    /// Image size (width, height) in pixels.
+    pub image_size: [f32; 2],
 }
 
-impl GpuImageFeatures {
-    /// The matcher's view of them ([`crate::Matcher::match_gpu_features`]).
-    pub fn features(&self) -> GpuFeatures<'_> {
-        GpuFeatures {
-            keypoints: &self.keypoints,
-            descriptors: &self.descriptors,
-            count: self.count,
-            image_size: [self.image_size[0] as f32, self.image_size[1] as f32],
-        }
-    }
-
-    /// Copies them to the CPU.
+impl GpuFeatures {
+    /// Copies (x, y) keypoints, descriptors and scores (zeros without) to the CPU.
     pub fn download(&self, gpu: &GpuContext) -> Result<ImageFeatures> {
         let n = self.count;
-        if n == 0 {
-            return Ok(ImageFeatures {
-                keypoints: Vec::new(),
-                scores: Vec::new(),
-                descriptors: Vec::new(),
-                descriptor_dim: self.descriptor_dim,
-                image_size: self.image_size,
-            });
-        }
-        let k: Vec<f32> = gpu.read(&self.keypoints, 0, 2 * n)?;
+        let read = |b: &wgpu::Buffer, len: usize| match len {
+            0 => Ok(Vec::new()),
+            _ => gpu.read::<f32>(b, 0, len),
+        };
+        let k = read(&self.keypoints, 2 * n)?;
+        let scores = match &self.scores {
+            Some(s) => read(s, n)?,
+            None => vec![0.0; n],
+        };
         Ok(ImageFeatures {
             keypoints: k.chunks_exact(2).map(|c| [c[0], c[1]]).collect(),
-            scores: gpu.read(&self.scores, 0, n)?,
-            descriptors: gpu.read(&self.descriptors, 0, n * self.descriptor_dim)?,
+            scores,
+            descriptors: read(&self.descriptors, n * self.descriptor_dim)?,
             descriptor_dim: self.descriptor_dim,
-            image_size: self.image_size,
+            image_size: self.image_size.map(|v| v as u32),
         })
     }
 }

@@ -14,7 +14,7 @@
 //!   interface.
 //! - [`extract`]: local-feature extractors on the GPU; [`Disk`] today.
 //! - [`features`]: what extractors give and the matcher takes ([`ImageFeatures`] and the
-//!   matcher's view [`Features`]; [`GpuImageFeatures`] and [`GpuFeatures`] on the GPU).
+//!   matcher's view [`Features`]; [`GpuFeatures`] on the GPU).
 //! - [`io`]: images read upright by their EXIF orientation, the match picture, the pair
 //!   report's JSON schema (feature `serde`), COLMAP databases (feature `colmap`), hloc's
 //!   `features.h5` and `matches.h5` (feature `hdf5`); [`files`]: atomic writes.
@@ -55,7 +55,7 @@ pub mod weights;
 
 pub use error::{Error, Result};
 pub use extract::disk::{Disk, DiskConfig, DiskWeights};
-pub use features::{Features, GpuFeatures, GpuImageFeatures, ImageFeatures};
+pub use features::{Features, GpuFeatures, ImageFeatures};
 pub use gpu::{AdapterSummary, ContextOptions, GpuContext};
 pub use matcher::{KernelChoice, Matcher, MatcherConfig, Matches, Precision, Trace};
 pub use tensors::{DType, Tensor, TensorFile};

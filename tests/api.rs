@@ -37,8 +37,10 @@ fn async_and_gpu_inputs_give_the_blocking_result() {
         .collect();
     let db: Vec<_> = (0..2).map(|i| g.upload("d", &p.desc[i]).unwrap()).collect();
     let gf = |i: usize| GpuFeatures {
-        keypoints: &kb[i],
-        descriptors: &db[i],
+        keypoints: kb[i].clone(),
+        descriptors: db[i].clone(),
+        scores: None,
+        descriptor_dim: p.desc[i].len() / p.kpts[i].len(),
         count: p.kpts[i].len(),
         image_size: p.size[0],
     };

@@ -775,9 +775,7 @@ fn gpu_keypoints_feed_the_matcher() {
     assert_eq!(a_async.download(d.gpu()).unwrap(), a_now);
     let weights = common::disk_lightglue();
     let matcher = Matcher::new(d.gpu(), &weights, MatcherConfig::default()).unwrap();
-    let on_gpu = matcher
-        .match_gpu_features(&a.features(), &b.features())
-        .unwrap();
+    let on_gpu = matcher.match_gpu_features(&a, &b).unwrap();
     let on_cpu = matcher
         .match_features(&a_now.features(), &b_cpu.features())
         .unwrap();

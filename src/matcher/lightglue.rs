@@ -190,16 +190,16 @@ impl Matcher {
     /// [`Matcher::match_features_async`].
     pub async fn match_gpu_features_async(
         &self,
-        f0: &GpuFeatures<'_>,
-        f1: &GpuFeatures<'_>,
+        f0: &GpuFeatures,
+        f1: &GpuFeatures,
     ) -> Result<Matches> {
         self.match_on_gpu(f0, f1, Wait::Async).await
     }
 
     async fn match_on_gpu(
         &self,
-        f0: &GpuFeatures<'_>,
-        f1: &GpuFeatures<'_>,
+        f0: &GpuFeatures,
+        f1: &GpuFeatures,
         wait: Wait,
     ) -> Result<Matches> {
         with_model!(self, m => m.match_on_gpu(f0, f1, wait).await)

@@ -143,13 +143,19 @@ impl<E: Engine> Model<E> {
     /// Matches features already in GPU buffers on this device.
     pub async fn match_on_gpu(
         &self,
-        f0: &GpuFeatures<'_>,
-        f1: &GpuFeatures<'_>,
+        f0: &GpuFeatures,
+        f1: &GpuFeatures,
         wait: Wait,
     ) -> Result<Matches> {
         let pd = self.variant.pos_dims as u64;
         let dim = self.variant.input_dim as u64;
         for (name, f) in [("image0", f0), ("image1", f1)] {
+            if f.descriptor_dim != dim as usize {
+                return Err(Error::InvalidInput(format!(
+                    "{name}: {}-D descriptors for a model of {dim}-D descriptors",
+                    f.descriptor_dim
+                )));
+            }
             let need = (f.count as u64 * pd * 4, f.count as u64 * dim * 4);
             if f.keypoints.size() < need.0 || f.descriptors.size() < need.1 {
                 return Err(Error::InvalidInput(format!(
@@ -174,8 +180,8 @@ impl<E: Engine> Model<E> {
         let mut ws = self.take_workspace(m, n)?;
         let mut rec = Recorder::new(&self.gpu, &mut ws.binds, "upload");
         for (f, img) in [f0, f1].iter().zip(&ws.bufs.img) {
-            rec.copy(f.keypoints, 0, &img.kpts, 0, f.count as u64 * pd * 4);
-            rec.copy(f.descriptors, 0, &img.desc, 0, f.count as u64 * dim * 4);
+            rec.copy(&f.keypoints, 0, &img.kpts, 0, f.count as u64 * pd * 4);
+            rec.copy(&f.descriptors, 0, &img.desc, 0, f.count as u64 * dim * 4);
         }
         rec.submit()?;
         let sizes = [f0.image_size, f1.image_size];

@@ -15,12 +15,12 @@
 //! of the job completed).
 
 mod job;
+mod job_outputs;
 mod match_features;
 mod match_pair;
 mod merge;
 mod model_args;
 mod output;
-mod job_outputs;
 mod pair_list;
 mod pairs;
 mod progress;

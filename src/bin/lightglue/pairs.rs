@@ -44,8 +44,8 @@ use lightglue_wgpu::weights::pretrained::Pretrained;
 use lightglue_wgpu::GpuContext;
 
 use crate::job::{Job, ReportBase, Tally};
-use crate::model_args::ModelArgs;
 use crate::job_outputs::Outputs;
+use crate::model_args::ModelArgs;
 use crate::pair_list;
 use crate::progress::{self, Progress};
 use crate::shard::ShardSpec;

@@ -38,7 +38,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 
 use crate::error::{Error, Result};
-use crate::features::{GpuImageFeatures, ImageFeatures};
+use crate::features::{GpuFeatures, ImageFeatures};
 use crate::gpu::{GpuContext, Profiler, Readback, Recorder, RecorderState};
 use preprocess::resized_size;
 
@@ -232,7 +232,7 @@ impl Disk {
         &self,
         image: &image::DynamicImage,
         config: &DiskConfig,
-    ) -> Result<GpuImageFeatures> {
+    ) -> Result<GpuFeatures> {
         let rgb = image.to_rgb8();
         self.extract_gpu_rgb8(rgb.as_raw(), rgb.width(), rgb.height(), config)
     }
@@ -244,7 +244,7 @@ impl Disk {
         width: u32,
         height: u32,
         config: &DiskConfig,
-    ) -> Result<GpuImageFeatures> {
+    ) -> Result<GpuFeatures> {
         pollster::block_on(self.extract_on_gpu(rgb, width, height, config, false))
     }
 
@@ -254,7 +254,7 @@ impl Disk {
         &self,
         image: &image::DynamicImage,
         config: &DiskConfig,
-    ) -> Result<GpuImageFeatures> {
+    ) -> Result<GpuFeatures> {
         let rgb = image.to_rgb8();
         self.extract_on_gpu(rgb.as_raw(), rgb.width(), rgb.height(), config, true)
             .await
@@ -267,7 +267,7 @@ impl Disk {
         height: u32,
         config: &DiskConfig,
         asynchronous: bool,
-    ) -> Result<GpuImageFeatures> {
+    ) -> Result<GpuFeatures> {
         let dst = self.check(rgb, width, height, config)?;
         let window = config.nms_window;
         if window == 0 {
@@ -294,13 +294,13 @@ impl Disk {
         let descriptors = gpu.storage("disk.descriptors", cap * DESC_DIM as u64 * 4)?;
         let image_size = [width, height];
         if config.max_keypoints == Some(0) {
-            return Ok(GpuImageFeatures {
+            return Ok(GpuFeatures {
                 keypoints,
-                scores,
+                scores: Some(scores),
                 descriptors,
                 descriptor_dim: DESC_DIM,
                 count: 0,
-                image_size,
+                image_size: image_size.map(|v| v as f32),
             });
         }
         let head = Head::Sparse { w: dst.0, h: dst.1 };
@@ -373,13 +373,13 @@ impl Disk {
             true => count_rb.wait_async::<u32>(gpu).await?,
             false => count_rb.wait::<u32>(gpu)?,
         }[0] as usize;
-        Ok(GpuImageFeatures {
+        Ok(GpuFeatures {
             keypoints,
-            scores,
+            scores: Some(scores),
             descriptors,
             descriptor_dim: DESC_DIM,
             count,
-            image_size,
+            image_size: image_size.map(|v| v as f32),
         })
     }
 
