@@ -3,7 +3,7 @@
 //! damaged JPEGs refused rather than decoded as noise.
 //!
 //! ```no_run
-//! use lightglue_wgpu::image_io::{load, LoadOptions};
+//! use lightglue_wgpu::io::image::{load, LoadOptions};
 //!
 //! let img = load("photo.jpg", &LoadOptions::default())?;
 //! println!("{}×{} (stored as {:?})", img.rgb.width(), img.rgb.height(), img.stored_size);
