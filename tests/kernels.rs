@@ -27,7 +27,7 @@ use lightglue_wgpu::matcher::kernels::per_point::assignment::{
 };
 use lightglue_wgpu::matcher::kernels::per_point::cross_attention::{self, CrossAttention};
 use lightglue_wgpu::matcher::kernels::per_point::self_attention::SelfAttention;
-use lightglue_wgpu::matcher::kernels::rotary::{Encode, Rotary};
+use lightglue_wgpu::matcher::kernels::rotary::{Encode, Rotary, RotarySplit};
 use lightglue_wgpu::GpuContext;
 
 /// State width, head count and width, encoding width (floats).
@@ -43,6 +43,7 @@ const SENTINEL: f32 = 1234.5;
 /// The kernels, compiled once for the whole file.
 struct Kernels {
     rotary: Rotary,
+    rotary_split: RotarySplit,
     /// The variant `SelfAttention::new` picks for this adapter, and the one-query tile the
     /// other adapters get.
     self_attention: [SelfAttention; 2],
@@ -62,6 +63,7 @@ fn kernels() -> (GpuContext, &'static Kernels) {
         let other = if picked.tiles().0 == 1 { 4 } else { 1 };
         Kernels {
             rotary: Rotary::new(&g).unwrap(),
+            rotary_split: RotarySplit::new(&g).unwrap(),
             self_attention: [picked, SelfAttention::with_tiles(&g, other, 8).unwrap()],
             cross: CrossAttention::new(&g).unwrap(),
             assignment: Assignment::new(&g).unwrap(),
@@ -223,7 +225,7 @@ fn rotary_split_matches_reference() {
             .map(|l| sentinel(&g, l, n * D))
             .collect();
         record(&g, "split", |rec| {
-            k.rotary
+            k.rotary_split
                 .split(rec, (&qkvb, &encb), [&out[0], &out[1], &out[2]], n as u32)
         });
         if n == 0 {

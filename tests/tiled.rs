@@ -12,7 +12,7 @@ use common::{gpu, max_abs_diff, random};
 use lightglue_wgpu::cpu;
 use lightglue_wgpu::gpu::{GpuContext, GpuCounts, Recorder, RecorderState, Source};
 use lightglue_wgpu::matcher::kernels::linear::Linear;
-use lightglue_wgpu::matcher::kernels::mlp::LayerNormGelu;
+use lightglue_wgpu::matcher::kernels::mlp::LayerNormGeluRows;
 use lightglue_wgpu::matcher::kernels::tiled::assignment::{
     TiledAssignment, TiledAssignmentBuffers,
 };
@@ -60,7 +60,7 @@ fn live(gpu: &GpuContext, n: [usize; 2]) -> GpuCounts {
         TiledProduct::grid(512),
         TiledProduct::grid(256),
         TiledAttention::GRID,
-        LayerNormGelu::GRID,
+        LayerNormGeluRows::GRID,
     ];
     let counts = GpuCounts::new(gpu, grids, 1).unwrap();
     submit(gpu, |rec| {
@@ -335,11 +335,15 @@ fn scratch_products_against_references(g: &GpuContext, k: &TiledProduct, act: Ac
 #[test]
 fn layernorm_gelu_per_row_for_both_images() {
     let g = gpu();
-    layernorm_gelu_against_the_reference(&g, &LayerNormGelu::new(&g).unwrap(), Act(Precision::F32));
+    layernorm_gelu_against_the_reference(
+        &g,
+        &LayerNormGeluRows::new(&g).unwrap(),
+        Act(Precision::F32),
+    );
 }
 
 /// `k` (its rows stored as `act`) against the CPU reference on every shape.
-fn layernorm_gelu_against_the_reference(g: &GpuContext, k: &LayerNormGelu, act: Act) {
+fn layernorm_gelu_against_the_reference(g: &GpuContext, k: &LayerNormGeluRows, act: Act) {
     let gamma = random(512, 400);
     let beta = random(512, 401);
     let (gb, bb) = (
@@ -728,7 +732,7 @@ fn f16_products_against_the_references() {
 #[test]
 fn f16_layernorm_gelu_against_the_reference() {
     let g = f16_gpu();
-    let k = LayerNormGelu::with_precision(&g, Precision::F16).unwrap();
+    let k = LayerNormGeluRows::with_precision(&g, Precision::F16).unwrap();
     layernorm_gelu_against_the_reference(&g, &k, Act(Precision::F16));
 }
 

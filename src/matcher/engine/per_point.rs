@@ -19,7 +19,7 @@ use crate::matcher::kernels::per_point::assignment::{
 };
 use crate::matcher::kernels::per_point::cross_attention::{CrossAttention, CrossChunk};
 use crate::matcher::kernels::per_point::self_attention::{self, SelfAttention};
-use crate::matcher::kernels::rotary::Rotary;
+use crate::matcher::kernels::rotary::RotarySplit;
 use crate::matcher::kernels::MatView;
 use crate::matcher::units::{linear, Norm};
 use crate::weights::{FfnWeights, Weights, DIM, HEADS, HEAD_DIM};
@@ -31,7 +31,7 @@ const D: u32 = DIM as u32;
 /// The per-point kernels and every layer's weights in their layout.
 pub(crate) struct PerPoint {
     linear: LinearKernel,
-    rotary: Rotary,
+    rotary: RotarySplit,
     layernorm_gelu: LayerNormGelu,
     confidence: Confidence,
     self_attention: SelfAttention,
@@ -163,7 +163,7 @@ impl Engine for PerPoint {
         }
         Ok(Self {
             linear: LinearKernel::new(gpu)?,
-            rotary: Rotary::new(gpu)?,
+            rotary: RotarySplit::new(gpu)?,
             layernorm_gelu: LayerNormGelu::new(gpu)?,
             confidence: Confidence::new(gpu)?,
             self_attention: SelfAttention::new(gpu)?,

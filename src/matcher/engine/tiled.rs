@@ -9,9 +9,9 @@ use crate::gpu::{Counter, Counts, GpuContext, GpuCounts, GridRule, Recorder, Sou
 use crate::matcher::buffers::ImageBuffers;
 use crate::matcher::config::{KernelChoice, Precision};
 use crate::matcher::kernels::compact::Compact;
-use crate::matcher::kernels::confidence::{Confidence, ConfidenceBuffers, Thresholds};
+use crate::matcher::kernels::confidence::{ConfidenceBuffers, ConfidenceLive, Thresholds};
 use crate::matcher::kernels::linear::Linear;
-use crate::matcher::kernels::mlp::LayerNormGelu;
+use crate::matcher::kernels::mlp::LayerNormGeluRows;
 use crate::matcher::kernels::tiled::assignment::{TiledAssignment, TiledAssignmentBuffers};
 use crate::matcher::kernels::tiled::attention::{Heads, TiledAttention};
 use crate::matcher::kernels::tiled::product::{Projection, Rows, TiledProduct};
@@ -35,8 +35,8 @@ pub(crate) struct Tiled {
     product: TiledProduct,
     attention: TiledAttention,
     assignment: TiledAssignment,
-    layernorm_gelu: LayerNormGelu,
-    confidence: Confidence,
+    layernorm_gelu: LayerNormGeluRows,
+    confidence: ConfidenceLive,
     layers: Vec<Layer>,
 }
 
@@ -172,9 +172,9 @@ pub(crate) fn grids() -> Vec<GridRule> {
         TiledProduct::grid(2 * D),
         TiledProduct::grid(D),
         TiledAttention::GRID,
-        LayerNormGelu::GRID,
-        Confidence::grid(0),
-        Confidence::grid(1),
+        LayerNormGeluRows::GRID,
+        ConfidenceLive::grid(0),
+        ConfidenceLive::grid(1),
     ]
 }
 
@@ -206,8 +206,8 @@ impl Engine for Tiled {
             product: TiledProduct::with_precision(gpu, precision)?,
             attention: TiledAttention::with_precision(gpu, precision)?,
             assignment: TiledAssignment::new(gpu)?,
-            layernorm_gelu: LayerNormGelu::with_precision(gpu, precision)?,
-            confidence: Confidence::new(gpu)?,
+            layernorm_gelu: LayerNormGeluRows::with_precision(gpu, precision)?,
+            confidence: ConfidenceLive::new(gpu)?,
             layers,
         })
     }

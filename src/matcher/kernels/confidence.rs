@@ -73,9 +73,15 @@ impl<'a> ConfidenceBuffers<'a> {
 }
 
 kernels! {
-    /// The confidence kernel.
+    /// The confidence kernel over points the host counts (the per-point set).
     pub struct Confidence from "matcher/confidence" with Thresholds {
         kernel: "main",
+    }
+}
+
+kernels! {
+    /// The confidence kernel over the live points counted on the GPU (the tiled set).
+    pub struct ConfidenceLive from "matcher/confidence" with Thresholds {
         live: "main_live",
     }
 }
@@ -86,14 +92,16 @@ impl Confidence {
         let binds = b.binds();
         rec.dispatch(&self.kernel, t, &binds, self.kernel.groups([t.n, 1, 1]));
     }
+}
 
+impl ConfidenceLive {
     /// The grid of [`Self::record_live`] for `image`.
     pub const fn grid(image: u32) -> GridRule {
         GridRule::of(image, [0, 1, 1], 0, 64)
     }
 
-    /// [`Self::record`] over the live points of `t.image` in `live` (`t.n` and `t.slot` are
-    /// not read: the slot is `live`'s).
+    /// [`Confidence::record`] over the live points of `t.image` in `live` (`t.n` and `t.slot`
+    /// are not read: the slot is `live`'s).
     pub fn record_live(
         &self,
         rec: &mut Recorder,

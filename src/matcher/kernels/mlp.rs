@@ -17,28 +17,35 @@ struct Params {
 }
 
 kernels! {
-    /// The LayerNorm + GELU kernel.
+    /// The LayerNorm + GELU kernel over one image's rows, f32 (the per-point set).
     pub struct LayerNormGelu from "matcher/mlp" with Params {
         kernel: "layernorm_gelu",
+    }
+}
+
+kernels! {
+    /// The LayerNorm + GELU kernel over both images' live rows, a workgroup per row (the
+    /// tiled set).
+    pub struct LayerNormGeluRows from "matcher/mlp" with Params {
         rows: "layernorm_gelu_rows",
     }
 }
 
-impl LayerNormGelu {
-    /// [`Self::new`] with the rows of [`Self::record_images`] stored at `precision` (the
-    /// tiled kernels' hidden layer); [`Self::record`] stays f32.
+impl LayerNormGeluRows {
+    /// [`Self::new`] with the rows stored at `precision` (the tiled kernels' hidden layer).
     pub fn with_precision(gpu: &GpuContext, precision: Precision) -> Result<Self> {
         crate::matcher::kernels::tiled::check_precision(gpu, precision)?;
         let src = shader!("matcher/mlp");
         let c = crate::matcher::kernels::tiled::precision_consts(precision);
         Ok(Self {
-            kernel: gpu.pipelines().get::<Params>(&src, "layernorm_gelu", &[])?,
             rows: gpu
                 .pipelines()
                 .get::<Params>(&src, "layernorm_gelu_rows", c)?,
         })
     }
+}
 
+impl LayerNormGelu {
     /// `h = GELU(LayerNorm(h) · γ + β)` in place over `n` rows of 512.
     pub fn record(
         &self,
@@ -61,11 +68,13 @@ impl LayerNormGelu {
             self.kernel.groups([n, 1, 1]),
         );
     }
+}
 
+impl LayerNormGeluRows {
     /// The grid of [`Self::record_images`]: a workgroup per row of either image.
     pub const GRID: GridRule = GridRule::largest([0, 2, 1], 0, 1);
 
-    /// [`Self::record`] for the live rows of both images (`live`) in one buffer, image 1's
+    /// [`LayerNormGelu::record`] for the live rows of both images (`live`) in one buffer, image 1's
     /// `image` elements after image 0's, with a workgroup per row (the tiled kernels' layout
     /// and a GPU's access pattern).
     pub fn record_images(

@@ -15,9 +15,16 @@ struct Params {
 }
 
 kernels! {
-    /// The `encode` and `split` kernels.
+    /// The `encode` kernel: the keypoints' positional encoding (eq. 4).
     pub struct Rotary from "matcher/rotary" with Params {
         encode: "encode",
+    }
+}
+
+kernels! {
+    /// The `split` kernel: the encoding applied to one image's q and k (the per-point set;
+    /// the tiled set applies it in its projection).
+    pub struct RotarySplit from "matcher/rotary" with Params {
         split: "split",
     }
 }
@@ -58,7 +65,9 @@ impl Rotary {
             self.encode.groups([n, 1, 1]),
         );
     }
+}
 
+impl RotarySplit {
     /// De-interleaves `qkv [n, 768]` into rotated `q`, `k` and plain `v`, each `[n, 256]`.
     pub fn split(
         &self,
