@@ -10,8 +10,7 @@ pub(crate) mod per_point;
 pub(crate) mod tiled;
 
 use crate::error::Result;
-use crate::gpu::size_class;
-use crate::gpu::{GpuContext, Recorder};
+use crate::gpu::{size_class, GpuContext, Recorder};
 use crate::matcher::buffers::ImageBuffers;
 use crate::matcher::config::{KernelChoice, Precision};
 use crate::matcher::kernels::confidence::{ConfidenceBuffers, Thresholds};
