@@ -19,7 +19,7 @@ pub struct Thresholds {
     pub keep_above: f32,
     /// Which image's [`ImageCounts`] to add to.
     pub image: u32,
-    /// [`Confidence::record_live`]: the slot of the live counts.
+    /// [`ConfidenceLive::record_live`]: the slot of the live counts.
     pub slot: u32,
     /// Padding.
     pub _pad: [u32; 2],
