@@ -497,7 +497,7 @@ fn after_counts(
 }
 
 /// The readback of the copy submitted in `index`.
-pub(crate) async fn read<T: bytemuck::Pod>(
+async fn read<T: bytemuck::Pod>(
     gpu: &GpuContext,
     rb: &Readback,
     index: Option<wgpu::SubmissionIndex>,

@@ -4,7 +4,7 @@ use crate::error::{Error, Result};
 use crate::features::{Features, GpuFeatures};
 use crate::gpu::GpuContext;
 use crate::matcher::config::{KernelChoice, MatcherConfig, Precision};
-use crate::matcher::engine::{self, per_point::PerPoint, tiled::Tiled, Engine};
+use crate::matcher::engine::{per_point::PerPoint, tiled::Tiled, Engine};
 use crate::matcher::matches::{Matches, Trace};
 use crate::matcher::model::Model;
 use crate::matcher::run::{Run, RunStats, Wait};
@@ -233,7 +233,7 @@ fn choose(gpu: &GpuContext, choice: KernelChoice) -> Result<KernelChoice> {
             .map_err(|e: String| Error::InvalidInput(format!("LIGHTGLUE_KERNELS: {e}")))?,
         (c, _) => c,
     };
-    let tiled = engine::tiled::supported(gpu);
+    let tiled = crate::matcher::kernels::tiled::supported(gpu);
     match choice {
         KernelChoice::PerPoint => Ok(KernelChoice::PerPoint),
         KernelChoice::Auto if !gpu.adapter().is_cpu() && tiled.is_ok() => Ok(KernelChoice::Tiled),

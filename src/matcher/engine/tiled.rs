@@ -14,8 +14,8 @@ use crate::matcher::kernels::linear::Linear;
 use crate::matcher::kernels::mlp::LayerNormGeluRows;
 use crate::matcher::kernels::tiled::assignment::{TiledAssignment, TiledAssignmentBuffers};
 use crate::matcher::kernels::tiled::attention::{Heads, TiledAttention};
+use crate::matcher::kernels::tiled::check_precision;
 use crate::matcher::kernels::tiled::product::{Projection, Rows, TiledProduct};
-use crate::matcher::kernels::tiled::{check_precision, supported as kernels_supported};
 use crate::matcher::units::{linear, Norm};
 use crate::tensors::Tensor;
 use crate::weights::{FfnWeights, Weights, DIM, HEADS, HEAD_DIM};
@@ -23,11 +23,6 @@ use crate::weights::{FfnWeights, Weights, DIM, HEADS, HEAD_DIM};
 use super::{most_points, Engine, Head, LoopDemand, Recount, Scratch};
 
 const D: u32 = DIM as u32;
-
-/// Whether the device can run the tiled kernels.
-pub(crate) fn supported(gpu: &GpuContext) -> std::result::Result<(), String> {
-    kernels_supported(gpu)
-}
 
 /// The tiled kernels and every layer's weights in their layout.
 pub(crate) struct Tiled {
