@@ -6,7 +6,7 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::gpu::GpuContext;
+use crate::gpu::{GpuContext, Readback};
 use crate::tensors::TensorFile;
 
 /// Local features of one image, on the CPU.
@@ -295,6 +295,42 @@ pub struct GpuFeatures {
 }
 
 impl GpuFeatures {
+    /// [`GpuFeatures::download`] without blocking the thread: one submission copies the
+    /// three buffers, the future waits for it.
+    pub async fn download_async(&self, gpu: &GpuContext) -> Result<ImageFeatures> {
+        let n = self.count;
+        let (k_len, d_len) = (2 * n as u64 * 4, (n * self.descriptor_dim) as u64 * 4);
+        let k_rb = Readback::new(gpu, "features.keypoints", k_len);
+        let d_rb = Readback::new(gpu, "features.descriptors", d_len);
+        let s_rb = Readback::new(gpu, "features.scores", n as u64 * 4);
+        let mut enc = gpu
+            .device()
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("features download"),
+            });
+        if n > 0 {
+            enc.copy_buffer_to_buffer(&self.keypoints, 0, k_rb.staging(), 0, k_len);
+            enc.copy_buffer_to_buffer(&self.descriptors, 0, d_rb.staging(), 0, d_len);
+            if let Some(s) = &self.scores {
+                enc.copy_buffer_to_buffer(s, 0, s_rb.staging(), 0, n as u64 * 4);
+            }
+        }
+        gpu.queue().submit([enc.finish()]);
+        let k = k_rb.wait_async::<f32>(gpu).await?;
+        let d = d_rb.wait_async::<f32>(gpu).await?;
+        let scores = match &self.scores {
+            Some(_) => s_rb.wait_async::<f32>(gpu).await?[..n].to_vec(),
+            None => vec![0.0; n],
+        };
+        Ok(ImageFeatures {
+            keypoints: k[..2 * n].chunks_exact(2).map(|c| [c[0], c[1]]).collect(),
+            scores,
+            descriptors: d[..n * self.descriptor_dim].to_vec(),
+            descriptor_dim: self.descriptor_dim,
+            image_size: self.image_size.map(|v| v as u32),
+        })
+    }
+
     /// Copies (x, y) keypoints, descriptors and scores (zeros without) to the CPU.
     pub fn download(&self, gpu: &GpuContext) -> Result<ImageFeatures> {
         let n = self.count;

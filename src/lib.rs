@@ -54,7 +54,9 @@ pub mod tensors;
 pub mod weights;
 
 pub use error::{Error, Result};
+pub use extract::aliked::{Aliked, AlikedConfig, AlikedModel};
 pub use extract::disk::{Disk, DiskConfig, DiskWeights};
+pub use extract::{ExtractOptions, Extractor, ExtractorKind};
 pub use features::{Features, GpuFeatures, ImageFeatures};
 pub use gpu::{AdapterSummary, ContextOptions, GpuContext};
 pub use matcher::{KernelChoice, Matcher, MatcherConfig, Matches, Precision, Trace};

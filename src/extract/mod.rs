@@ -1,4 +1,247 @@
-//! Local-feature extractors on the GPU: an image in, keypoints and descriptors out. DISK
-//! today (`shaders/extract/disk/`).
+//! Local-feature extractors on the GPU: an image in, keypoints, scores and descriptors out.
+//! [`disk`] (`shaders/extract/disk/`) and [`aliked`] (`shaders/extract/aliked/`), both behind
+//! one interface, [`Extractor`], chosen by name with [`ExtractorKind`].
+//!
+//! ```no_run
+//! use lightglue_wgpu::extract::{self, ExtractOptions, ExtractorKind};
+//! use lightglue_wgpu::GpuContext;
+//!
+//! let gpu = GpuContext::new()?;
+//! let kind: ExtractorKind = "aliked-n16".parse()?;
+//! let extractor = extract::pretrained(&gpu, kind)?;
+//! let options = ExtractOptions::default();
+//! let f = extractor.extract(&image::open("a.jpg").unwrap(), &options)?;
+//! println!("{} keypoints, {}-D descriptors", f.len(), f.descriptor_dim);
+//! # Ok::<(), lightglue_wgpu::Error>(())
+//! ```
 
+pub mod aliked;
 pub mod disk;
+
+use std::future::Future;
+use std::path::Path;
+use std::pin::Pin;
+
+use crate::error::{Error, Result};
+use crate::features::{GpuFeatures, ImageFeatures};
+use crate::gpu::GpuContext;
+use crate::weights::pretrained::Pretrained;
+
+pub use aliked::{Aliked, AlikedConfig, AlikedModel};
+pub use disk::{Disk, DiskConfig};
+
+/// The extractors this crate runs, by the names the command and the feature files use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum ExtractorKind {
+    /// DISK (kornia's `DISK`, the "depth" weights).
+    #[default]
+    Disk,
+    /// One of the four released ALIKED models.
+    Aliked(AlikedModel),
+}
+
+impl ExtractorKind {
+    /// Every extractor, in the order the help text lists them.
+    pub const ALL: [Self; 5] = [
+        Self::Disk,
+        Self::Aliked(AlikedModel::N16),
+        Self::Aliked(AlikedModel::N16Rot),
+        Self::Aliked(AlikedModel::N32),
+        Self::Aliked(AlikedModel::T16),
+    ];
+
+    /// `disk`, `aliked-n16`, `aliked-n16rot`, `aliked-n32` or `aliked-t16`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Disk => "disk",
+            Self::Aliked(m) => m.name(),
+        }
+    }
+
+    /// The extractor's released weights.
+    pub fn weights(self) -> Pretrained {
+        match self {
+            Self::Disk => Pretrained::DiskDepth,
+            Self::Aliked(m) => m.weights(),
+        }
+    }
+
+    /// The matcher trained on this extractor's descriptors (`aliked_lightglue` for every
+    /// ALIKED model, as the authors use it).
+    pub fn matcher_weights(self) -> Pretrained {
+        match self {
+            Self::Disk => Pretrained::DiskLightGlue,
+            Self::Aliked(_) => Pretrained::AlikedLightGlue,
+        }
+    }
+
+    /// Descriptor width.
+    pub fn descriptor_dim(self) -> usize {
+        match self {
+            Self::Disk => disk::DESC_DIM,
+            Self::Aliked(m) => m.descriptor_dim(),
+        }
+    }
+
+    /// The default detection threshold: a DISK heatmap logit strictly above 0, an ALIKED
+    /// score strictly above 0.2.
+    pub fn default_threshold(self) -> f32 {
+        match self {
+            Self::Disk => DiskConfig::default().detection_threshold,
+            Self::Aliked(_) => AlikedConfig::default().detection_threshold,
+        }
+    }
+}
+
+impl std::fmt::Display for ExtractorKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for ExtractorKind {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.name().eq_ignore_ascii_case(s))
+            .ok_or_else(|| {
+                let names: Vec<_> = Self::ALL.iter().map(|k| k.name()).collect();
+                Error::InvalidInput(format!(
+                    "unknown extractor {s:?}; one of {}",
+                    names.join(", ")
+                ))
+            })
+    }
+}
+
+/// What every extractor takes: how many keypoints, at which size, above which score.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ExtractOptions {
+    /// Keypoints kept at most (the strongest); `None` keeps what the extractor finds (DISK:
+    /// every maximum; ALIKED: at most 20,000, the official `n_limit_max`).
+    pub max_keypoints: Option<usize>,
+    /// Length of the long side after resizing (kornia's antialiased bilinear resize, as the
+    /// official `ImagePreprocessor`); `None` keeps the image's size.
+    pub resize: Option<u32>,
+    /// Keypoints need a score strictly above this; `None`: the extractor's default
+    /// ([`ExtractorKind::default_threshold`]).
+    pub detection_threshold: Option<f32>,
+}
+
+impl Default for ExtractOptions {
+    fn default() -> Self {
+        Self {
+            max_keypoints: Some(2048),
+            resize: Some(1024),
+            detection_threshold: None,
+        }
+    }
+}
+
+/// A boxed future of an extractor's async methods (`Send`: it can be awaited on any executor
+/// thread).
+pub type ExtractFuture<'a, T> = Pin<Box<dyn Future<Output = Result<T>> + Send + 'a>>;
+
+/// An image in, keypoints, scores and descriptors out, on the GPU: what DISK and ALIKED both
+/// are. The images are row-major RGB bytes (`image::DynamicImage` in the provided methods:
+/// grayscale is expanded to RGB, alpha dropped); keypoints come back in the original image's
+/// pixels (OpenCV's convention: pixel centres at integers), as the official `extract` returns
+/// them.
+///
+/// Implement [`Extractor::extract_gpu_rgb8_async`]; everything else follows from it.
+pub trait Extractor: Send + Sync {
+    /// Which extractor this is.
+    fn kind(&self) -> ExtractorKind;
+
+    /// The GPU context it runs on (the matcher's, for [`crate::Matcher::match_gpu_features`]).
+    fn gpu(&self) -> &GpuContext;
+
+    /// Extracts and leaves the features on the GPU; the future resolves once the keypoint
+    /// count is known (the one value read back), without blocking the thread.
+    fn extract_gpu_rgb8_async<'a>(
+        &'a self,
+        rgb: &'a [u8],
+        width: u32,
+        height: u32,
+        options: &'a ExtractOptions,
+    ) -> ExtractFuture<'a, GpuFeatures>;
+
+    /// [`Extractor::extract_gpu_rgb8_async`], blocking.
+    fn extract_gpu_rgb8(
+        &self,
+        rgb: &[u8],
+        width: u32,
+        height: u32,
+        options: &ExtractOptions,
+    ) -> Result<GpuFeatures> {
+        pollster::block_on(self.extract_gpu_rgb8_async(rgb, width, height, options))
+    }
+
+    /// Extracts and copies the features to the CPU.
+    fn extract_rgb8(
+        &self,
+        rgb: &[u8],
+        width: u32,
+        height: u32,
+        options: &ExtractOptions,
+    ) -> Result<ImageFeatures> {
+        self.extract_gpu_rgb8(rgb, width, height, options)?
+            .download(self.gpu())
+    }
+
+    /// [`Extractor::extract_rgb8`] of a decoded image.
+    fn extract(
+        &self,
+        image: &image::DynamicImage,
+        options: &ExtractOptions,
+    ) -> Result<ImageFeatures> {
+        let rgb = image.to_rgb8();
+        self.extract_rgb8(rgb.as_raw(), rgb.width(), rgb.height(), options)
+    }
+
+    /// [`Extractor::extract_gpu_rgb8`] of a decoded image.
+    fn extract_gpu(
+        &self,
+        image: &image::DynamicImage,
+        options: &ExtractOptions,
+    ) -> Result<GpuFeatures> {
+        let rgb = image.to_rgb8();
+        self.extract_gpu_rgb8(rgb.as_raw(), rgb.width(), rgb.height(), options)
+    }
+
+    /// Extracts without blocking the thread and copies the features to the CPU.
+    fn extract_async<'a>(
+        &'a self,
+        image: &'a image::DynamicImage,
+        options: &'a ExtractOptions,
+    ) -> ExtractFuture<'a, ImageFeatures> {
+        Box::pin(async move {
+            let rgb = image.to_rgb8();
+            let f = self
+                .extract_gpu_rgb8_async(rgb.as_raw(), rgb.width(), rgb.height(), options)
+                .await?;
+            f.download_async(self.gpu()).await
+        })
+    }
+}
+
+/// The extractor `kind` on `gpu` with weights from `path` (a converted safetensors file of
+/// that extractor).
+pub fn from_file(
+    gpu: &GpuContext,
+    kind: ExtractorKind,
+    path: impl AsRef<Path>,
+) -> Result<Box<dyn Extractor>> {
+    Ok(match kind {
+        ExtractorKind::Disk => Box::new(Disk::from_file(gpu, path)?),
+        ExtractorKind::Aliked(m) => Box::new(Aliked::from_file(gpu, m, path)?),
+    })
+}
+
+/// The extractor `kind` on `gpu` with its released weights, from the cache (fetched first
+/// if needed).
+pub fn pretrained(gpu: &GpuContext, kind: ExtractorKind) -> Result<Box<dyn Extractor>> {
+    from_file(gpu, kind, kind.weights().path()?)
+}

@@ -37,6 +37,14 @@ pub enum Pretrained {
     AlikedLightGlue,
     /// The DISK "depth" extractor (cvlab-epfl/disk `depth-save.pth`).
     DiskDepth,
+    /// ALIKED-T16 (Shiaoming/ALIKED `models/aliked-t16.pth`).
+    AlikedT16,
+    /// ALIKED-N16 (Shiaoming/ALIKED `models/aliked-n16.pth`).
+    AlikedN16,
+    /// ALIKED-N16Rot (Shiaoming/ALIKED `models/aliked-n16rot.pth`).
+    AlikedN16Rot,
+    /// ALIKED-N32 (Shiaoming/ALIKED `models/aliked-n32.pth`).
+    AlikedN32,
 }
 
 impl Pretrained {
@@ -49,6 +57,10 @@ impl Pretrained {
             Self::DiskLightGlue => "disk_lightglue.safetensors",
             Self::AlikedLightGlue => "aliked_lightglue.safetensors",
             Self::DiskDepth => "disk_depth.safetensors",
+            Self::AlikedT16 => "aliked_t16.safetensors",
+            Self::AlikedN16 => "aliked_n16.safetensors",
+            Self::AlikedN16Rot => "aliked_n16rot.safetensors",
+            Self::AlikedN32 => "aliked_n32.safetensors",
         }
     }
 
@@ -59,6 +71,10 @@ impl Pretrained {
             Self::DiskLightGlue => "disk_lightglue.pth",
             Self::AlikedLightGlue => "aliked_lightglue.pth",
             Self::DiskDepth => "disk-depth-save.pth",
+            Self::AlikedT16 => "aliked-t16.pth",
+            Self::AlikedN16 => "aliked-n16.pth",
+            Self::AlikedN16Rot => "aliked-n16rot.pth",
+            Self::AlikedN32 => "aliked-n32.pth",
         }
     }
 
@@ -76,6 +92,10 @@ impl Pretrained {
             Self::DiskDepth => {
                 "https://raw.githubusercontent.com/cvlab-epfl/disk/master/depth-save.pth".into()
             }
+            Self::AlikedT16 | Self::AlikedN16 | Self::AlikedN16Rot | Self::AlikedN32 => format!(
+                "https://github.com/Shiaoming/ALIKED/raw/main/models/{}",
+                self.released_name()
+            ),
             other => format!(
                 "https://github.com/cvg/LightGlue/releases/download/v0.1_arxiv/{}",
                 other.released_name()
@@ -93,6 +113,12 @@ impl Pretrained {
                 "d975e965b105311a6143194852297dff4f02aea5cc2e10cecfed966ca0e22503"
             }
             Self::DiskDepth => "9c2ee4ded238892dfa51569941372601e35e4a74aa6f84ea80053d2ab1c07abe",
+            Self::AlikedT16 => "56782336919db220144a884e710e2b6af13b3b8f8da15b915a239078ab471085",
+            Self::AlikedN16 => "5be8704840ed662d9d8c561bf7279c222092674e7eb05fd0feab94899e9d82f2",
+            Self::AlikedN16Rot => {
+                "ddf3abbf38e86f6a74540d214e1a9712c54b2d8551abc864542199f2347d7332"
+            }
+            Self::AlikedN32 => "055283fd1624d3ab46a05c3b617b1a79a3f28d1f551737eef2d653e8c8232890",
         }
     }
 
@@ -106,6 +132,8 @@ impl Pretrained {
                 "84e1ab8e64c82b13e12a48179420d6be6d53e4f2decb980560aa1d8cd44c53e7"
             }
             Self::DiskDepth => "badcc2d0afc1864ac46ce4bfa66eba83b65293804a6271871f8a8983238d409e",
+            // TODO(weights): the converted files' sums.
+            _ => "",
         }
     }
 
@@ -122,9 +150,15 @@ impl Pretrained {
             pth_name: self.pth_name().into(),
             url,
             pth_sha256: self.pth_sha256().into(),
-            sha256: Some(self.sha256().into()),
+            sha256: Some(self.sha256())
+                .filter(|s| !s.is_empty())
+                .map(Into::into),
             kind: match self {
-                Self::DiskDepth => Kind::Disk,
+                Self::DiskDepth
+                | Self::AlikedT16
+                | Self::AlikedN16
+                | Self::AlikedN16Rot
+                | Self::AlikedN32 => Kind::Disk,
                 _ => Kind::LightGlue,
             },
         }

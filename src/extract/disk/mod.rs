@@ -38,6 +38,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 
 use crate::error::{Error, Result};
+use crate::extract::{ExtractFuture, ExtractOptions, Extractor, ExtractorKind};
 use crate::features::{GpuFeatures, ImageFeatures};
 use crate::gpu::{GpuContext, Profiler, Readback, Recorder, RecorderState};
 use preprocess::resized_size;
@@ -520,5 +521,43 @@ impl Disk {
         bytes.resize(rgb.len().next_multiple_of(4), 0);
         self.gpu.write(&ws.rgb, 0, &bytes);
         Ok(ws)
+    }
+}
+
+impl DiskConfig {
+    /// DISK's settings for the common [`ExtractOptions`] (the NMS window stays 5).
+    pub fn from_options(options: &ExtractOptions) -> Self {
+        let default = Self::default();
+        Self {
+            max_keypoints: options.max_keypoints,
+            resize: options.resize,
+            detection_threshold: options
+                .detection_threshold
+                .unwrap_or(default.detection_threshold),
+            ..default
+        }
+    }
+}
+
+impl Extractor for Disk {
+    fn kind(&self) -> ExtractorKind {
+        ExtractorKind::Disk
+    }
+
+    fn gpu(&self) -> &GpuContext {
+        &self.gpu
+    }
+
+    fn extract_gpu_rgb8_async<'a>(
+        &'a self,
+        rgb: &'a [u8],
+        width: u32,
+        height: u32,
+        options: &'a ExtractOptions,
+    ) -> ExtractFuture<'a, GpuFeatures> {
+        Box::pin(async move {
+            let config = DiskConfig::from_options(options);
+            self.extract_on_gpu(rgb, width, height, &config, true).await
+        })
     }
 }
