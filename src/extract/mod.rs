@@ -17,6 +17,7 @@
 
 pub mod aliked;
 pub mod disk;
+pub(crate) mod topk;
 
 use std::future::Future;
 use std::path::Path;

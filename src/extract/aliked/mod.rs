@@ -2,13 +2,33 @@
 //! Transformation", Zhao, Wu, Chen, Chen, Xu and Li, IEEE TIM 2023) on the GPU, as LightGlue's
 //! `ALIKED` extractor runs the authors' code.
 
+// The stages, public for the kernel tests, not a stable API.
+#[doc(hidden)]
+pub mod dkd;
+#[doc(hidden)]
+pub mod layers;
+#[doc(hidden)]
+pub mod network;
+#[doc(hidden)]
+pub mod sddh;
+pub mod weights;
+
 use std::path::Path;
+use std::sync::Mutex;
 
 use crate::error::{Error, Result};
+use crate::extract::disk::act::{Act as ImagePlanes, Geometry};
+use crate::extract::disk::preprocess::{resized_size, Preprocess, Resampling};
 use crate::extract::{ExtractFuture, ExtractOptions, Extractor, ExtractorKind};
-use crate::features::GpuFeatures;
-use crate::gpu::GpuContext;
+use crate::features::{GpuFeatures, ImageFeatures};
+use crate::gpu::{GpuContext, Readback, Recorder, RecorderState};
 use crate::weights::pretrained::Pretrained;
+
+use dkd::{Detection, Dkd, DkdBuffers, MapLayout, STATE_COUNT};
+use layers::{Layers, Size};
+use network::{Activations, Network, SCALE};
+use sddh::{FeatureLevels, Keypoints, Sddh, SddhBuffers};
+pub use weights::AlikedWeights;
 
 /// The four released ALIKED models.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -122,20 +142,84 @@ impl AlikedConfig {
     }
 }
 
+/// The smallest image side ALIKED takes (after resizing).
+pub const MIN_SIDE: u32 = 16;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct SizeKey {
+    src: (u32, u32),
+    dst: (u32, u32),
+    detection: Detection,
+}
+
+struct Workspace {
+    key: SizeKey,
+    bufs: Buffers,
+    binds: RecorderState,
+}
+
+/// The buffers of one image size and detection rule.
+struct Buffers {
+    rgb: wgpu::Buffer,
+    planes: [wgpu::Buffer; 2],
+    taps: wgpu::Buffer,
+    resampling: Resampling,
+    image: ImagePlanes,
+    acts: Activations,
+    dkd: DkdBuffers,
+    sddh: SddhBuffers,
+    descriptors: wgpu::Buffer,
+}
+
 /// ALIKED on a GPU: built once from one model's weights, then extracts keypoints from images.
+///
+/// `Send + Sync`; calls are serialised (they share one workspace, kept for the last image
+/// size).
 pub struct Aliked {
     gpu: GpuContext,
     model: AlikedModel,
+    preprocess: Preprocess,
+    layers: Layers,
+    network: Network,
+    dkd: Dkd,
+    sddh: Sddh,
+    workspace: Mutex<Option<Workspace>>,
+}
+
+/// ALIKED's intermediate results of one image (tests and debugging): what the official
+/// `extract_dense_map` computes, in the padded domain unless noted.
+#[derive(Clone, Debug)]
+pub struct Stages {
+    /// The padded size (w, h).
+    pub padded: (u32, u32),
+    /// Block outputs, `[c_i][h / s_i][w / s_i]` for s = 1, 2, 8, 32.
+    pub blocks: Vec<Vec<f32>>,
+    /// The aggregated levels after conv_i and SELU, `[C/4][h / s_i][w / s_i]`.
+    pub levels: Vec<Vec<f32>>,
+    /// The score map (sigmoid), cropped to the (resized) image, `[h][w]`.
+    pub score_map: Vec<f32>,
 }
 
 impl Aliked {
+    /// Uploads `weights` and compiles the kernels (see [`GpuContext::prepare_pipelines`]).
+    pub fn new(gpu: &GpuContext, weights: &AlikedWeights) -> Result<Self> {
+        let aliked = Self {
+            gpu: gpu.clone(),
+            model: weights.model,
+            preprocess: Preprocess::new(gpu)?,
+            layers: Layers::new(gpu)?,
+            network: Network::new(gpu, weights)?,
+            dkd: Dkd::new(gpu)?,
+            sddh: Sddh::new(gpu, &weights.sddh, weights.model.widths().m)?,
+            workspace: Mutex::new(None),
+        };
+        gpu.prepare_pipelines()?;
+        Ok(aliked)
+    }
+
     /// Loads `model`'s converted checkpoint (safetensors with the official parameter names).
     pub fn from_file(gpu: &GpuContext, model: AlikedModel, path: impl AsRef<Path>) -> Result<Self> {
-        let _ = path.as_ref();
-        Ok(Self {
-            gpu: gpu.clone(),
-            model,
-        })
+        Self::new(gpu, &AlikedWeights::from_file(model, path)?)
     }
 
     /// `model` with its released weights, from the cache (fetched first if needed).
@@ -148,16 +232,312 @@ impl Aliked {
         self.model
     }
 
-    /// Extracts as `config` says and leaves the features on the GPU.
+    /// Extracts keypoints from an image (grayscale is expanded to RGB, alpha dropped).
+    pub fn extract_with(
+        &self,
+        image: &image::DynamicImage,
+        config: &AlikedConfig,
+    ) -> Result<ImageFeatures> {
+        let rgb = image.to_rgb8();
+        pollster::block_on(self.extract_on_gpu(
+            rgb.as_raw(),
+            rgb.width(),
+            rgb.height(),
+            config,
+            false,
+        ))?
+        .download(&self.gpu)
+    }
+
+    /// Extracts as `config` says from row-major RGB bytes and leaves the features on the
+    /// GPU; the future waits for the keypoint count without blocking the thread (with
+    /// `asynchronous`; else it blocks).
     pub async fn extract_on_gpu(
         &self,
-        _rgb: &[u8],
-        _width: u32,
-        _height: u32,
-        _config: &AlikedConfig,
+        rgb: &[u8],
+        width: u32,
+        height: u32,
+        config: &AlikedConfig,
+        asynchronous: bool,
     ) -> Result<GpuFeatures> {
-        Err(Error::InvalidInput("ALIKED: not built yet".into()))
+        let (dst, detection) = self.check(rgb, width, height, config)?;
+        let gpu = &self.gpu;
+        let dim = self.model.descriptor_dim();
+        let cap = detection.keypoint_capacity() as u64;
+        let keypoints = gpu.storage("aliked.keypoints", cap * 8)?;
+        let scores = gpu.storage("aliked.scores", cap * 4)?;
+        let descriptors = gpu.storage("aliked.descriptors", cap * dim as u64 * 4)?;
+        let image_size = [width as f32, height as f32];
+        let count_rb = Readback::new(gpu, "aliked.count", 4);
+        {
+            let mut guard = self.lock_workspace()?;
+            let ws = self.workspace_for(&mut guard, rgb, (width, height), dst, detection)?;
+            let mut rec = Recorder::new(gpu, &mut ws.binds, "aliked");
+            let ws = &ws.bufs;
+            self.record_network(&mut rec, ws);
+            let scale = [
+                (dst.0 as f64 / width as f64) as f32,
+                (dst.1 as f64 / height as f64) as f32,
+            ];
+            rec.stage("aliked.dkd");
+            let (layout, pad) = map_layout(ws.acts.size, dst);
+            self.dkd
+                .record(&mut rec, &detection, &ws.acts.score, layout, &ws.dkd, scale);
+            rec.stage("aliked.sddh");
+            let f = FeatureLevels {
+                x1: &ws.acts.x1,
+                packed: &ws.acts.packed,
+                levels: ws.acts.levels(self.network.quarter),
+                padded: ws.acts.size,
+                pad,
+                image: Size { w: dst.0, h: dst.1 },
+            };
+            let kp = Keypoints {
+                state: &ws.dkd.state,
+                normalized: &ws.dkd.normalized,
+                cap: cap as u32,
+                descriptors: &ws.descriptors,
+            };
+            self.sddh.record(&mut rec, &f, &kp, &ws.sddh);
+            rec.copy(&ws.dkd.keypoints, 0, &keypoints, 0, keypoints.size());
+            rec.copy(&ws.dkd.scores, 0, &scores, 0, scores.size());
+            rec.copy(&ws.descriptors, 0, &descriptors, 0, descriptors.size());
+            rec.copy(
+                &ws.dkd.state,
+                STATE_COUNT as u64 * 4,
+                count_rb.staging(),
+                0,
+                4,
+            );
+            rec.submit()?;
+        }
+        let count = match asynchronous {
+            true => count_rb.wait_async::<u32>(gpu).await?,
+            false => count_rb.wait::<u32>(gpu)?,
+        }[0] as usize;
+        Ok(GpuFeatures {
+            keypoints,
+            scores: Some(scores),
+            descriptors,
+            descriptor_dim: dim,
+            count,
+            image_size,
+        })
     }
+
+    /// The dense stages of an image resized as `config` says (tests and debugging).
+    pub fn stages(
+        &self,
+        rgb: &[u8],
+        width: u32,
+        height: u32,
+        config: &AlikedConfig,
+    ) -> Result<Stages> {
+        let (dst, detection) = self.check(rgb, width, height, config)?;
+        let gpu = &self.gpu;
+        let mut guard = self.lock_workspace()?;
+        let ws = self.workspace_for(&mut guard, rgb, (width, height), dst, detection)?;
+        let mut rec = Recorder::new(gpu, &mut ws.binds, "aliked stages");
+        let ws = &ws.bufs;
+        self.record_network(&mut rec, ws);
+        rec.submit()?;
+        let size = ws.acts.size;
+        let c = self.network.channels;
+        let q = self.network.quarter as u64;
+        let mut blocks = Vec::new();
+        let mut levels = Vec::new();
+        for i in 0..4 {
+            let px = size.div(SCALE[i]).pixels();
+            blocks.push(gpu.read::<f32>(ws.acts.block(i), 0, (c[i] as u64 * px) as usize)?);
+            let level = match i {
+                0 => &ws.acts.x1,
+                _ => ws.acts.level(i + 1),
+            };
+            levels.push(gpu.read::<f32>(level, 0, (q * px) as usize)?);
+        }
+        let full = gpu.read::<f32>(&ws.acts.score, 0, size.pixels() as usize)?;
+        let (layout, _) = map_layout(size, dst);
+        let mut score_map = Vec::with_capacity((dst.0 * dst.1) as usize);
+        for y in 0..dst.1 {
+            let at = (layout.offset + y * layout.stride) as usize;
+            score_map.extend_from_slice(&full[at..at + dst.0 as usize]);
+        }
+        Ok(Stages {
+            padded: (size.w, size.h),
+            blocks,
+            levels,
+            score_map,
+        })
+    }
+
+    fn record_network(&self, rec: &mut Recorder, ws: &Buffers) {
+        rec.stage("aliked.preprocess");
+        self.preprocess.record(
+            rec,
+            &ws.resampling,
+            &ws.rgb,
+            &ws.planes,
+            &ws.taps,
+            &ws.image,
+        );
+        let dst = ws.resampling.dst;
+        let (_, pad) = map_layout(ws.acts.size, dst);
+        self.layers.pad(
+            rec,
+            &ws.image.chunks[0].buffer,
+            ws.image.geom,
+            Size { w: dst.0, h: dst.1 },
+            ws.acts.size,
+            pad,
+            &ws.acts.input,
+        );
+        ws.acts.record(rec, &self.layers, &self.network);
+    }
+
+    /// Checks the input; returns the resized size and the detection rules.
+    fn check(
+        &self,
+        rgb: &[u8],
+        width: u32,
+        height: u32,
+        config: &AlikedConfig,
+    ) -> Result<((u32, u32), Detection)> {
+        if width == 0 || height == 0 {
+            return Err(Error::InvalidInput(format!("image is {width}×{height}")));
+        }
+        if rgb.len() as u64 != width as u64 * height as u64 * 3 {
+            return Err(Error::InvalidInput(format!(
+                "{width}×{height} RGB needs {} bytes, got {}",
+                width as u64 * height as u64 * 3,
+                rgb.len()
+            )));
+        }
+        if !(config.detection_threshold > 0.0) {
+            return Err(Error::InvalidInput(format!(
+                "ALIKED's detection_threshold must be positive (the official top-k mode is not offered), is {}",
+                config.detection_threshold
+            )));
+        }
+        if config.nms_radius == 0 {
+            return Err(Error::InvalidInput("nms_radius must be at least 1".into()));
+        }
+        let dst = match config.resize {
+            Some(0) => return Err(Error::InvalidInput("resize must be positive".into())),
+            Some(side) => resized_size(width, height, side),
+            None => (width, height),
+        };
+        if dst.0 < MIN_SIDE || dst.1 < MIN_SIDE {
+            return Err(Error::InvalidInput(format!(
+                "the image is {}×{} after resizing ({width}×{height} before); ALIKED needs at least {MIN_SIDE}×{MIN_SIDE}",
+                dst.0, dst.1
+            )));
+        }
+        let limit = config.max_keypoints.unwrap_or(AlikedConfig::N_LIMIT_MAX);
+        let detection = Detection {
+            w: dst.0,
+            h: dst.1,
+            radius: config.nms_radius,
+            threshold: config.detection_threshold,
+            max_k: limit.min(u32::MAX as usize) as u32,
+        };
+        let what = format!("a {}×{} image", dst.0, dst.1);
+        let padded = (dst.0.next_multiple_of(32), dst.1.next_multiple_of(32));
+        self.gpu.check_loops(
+            "aliked.network",
+            &what,
+            network_loop_iterations(&self.network),
+        )?;
+        self.gpu
+            .check_loops("aliked.dkd", &what, detection.loop_iterations())?;
+        self.gpu
+            .check_loops("aliked.sddh", &what, self.sddh.loop_iterations())?;
+        let _ = padded;
+        Ok((dst, detection))
+    }
+
+    /// The workspace slot; a panic in another thread while it held the lock is an error.
+    fn lock_workspace(&self) -> Result<std::sync::MutexGuard<'_, Option<Workspace>>> {
+        self.workspace.lock().map_err(|_| Error::Gpu {
+            context: "ALIKED workspace".into(),
+            source: "poisoned by a panic in another thread".into(),
+        })
+    }
+
+    /// The workspace for this size and rule (made anew when either changes), with `rgb`
+    /// uploaded.
+    fn workspace_for<'w>(
+        &self,
+        slot: &'w mut Option<Workspace>,
+        rgb: &[u8],
+        src: (u32, u32),
+        dst: (u32, u32),
+        detection: Detection,
+    ) -> Result<&'w mut Workspace> {
+        let key = SizeKey {
+            src,
+            dst,
+            detection,
+        };
+        if slot.as_ref().map(|w| w.key) != Some(key) {
+            *slot = None;
+            let gpu = &self.gpu;
+            let resampling = Resampling::new(src, dst);
+            let plane = match resampling.is_identity() {
+                true => 4,
+                false => src.0 as u64 * src.1 as u64 * 4,
+            };
+            let padded = Size {
+                w: dst.0.next_multiple_of(32),
+                h: dst.1.next_multiple_of(32),
+            };
+            let cap = detection.keypoint_capacity();
+            let bufs = Buffers {
+                rgb: gpu.storage("aliked.rgb", (rgb.len() as u64).next_multiple_of(4))?,
+                planes: [
+                    gpu.storage("aliked.plane0", plane)?,
+                    gpu.storage("aliked.plane1", plane)?,
+                ],
+                taps: gpu.upload("aliked.taps", &resampling.taps())?,
+                resampling,
+                image: ImagePlanes::new(gpu, "aliked.image", Geometry::new(dst.0, dst.1), 3)?,
+                acts: Activations::new(gpu, &self.network, padded)?,
+                dkd: DkdBuffers::new(gpu, &detection)?,
+                sddh: self.sddh.buffers(gpu, cap)?,
+                descriptors: gpu.storage(
+                    "aliked.descriptors",
+                    cap as u64 * self.model.descriptor_dim() as u64 * 4,
+                )?,
+            };
+            *slot = Some(Workspace {
+                key,
+                bufs,
+                binds: RecorderState::default(),
+            });
+        }
+        let ws = slot.as_mut().expect("workspace");
+        let mut bytes = rgb.to_vec();
+        bytes.resize(rgb.len().next_multiple_of(4), 0);
+        self.gpu.write(&ws.bufs.rgb, 0, &bytes);
+        Ok(ws)
+    }
+}
+
+/// Where the image lies in the padded plane (InputPadder centres it: the odd pixel goes
+/// right / bottom), and the padding before it.
+fn map_layout(padded: Size, image: (u32, u32)) -> (MapLayout, (u32, u32)) {
+    let pad = ((padded.w - image.0) / 2, (padded.h - image.1) / 2);
+    let layout = MapLayout {
+        stride: padded.w,
+        offset: pad.1 * padded.w + pad.0,
+    };
+    (layout, pad)
+}
+
+/// Loop iterations of the network's worst invocation: a 1×1 over the deformable block 4's
+/// columns (9·C input planes), or a 3×3's input channels × 3 rows.
+fn network_loop_iterations(net: &Network) -> u64 {
+    let c4 = net.channels[3] as u64;
+    (9 * c4 + 1).max(4 * c4 + 1)
 }
 
 impl Extractor for Aliked {
@@ -178,7 +558,7 @@ impl Extractor for Aliked {
     ) -> ExtractFuture<'a, GpuFeatures> {
         Box::pin(async move {
             let config = AlikedConfig::from_options(options);
-            self.extract_on_gpu(rgb, width, height, &config).await
+            self.extract_on_gpu(rgb, width, height, &config, true).await
         })
     }
 }

@@ -182,58 +182,25 @@ impl Detect {
             ],
             self.nms.groups([s.w, s.h, 1]),
         );
-        for shift in [24u32, 16, 8, 0] {
-            if shift < 24 {
-                let ph = Params { shift, ..p };
-                rec.dispatch(
-                    &self.hist,
-                    &ph,
-                    &[
-                        read("cand", &bufs.cand),
-                        write("hist", &bufs.hist),
-                        read("state", &bufs.state),
-                    ],
-                    self.hist.groups([p.cand_cap, 1, 1]),
-                );
-            }
-            // A single invocation walks the histogram.
-            rec.dispatch(
-                &self.select,
-                &Params { shift, ..p },
-                &[write("hist", &bufs.hist), write("state", &bufs.state)],
-                [1, 1, 1],
-            );
-        }
-        rec.dispatch(
-            &self.count,
-            &p,
-            &[
-                read("keys", &bufs.keys),
-                read("state", &bufs.state),
-                write("seg", &bufs.seg),
-            ],
-            self.count.groups([p.n_segs, 1, 1]),
-        );
-        // One workgroup scans every segment.
-        rec.dispatch(
-            &self.scan,
-            &p,
-            &[write("state", &bufs.state), write("seg", &bufs.seg)],
-            [1, 1, 1],
-        );
-        rec.dispatch(
-            &self.emit,
-            &p,
-            &[
-                read("heat", heat),
-                read("keys", &bufs.keys),
-                read("state", &bufs.state),
-                read("seg", &bufs.seg),
-                write("index", out.index),
-                write("scores", out.scores),
-            ],
-            self.emit.groups([p.n_segs, 1, 1]),
-        );
+        let topk = crate::extract::topk::TopKKernels {
+            select: &self.select,
+            hist: &self.hist,
+            count: &self.count,
+            scan: &self.scan,
+            emit: &self.emit,
+        };
+        let b = crate::extract::topk::TopKBuffers {
+            heat,
+            keys: &bufs.keys,
+            cand: &bufs.cand,
+            hist: &bufs.hist,
+            state: &bufs.state,
+            seg: &bufs.seg,
+            index: out.index,
+            scores: out.scores,
+        };
+        let params = |shift| Params { shift, ..p };
+        crate::extract::topk::record(rec, &topk, &b, params, p.cand_cap, p.n_segs);
     }
 
     /// Records the last step: descriptors L2-normalised, keypoints mapped back to the

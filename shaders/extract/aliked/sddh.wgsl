@@ -1,0 +1,260 @@
+// ALIKED's descriptor head (SDDH, "sparse deformable descriptor head") at the keypoints:
+// - offsets: the K×K patch of the normalised feature map at the keypoint (its corner from
+//   the truncated position, clamped as get_patches does), a K×K conv to 2M channels, SELU,
+//   a 1×1 conv, clamped to ±max(h, w)/4: M sampling offsets (x in channels 0..M, y in M..2M);
+// - sample: the normalised feature map read bilinearly at keypoint + offset (grid_sample,
+//   align_corners=True, zeros outside);
+// - transform: the 1×1 sf_conv and SELU on each sample;
+// - describe: Σ over samples and channels with agg_weights [M][C][C], L2-normalised.
+//
+// The feature map is never stored: a pixel's 4·(C/4) channels are the level-1 features and
+// the three lower levels upsampled there (align_corners=True), normalised over channels
+// (F.normalize, eps 1e-12), computed where SDDH reads them. Keypoints are processed in
+// chunks; `n` is a keypoint's index, `n − kp0` its row in the chunk's scratch.
+
+struct Params {
+    wp: u32,        // padded size (the network's resolution)
+    hp: u32,
+    pad_x: u32,     // InputPadder's columns / rows before the image
+    pad_y: u32,
+    w: u32,         // the image (the unpadded feature map)
+    h: u32,
+    dim: u32,       // C
+    quarter: u32,   // C / 4: channels per level
+    m: u32,         // M sampling positions
+    k: u32,         // K, the patch side
+    kp0: u32,       // first keypoint of the chunk
+    chunk: u32,
+    max_offset: f32,
+    o_w0: u32,      // offsets into `wts`: offset_conv.0 weight [2M][C][K·K], bias [2M]
+    o_b0: u32,
+    o_w1: u32,      // offset_conv.2 weight [2M][2M], bias [2M]
+    o_b1: u32,
+    o_sf: u32,      // sf_conv, transposed: [C_in][C_out]
+    o_agg: u32,     // agg_weights [M][C][C]
+    _pad: u32,
+    levels: array<Level, 3>,
+}
+
+@group(0) @binding(0) var<uniform> p: Params;
+@group(0) @binding(1) var<storage, read> x1: array<f32>;
+@group(0) @binding(2) var<storage, read> levels: array<f32>;
+@group(0) @binding(3) var<storage, read> state: array<u32>;
+@group(0) @binding(4) var<storage, read> kpts_norm: array<vec2<f32>>;
+@group(0) @binding(5) var<storage, read> wts: array<f32>;
+@group(0) @binding(6) var<storage, read_write> offsets: array<f32>;
+@group(0) @binding(7) var<storage, read_write> samples: array<f32>;
+@group(0) @binding(8) var<storage, read_write> desc: array<f32>;
+
+#import shared/math
+#import shared/upsample
+
+// state[3]: the keypoint count (shared/topk).
+var<workgroup> count_wg: u32;
+
+fn keypoint_count(lid: u32) -> u32 {
+    if (lid == 0u) {
+        count_wg = state[3];
+    }
+    return workgroupUniformLoad(&count_wg);
+}
+
+// Channel c of the aggregated (not yet normalised) feature map at image pixel (x, y).
+fn feature(c: u32, x: u32, y: u32) -> f32 {
+    let px = x + p.pad_x;
+    let py = y + p.pad_y;
+    let q = p.quarter;
+    if (c < q) {
+        return x1[(c * p.hp + py) * p.wp + px];
+    }
+    return level_at(p.levels[c / q - 1u], c % q, px, py);
+}
+
+fn norm_at(x: u32, y: u32) -> f32 {
+    var s = 0.0;
+    for (var c = 0u; c < p.dim; c++) {
+        let v = feature(c, x, y);
+        s += v * v;
+    }
+    return max(sqrt(s), 1e-12);
+}
+
+// The keypoint in the image's pixels, as SDDH computes it: (k / 2 + 0.5) · (w − 1, h − 1).
+fn keypoint_px(n: u32) -> vec2<f32> {
+    let wh = vec2<f32>(f32(p.w - 1u), f32(p.h - 1u));
+    return (kpts_norm[n] / 2.0 + 0.5) * wh;
+}
+
+const PATCH_MAX: u32 = 1152u; // C · K² for C = 128, K = 3
+const HIDDEN_MAX: u32 = 64u;  // 2M for M = 32
+var<workgroup> patch_vals: array<f32, PATCH_MAX>;
+var<workgroup> patch_norm: array<f32, 9>;
+var<workgroup> hidden: array<f32, HIDDEN_MAX>;
+
+@compute @workgroup_size(64, 1, 1)
+fn offsets_conv(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid3: vec3<u32>) {
+    let lid = lid3.x;
+    let n = p.kp0 + wg.x;
+    if (n >= keypoint_count(lid)) {
+        return;
+    }
+    let kk = p.k * p.k;
+    let kp = keypoint_px(n);
+    // get_patches: corner = long(long(kp) − K/2 + 1), clamped to [0, size − 1 − K].
+    let kl = vec2<f32>(vec2<u32>(kp));
+    let cf = kl - f32(p.k) / 2.0 + 1.0;
+    let cx = u32(clamp(i32(cf.x), 0, i32(p.w) - 1 - i32(p.k)));
+    let cy = u32(clamp(i32(cf.y), 0, i32(p.h) - 1 - i32(p.k)));
+    for (var e = lid; e < p.dim * kk; e += 64u) {
+        let t = e % kk;
+        patch_vals[e] = feature(e / kk, cx + t % p.k, cy + t / p.k);
+    }
+    workgroupBarrier();
+    if (lid < kk) {
+        var s = 0.0;
+        for (var c = 0u; c < p.dim; c++) {
+            let v = patch_vals[c * kk + lid];
+            s += v * v;
+        }
+        patch_norm[lid] = max(sqrt(s), 1e-12);
+    }
+    workgroupBarrier();
+    for (var e = lid; e < p.dim * kk; e += 64u) {
+        patch_vals[e] = patch_vals[e] / patch_norm[e % kk];
+    }
+    workgroupBarrier();
+    let m2 = 2u * p.m;
+    for (var j = lid; j < m2; j += 64u) {
+        var o = wts[p.o_b0 + j];
+        let row = p.o_w0 + j * p.dim * kk;
+        for (var e = 0u; e < p.dim * kk; e++) {
+            o += wts[row + e] * patch_vals[e];
+        }
+        hidden[j] = selu(o);
+    }
+    workgroupBarrier();
+    for (var j = lid; j < m2; j += 64u) {
+        var o = wts[p.o_b1 + j];
+        for (var i = 0u; i < m2; i++) {
+            o += wts[p.o_w1 + j * m2 + i] * hidden[i];
+        }
+        offsets[n * m2 + j] = clamp(o, -p.max_offset, p.max_offset);
+    }
+}
+
+// Where sample s of keypoint n reads, in pixels: grid_sample's unnormalisation of
+// 2·pos/(w − 1, h − 1) − 1, as the official code goes through [−1, 1].
+fn sample_px(n: u32, s: u32) -> vec2<f32> {
+    let m2 = 2u * p.m;
+    let pos = keypoint_px(n) + vec2<f32>(offsets[n * m2 + s], offsets[n * m2 + p.m + s]);
+    let wh = vec2<f32>(f32(p.w - 1u), f32(p.h - 1u));
+    let g = 2.0 * pos / wh - 1.0;
+    return (g + 1.0) / 2.0 * wh;
+}
+
+fn corner_of(at: vec2<f32>, c: u32) -> vec2<i32> {
+    return vec2<i32>(floor(at)) + vec2<i32>(i32(c & 1u), i32(c >> 1u));
+}
+
+fn inside(q: vec2<i32>) -> bool {
+    return q.x >= 0 && q.y >= 0 && q.x < i32(p.w) && q.y < i32(p.h);
+}
+
+var<workgroup> corner_norm: array<f32, 128>; // 4M for M = 32
+
+@compute @workgroup_size(128, 1, 1)
+fn sample(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid3: vec3<u32>) {
+    let lid = lid3.x;
+    let n = p.kp0 + wg.x;
+    if (n >= keypoint_count(lid)) {
+        return;
+    }
+    if (lid < 4u * p.m) {
+        let q = corner_of(sample_px(n, lid / 4u), lid % 4u);
+        corner_norm[lid] = select(1.0, norm_at(u32(q.x), u32(q.y)), inside(q));
+    }
+    workgroupBarrier();
+    let c = lid;
+    if (c >= p.dim) {
+        return;
+    }
+    for (var s = 0u; s < p.m; s++) {
+        let at = sample_px(n, s);
+        let f = at - floor(at);
+        // grid_sample's weights: nw, ne, sw, se.
+        let wts4 = vec4<f32>((1.0 - f.x) * (1.0 - f.y), f.x * (1.0 - f.y), (1.0 - f.x) * f.y, f.x * f.y);
+        var v = 0.0;
+        for (var k = 0u; k < 4u; k++) {
+            let q = corner_of(at, k);
+            if (inside(q)) {
+                v += feature(c, u32(q.x), u32(q.y)) / corner_norm[4u * s + k] * wts4[k];
+            }
+        }
+        samples[((n - p.kp0) * p.m + s) * p.dim + c] = v;
+    }
+}
+
+// samples → SELU(sf_conv(samples)) in place is not possible (every output reads the whole
+// sample), so transform writes the upper half of the scratch: rows chunk·M onwards.
+@compute @workgroup_size(64, 1, 1)
+fn transform(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let d4 = p.dim / 4u;
+    let row = gid.x / d4; // (local keypoint, sample)
+    let o = (gid.x % d4) * 4u;
+    let n = p.kp0 + row / p.m;
+    if (row >= p.chunk * p.m || n >= state[3]) {
+        return;
+    }
+    var acc = vec4<f32>(0.0);
+    for (var c = 0u; c < p.dim; c++) {
+        let v = samples[row * p.dim + c];
+        let at = p.o_sf + c * p.dim + o;
+        acc += v * vec4<f32>(wts[at], wts[at + 1u], wts[at + 2u], wts[at + 3u]);
+    }
+    let out = (p.chunk * p.m + row) * p.dim + o;
+    samples[out] = selu(acc.x);
+    samples[out + 1u] = selu(acc.y);
+    samples[out + 2u] = selu(acc.z);
+    samples[out + 3u] = selu(acc.w);
+}
+
+var<workgroup> sq: array<f32, 32>;
+
+@compute @workgroup_size(32, 1, 1)
+fn describe(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid3: vec3<u32>) {
+    let lid = lid3.x;
+    let n = p.kp0 + wg.x;
+    if (n >= keypoint_count(lid)) {
+        return;
+    }
+    let d4 = p.dim / 4u;
+    let o = lid * 4u;
+    var acc = vec4<f32>(0.0);
+    if (lid < d4) {
+        let base = (p.chunk * p.m + (n - p.kp0) * p.m) * p.dim;
+        for (var s = 0u; s < p.m; s++) {
+            for (var c = 0u; c < p.dim; c++) {
+                let v = samples[base + s * p.dim + c];
+                let at = p.o_agg + (s * p.dim + c) * p.dim + o;
+                acc += v * vec4<f32>(wts[at], wts[at + 1u], wts[at + 2u], wts[at + 3u]);
+            }
+        }
+    }
+    sq[lid] = dot(acc, acc);
+    workgroupBarrier();
+    if (lid == 0u) {
+        var s = 0.0;
+        for (var i = 0u; i < 32u; i++) {
+            s += sq[i];
+        }
+        sq[0] = max(sqrt(s), 1e-12);
+    }
+    workgroupBarrier();
+    if (lid < d4) {
+        let v = acc / sq[0];
+        desc[n * p.dim + o] = v.x;
+        desc[n * p.dim + o + 1u] = v.y;
+        desc[n * p.dim + o + 2u] = v.z;
+        desc[n * p.dim + o + 3u] = v.w;
+    }
+}

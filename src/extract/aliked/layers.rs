@@ -1,0 +1,360 @@
+//! `shaders/extract/aliked/{conv,deform,resample}.wgsl`: ALIKED's layers on the GPU, each a
+//! dispatch on dense `[c][h][w]` planes: 3×3 and 1×1 convolutions with their epilogue, the
+//! sampling of a deformable convolution, replicate padding, average pooling and the
+//! aggregation of the upsampled levels.
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::Result;
+use crate::gpu::{kernels, read, write, GpuContext, Recorder};
+
+use super::weights::ConvWeights;
+
+/// What follows a convolution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Act {
+    /// Nothing.
+    None = 0,
+    /// SELU.
+    Selu = 1,
+    /// Sigmoid.
+    Sigmoid = 2,
+}
+
+/// Mirrors `Params` in `conv.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+struct ConvParams {
+    w: u32,
+    h: u32,
+    cin: u32,
+    cout: u32,
+    cout4: u32,
+    tiles_x: u32,
+    act: u32,
+    residual: u32,
+}
+
+/// Mirrors `Params` in `deform.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+struct DeformParams {
+    w: u32,
+    h: u32,
+    cin: u32,
+    max_offset: f32,
+}
+
+/// Mirrors `Level` in `shaders/shared/upsample.wgsl`: planes of one level inside a packed
+/// buffer, read upsampled to the full resolution.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable, PartialEq)]
+pub struct Level {
+    /// Float index of the level's first plane.
+    pub base: u32,
+    /// Floats per plane.
+    pub plane: u32,
+    /// (w, h) of the level.
+    pub size: [u32; 2],
+    /// align_corners scale, (w − 1)/(W − 1) and (h − 1)/(H − 1), in f32 as torch has it.
+    pub scale: [f32; 2],
+    _pad: [u32; 2],
+}
+
+impl Level {
+    /// A `w × h` level at float `base`, upsampled to `full`.
+    pub fn new(base: u32, (w, h): (u32, u32), full: (u32, u32)) -> Self {
+        let scale = |i: u32, o: u32| match o > 1 {
+            true => (i - 1) as f32 / (o - 1) as f32,
+            false => 0.0,
+        };
+        Self {
+            base,
+            plane: w * h,
+            size: [w, h],
+            scale: [scale(w, full.0), scale(h, full.1)],
+            _pad: [0; 2],
+        }
+    }
+}
+
+/// Mirrors `Params` in `resample.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+struct ResampleParams {
+    w: u32,
+    h: u32,
+    src_w: u32,
+    src_h: u32,
+    pad_x: u32,
+    pad_y: u32,
+    src_stride: u32,
+    src_plane: u32,
+    src_at: u32,
+    factor: u32,
+    channels: u32,
+    act: u32,
+    levels: [Level; 3],
+}
+
+kernels! {
+    /// The convolutions.
+    pub struct ConvKernels from "extract/aliked/conv" with ConvParams {
+        conv3x3: "conv3x3",
+        conv1x1: "conv1x1",
+    }
+}
+
+kernels! {
+    /// The deformable convolution's sampling.
+    pub struct DeformKernels from "extract/aliked/deform" with DeformParams {
+        sample: "sample",
+    }
+}
+
+kernels! {
+    /// Padding, pooling, aggregation.
+    pub struct ResampleKernels from "extract/aliked/resample" with ResampleParams {
+        pad: "pad",
+        pool: "pool",
+        aggregate: "aggregate",
+    }
+}
+
+/// A convolution's weights on the GPU, in the kernels' layout.
+pub struct Conv {
+    wts: wgpu::Buffer,
+    bias: wgpu::Buffer,
+    /// Input planes (cin · taps for a deformable conv's regular weights, read as a 1×1).
+    pub cin: u32,
+    /// Output channels.
+    pub cout: u32,
+    /// 9 (3×3) or 1.
+    pub taps: u32,
+}
+
+impl Conv {
+    /// Uploads `c`.
+    pub fn new(gpu: &GpuContext, label: &str, c: &ConvWeights) -> Result<Self> {
+        Ok(Self {
+            wts: gpu.upload(&format!("{label}.w"), &c.gpu_layout())?,
+            bias: gpu.upload(&format!("{label}.b"), &c.gpu_bias())?,
+            cin: c.cin as u32,
+            cout: c.cout as u32,
+            taps: c.taps as u32,
+        })
+    }
+
+    /// Uploads a deformable conv's regular weights, to run as a 1×1 over its columns.
+    pub fn columns(gpu: &GpuContext, label: &str, c: &ConvWeights) -> Result<Self> {
+        let mut conv = Self::new(gpu, label, c)?;
+        conv.cin *= conv.taps;
+        conv.taps = 1;
+        Ok(conv)
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> u64 {
+        self.wts.size() + self.bias.size()
+    }
+}
+
+/// A `w × h` dense plane size.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Size {
+    /// Width.
+    pub w: u32,
+    /// Height.
+    pub h: u32,
+}
+
+impl Size {
+    /// Pixels.
+    pub fn pixels(self) -> u64 {
+        self.w as u64 * self.h as u64
+    }
+
+    /// Divided by `f` (pooling).
+    pub fn div(self, f: u32) -> Self {
+        Self {
+            w: self.w / f,
+            h: self.h / f,
+        }
+    }
+}
+
+/// The layers' kernels.
+pub struct Layers {
+    conv: ConvKernels,
+    deform: DeformKernels,
+    resample: ResampleKernels,
+}
+
+impl Layers {
+    /// Compiles (or takes from the device's cache) the kernels.
+    pub fn new(gpu: &GpuContext) -> Result<Self> {
+        Ok(Self {
+            conv: ConvKernels::new(gpu)?,
+            deform: DeformKernels::new(gpu)?,
+            resample: ResampleKernels::new(gpu)?,
+        })
+    }
+
+    /// `out = act(conv(inp) + bias [+ res])` at size `s` (zero padding for 3×3).
+    #[allow(clippy::too_many_arguments)]
+    pub fn conv(
+        &self,
+        rec: &mut Recorder,
+        c: &Conv,
+        s: Size,
+        inp: &wgpu::Buffer,
+        res: Option<&wgpu::Buffer>,
+        act: Act,
+        out: &wgpu::Buffer,
+    ) {
+        let params = ConvParams {
+            w: s.w,
+            h: s.h,
+            cin: c.cin,
+            cout: c.cout,
+            cout4: c.cout.div_ceil(4),
+            tiles_x: s.w.div_ceil(4),
+            act: act as u32,
+            residual: res.is_some() as u32,
+        };
+        let kernel = match c.taps {
+            9 => &self.conv.conv3x3,
+            _ => &self.conv.conv1x1,
+        };
+        let groups = kernel.groups([params.tiles_x, s.h, 1]);
+        rec.dispatch(
+            kernel,
+            &params,
+            &[
+                read("inp", inp),
+                read("wts", &c.wts),
+                read("bias", &c.bias),
+                read("res", res.unwrap_or(&c.bias)),
+                write("out", out),
+            ],
+            [groups[0], groups[1], c.cout.div_ceil(8)],
+        );
+    }
+
+    /// The columns of a deformable 3×3 conv of `inp` (`cin` planes) moved by `offsets`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn deform_columns(
+        &self,
+        rec: &mut Recorder,
+        s: Size,
+        cin: u32,
+        inp: &wgpu::Buffer,
+        offsets: &wgpu::Buffer,
+        max_offset: f32,
+        cols: &wgpu::Buffer,
+    ) {
+        let params = DeformParams {
+            w: s.w,
+            h: s.h,
+            cin,
+            max_offset,
+        };
+        rec.dispatch(
+            &self.deform.sample,
+            &params,
+            &[
+                read("inp", inp),
+                read("offsets", offsets),
+                write("cols", cols),
+            ],
+            self.deform.sample.groups([s.w, s.h, cin]),
+        );
+    }
+
+    /// The padded input from the preprocessed planes `src` (DISK's layout, `geom`).
+    #[allow(clippy::too_many_arguments)]
+    pub fn pad(
+        &self,
+        rec: &mut Recorder,
+        src: &wgpu::Buffer,
+        geom: crate::extract::disk::act::Geometry,
+        image: Size,
+        padded: Size,
+        pad: (u32, u32),
+        dst: &wgpu::Buffer,
+    ) {
+        let params = ResampleParams {
+            w: padded.w,
+            h: padded.h,
+            src_w: image.w,
+            src_h: image.h,
+            pad_x: pad.0,
+            pad_y: pad.1,
+            src_stride: geom.stride,
+            src_plane: geom.plane(),
+            src_at: geom.index(0, 0) as u32,
+            channels: 3,
+            ..Default::default()
+        };
+        rec.dispatch(
+            &self.resample.pad,
+            &params,
+            &[read("src", src), write("dst", dst)],
+            self.resample.pad.groups([padded.w, padded.h, 3]),
+        );
+    }
+
+    /// `dst = avg_pool2d(src, f)`; `s` is the source size.
+    pub fn pool(
+        &self,
+        rec: &mut Recorder,
+        s: Size,
+        channels: u32,
+        f: u32,
+        src: &wgpu::Buffer,
+        dst: &wgpu::Buffer,
+    ) {
+        let o = s.div(f);
+        let params = ResampleParams {
+            w: o.w,
+            h: o.h,
+            src_w: s.w,
+            src_h: s.h,
+            factor: f,
+            channels,
+            ..Default::default()
+        };
+        rec.dispatch(
+            &self.resample.pool,
+            &params,
+            &[read("src", src), write("dst", dst)],
+            self.resample.pool.groups([o.w, o.h, channels]),
+        );
+    }
+
+    /// `dst += Σ levels upsampled`, then SELU, over `channels` full-size planes.
+    pub fn aggregate(
+        &self,
+        rec: &mut Recorder,
+        s: Size,
+        channels: u32,
+        levels: [Level; 3],
+        packed: &wgpu::Buffer,
+        dst: &wgpu::Buffer,
+    ) {
+        let params = ResampleParams {
+            w: s.w,
+            h: s.h,
+            channels,
+            act: 1,
+            levels,
+            ..Default::default()
+        };
+        rec.dispatch(
+            &self.resample.aggregate,
+            &params,
+            &[read("levels", packed), write("dst", dst)],
+            self.resample.aggregate.groups([s.w, s.h, channels]),
+        );
+    }
+}

@@ -1,0 +1,243 @@
+//! `shaders/extract/aliked/sddh.wgsl`: ALIKED's descriptor head at the keypoints, in chunks
+//! of keypoints whose scratch fits one storage binding.
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::error::Result;
+use crate::gpu::{kernels, read, write, GpuContext, Recorder};
+
+use super::layers::{Level, Size};
+use super::weights::SddhWeights;
+
+/// Mirrors `Params` in `sddh.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+struct Params {
+    wp: u32,
+    hp: u32,
+    pad_x: u32,
+    pad_y: u32,
+    w: u32,
+    h: u32,
+    dim: u32,
+    quarter: u32,
+    m: u32,
+    k: u32,
+    kp0: u32,
+    chunk: u32,
+    max_offset: f32,
+    o_w0: u32,
+    o_b0: u32,
+    o_w1: u32,
+    o_b1: u32,
+    o_sf: u32,
+    o_agg: u32,
+    _pad: u32,
+    levels: [Level; 3],
+}
+
+kernels! {
+    /// The compiled kernels.
+    pub struct SddhKernels from "extract/aliked/sddh" with Params {
+        offsets: "offsets_conv",
+        sample: "sample",
+        transform: "transform",
+        describe: "describe",
+    }
+}
+
+/// SDDH's weights in one buffer, and their offsets.
+pub struct Sddh {
+    kernels: SddhKernels,
+    wts: wgpu::Buffer,
+    offsets: [u32; 6],
+    /// C.
+    pub dim: u32,
+    /// M.
+    pub m: u32,
+    /// K.
+    pub k: u32,
+}
+
+/// Where the dense network left what SDDH reads.
+pub struct FeatureLevels<'a> {
+    /// Level 1, `[C/4][hp][wp]`.
+    pub x1: &'a wgpu::Buffer,
+    /// Levels 2–4, packed.
+    pub packed: &'a wgpu::Buffer,
+    /// Their layout in `packed`.
+    pub levels: [Level; 3],
+    /// The padded size.
+    pub padded: Size,
+    /// InputPadder's columns and rows before the image.
+    pub pad: (u32, u32),
+    /// The image (the unpadded map).
+    pub image: Size,
+}
+
+/// The keypoints SDDH describes and where it writes.
+pub struct Keypoints<'a> {
+    /// The detection state (`[3]`: the count).
+    pub state: &'a wgpu::Buffer,
+    /// `[cap, 2]` in [−1, 1].
+    pub normalized: &'a wgpu::Buffer,
+    /// Slots.
+    pub cap: u32,
+    /// Out: `[cap, C]` L2-normalised descriptors.
+    pub descriptors: &'a wgpu::Buffer,
+}
+
+/// Per-keypoint scratch.
+pub struct SddhBuffers {
+    offsets: wgpu::Buffer,
+    samples: wgpu::Buffer,
+    /// Keypoints per chunk.
+    chunk: u32,
+}
+
+impl Sddh {
+    /// Uploads the weights and compiles the kernels.
+    pub fn new(gpu: &GpuContext, w: &SddhWeights, m: u32) -> Result<Self> {
+        let dim = w.sf.cout;
+        let mut all = Vec::new();
+        let mut offsets = [0u32; 6];
+        let mut sf_t = vec![0f32; dim * dim];
+        for o in 0..dim {
+            for i in 0..dim {
+                sf_t[i * dim + o] = w.sf.weight[o * dim + i];
+            }
+        }
+        let parts: [&[f32]; 6] = [
+            &w.offset0.weight,
+            &w.offset0.bias,
+            &w.offset1.weight,
+            &w.offset1.bias,
+            &sf_t,
+            &w.agg,
+        ];
+        for (i, part) in parts.iter().enumerate() {
+            offsets[i] = all.len() as u32;
+            all.extend_from_slice(part);
+        }
+        Ok(Self {
+            kernels: SddhKernels::new(gpu)?,
+            wts: gpu.upload("aliked.sddh", &all)?,
+            offsets,
+            dim: dim as u32,
+            m,
+            k: (w.offset0.taps as f64).sqrt() as u32,
+        })
+    }
+
+    /// Scratch for `cap` keypoints, chunked to fit the device's binding limit.
+    pub fn buffers(&self, gpu: &GpuContext, cap: u32) -> Result<SddhBuffers> {
+        let limits = gpu.limits();
+        let max = limits
+            .max_storage_buffer_binding_size
+            .min(limits.max_buffer_size);
+        // Samples and their transforms: 2·M·C floats per keypoint.
+        let per = 2 * self.m as u64 * self.dim as u64 * 4;
+        // transform's grid: C/4 invocations per sample, 64 per workgroup, 65,535 workgroups.
+        let grid = 65_535 * 64 * 4 / (self.m as u64 * self.dim as u64);
+        let chunk = (max / per).min(grid).clamp(1, cap.max(1) as u64) as u32;
+        Ok(SddhBuffers {
+            offsets: gpu.storage(
+                "aliked.sddh.offsets",
+                cap.max(1) as u64 * 2 * self.m as u64 * 4,
+            )?,
+            samples: gpu.storage("aliked.sddh.samples", chunk as u64 * per)?,
+            chunk,
+        })
+    }
+
+    /// Records the descriptors of `kp` from `f`.
+    pub fn record(&self, rec: &mut Recorder, f: &FeatureLevels, kp: &Keypoints, b: &SddhBuffers) {
+        let o = self.offsets;
+        let base = Params {
+            wp: f.padded.w,
+            hp: f.padded.h,
+            pad_x: f.pad.0,
+            pad_y: f.pad.1,
+            w: f.image.w,
+            h: f.image.h,
+            dim: self.dim,
+            quarter: self.dim / 4,
+            m: self.m,
+            k: self.k,
+            chunk: b.chunk,
+            max_offset: f.image.w.max(f.image.h) as f32 / 4.0,
+            o_w0: o[0],
+            o_b0: o[1],
+            o_w1: o[2],
+            o_b1: o[3],
+            o_sf: o[4],
+            o_agg: o[5],
+            levels: f.levels,
+            ..Default::default()
+        };
+        let k = &self.kernels;
+        let mut kp0 = 0;
+        while kp0 < kp.cap {
+            let n = b.chunk.min(kp.cap - kp0);
+            let p = Params { kp0, ..base };
+            rec.dispatch(
+                &k.offsets,
+                &p,
+                &[
+                    read("x1", f.x1),
+                    read("levels", f.packed),
+                    read("state", kp.state),
+                    read("kpts_norm", kp.normalized),
+                    read("wts", &self.wts),
+                    write("offsets", &b.offsets),
+                ],
+                [n, 1, 1],
+            );
+            rec.dispatch(
+                &k.sample,
+                &p,
+                &[
+                    read("x1", f.x1),
+                    read("levels", f.packed),
+                    read("state", kp.state),
+                    read("kpts_norm", kp.normalized),
+                    read("offsets", &b.offsets),
+                    write("samples", &b.samples),
+                ],
+                [n, 1, 1],
+            );
+            rec.dispatch(
+                &k.transform,
+                &p,
+                &[
+                    read("state", kp.state),
+                    read("wts", &self.wts),
+                    write("samples", &b.samples),
+                ],
+                k.transform.groups([n * self.m * self.dim / 4, 1, 1]),
+            );
+            rec.dispatch(
+                &k.describe,
+                &p,
+                &[
+                    read("state", kp.state),
+                    read("wts", &self.wts),
+                    read("samples", &b.samples),
+                    write("desc", kp.descriptors),
+                ],
+                [n, 1, 1],
+            );
+            kp0 += n;
+        }
+    }
+}
+
+impl Sddh {
+    /// Loop iterations of the worst invocation: the offset conv's C·K² per output, or the
+    /// aggregation's M·C.
+    pub fn loop_iterations(&self) -> u64 {
+        let patch = (self.dim * self.k * self.k) as u64;
+        let agg = (self.m * self.dim) as u64;
+        (patch + 2 * self.dim as u64 + 64).max(agg + 33)
+    }
+}

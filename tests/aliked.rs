@@ -1,0 +1,155 @@
+//! ALIKED on the GPU against the official model (fixtures from tools/reference.py): the dense
+//! stages and the extraction of each model on a small odd-sized image, the operators
+//! (deformable convolution, DKD, SDDH) on awkward inputs against their CPU references and the
+//! official operators, and end to end on the bundled pair.
+
+mod common;
+
+use std::sync::OnceLock;
+
+use common::{fixture, gpu};
+use lightglue_wgpu::extract::aliked::{Aliked, AlikedConfig, AlikedModel};
+use lightglue_wgpu::weights::pretrained::Pretrained;
+use lightglue_wgpu::{ImageFeatures, TensorFile};
+
+/// One extractor per model, built once.
+fn aliked(model: AlikedModel) -> &'static Aliked {
+    static MODELS: [OnceLock<Aliked>; 4] = [const { OnceLock::new() }; 4];
+    let i = AlikedModel::ALL.iter().position(|m| *m == model).unwrap();
+    MODELS[i].get_or_init(|| {
+        let p: Pretrained = model.weights();
+        Aliked::from_file(&gpu(), model, common::weights_path(p)).unwrap()
+    })
+}
+
+fn small() -> &'static (TensorFile, Vec<u8>, u32, u32) {
+    static SMALL: OnceLock<(TensorFile, Vec<u8>, u32, u32)> = OnceLock::new();
+    SMALL.get_or_init(|| {
+        let f = fixture("aliked_extract_small");
+        let (shape, rgb) = f.u8("image").unwrap();
+        (f, rgb, shape[1] as u32, shape[0] as u32)
+    })
+}
+
+/// Largest |a − b| relative to the largest |b|.
+fn rel_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    let scale = b.iter().fold(0f32, |m, v| m.max(v.abs())).max(1e-12);
+    a.iter().zip(b).fold(0f32, |m, (x, y)| m.max((x - y).abs())) / scale
+}
+
+fn no_resize() -> AlikedConfig {
+    AlikedConfig {
+        resize: None,
+        ..AlikedConfig::default()
+    }
+}
+
+#[test]
+fn n16_dense_stages_match_the_official_model() {
+    let (f, rgb, w, h) = small();
+    let s = aliked(AlikedModel::N16)
+        .stages(rgb, *w, *h, &no_resize())
+        .unwrap();
+    assert_eq!(s.padded, (256, 192));
+    for i in 0..4 {
+        let want = f.f32(&format!("n16.block{}", i + 1)).unwrap();
+        let d = rel_diff(&s.blocks[i], &want.data);
+        eprintln!("block{}: rel diff {d:.2e}", i + 1);
+        assert!(d < 2e-3, "block{}: {d}", i + 1);
+        let want = f.f32(&format!("n16.x{}", i + 1)).unwrap();
+        let d = rel_diff(&s.levels[i], &want.data);
+        eprintln!("x{}: rel diff {d:.2e}", i + 1);
+        assert!(d < 2e-3, "x{}: {d}", i + 1);
+    }
+    let want = f.f32("n16.score_map").unwrap();
+    let d = common::max_abs_diff(&s.score_map, &want.data);
+    eprintln!("score map: max abs diff {:?}", d);
+    assert!(d.0 < 1e-4, "score map: {d:?}");
+}
+
+/// Our keypoints against the official ones: every official keypoint has one of ours within
+/// 0.5 px (at least `share` of them), with its descriptor at cosine ≥ 0.999 and its score
+/// close.
+fn compare(
+    ours: &ImageFeatures,
+    kpts: &[f32],
+    scores: &[f32],
+    desc: &[f32],
+    share: f64,
+    what: &str,
+) {
+    let n = kpts.len() / 2;
+    let dim = ours.descriptor_dim;
+    assert_eq!(desc.len(), n * dim, "{what}: descriptor width");
+    let mut close = 0;
+    let mut worst_cos = 1f32;
+    let mut worst_score = 0f32;
+    for i in 0..n {
+        let (x, y) = (kpts[2 * i], kpts[2 * i + 1]);
+        let best = ours
+            .keypoints
+            .iter()
+            .enumerate()
+            .map(|(j, k)| (j, (k[0] - x).hypot(k[1] - y)))
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        let Some((j, d)) = best else { continue };
+        if d > 0.5 {
+            continue;
+        }
+        close += 1;
+        let a = &ours.descriptors[j * dim..(j + 1) * dim];
+        let b = &desc[i * dim..(i + 1) * dim];
+        let cos: f32 = a.iter().zip(b).map(|(p, q)| p * q).sum();
+        worst_cos = worst_cos.min(cos);
+        worst_score = worst_score.max((ours.scores[j] - scores[i]).abs());
+    }
+    eprintln!(
+        "{what}: {} ours, {n} official, {close} within 0.5 px, worst cosine {worst_cos:.5}, worst score diff {worst_score:.2e}",
+        ours.len()
+    );
+    assert!(
+        close as f64 >= share * n as f64,
+        "{what}: {close} of {n} within 0.5 px"
+    );
+    assert!(worst_cos >= 0.999, "{what}: cosine {worst_cos}");
+    assert!(worst_score < 1e-3, "{what}: score {worst_score}");
+}
+
+fn extract_small(model: AlikedModel, prefix: &str, config: &AlikedConfig) {
+    let (f, rgb, w, h) = small();
+    let img = image::RgbImage::from_raw(*w, *h, rgb.clone()).unwrap();
+    let ours = aliked(model)
+        .extract_with(&image::DynamicImage::ImageRgb8(img), config)
+        .unwrap();
+    let k = f.f32(&format!("{prefix}.keypoints")).unwrap().data;
+    let s = f.f32(&format!("{prefix}.scores")).unwrap().data;
+    let d = f.f32(&format!("{prefix}.descriptors")).unwrap().data;
+    assert_eq!(ours.len(), k.len() / 2, "{prefix}: keypoint count");
+    compare(&ours, &k, &s, &d, 1.0, prefix);
+}
+
+#[test]
+fn n16_extracts_the_official_keypoints() {
+    extract_small(AlikedModel::N16, "n16", &no_resize());
+}
+
+#[test]
+fn n32_extracts_the_official_keypoints() {
+    extract_small(AlikedModel::N32, "n32", &no_resize());
+}
+
+#[test]
+fn t16_and_n16rot_extract_the_official_keypoints() {
+    extract_small(AlikedModel::T16, "t16", &no_resize());
+    extract_small(AlikedModel::N16Rot, "n16rot", &no_resize());
+}
+
+#[test]
+fn n16_keeps_the_best_by_score_in_the_official_order() {
+    let config = AlikedConfig {
+        max_keypoints: Some(100),
+        ..no_resize()
+    };
+    extract_small(AlikedModel::N16, "n16_top100", &config);
+}
