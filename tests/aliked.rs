@@ -153,3 +153,104 @@ fn n16_keeps_the_best_by_score_in_the_official_order() {
     };
     extract_small(AlikedModel::N16, "n16_top100", &config);
 }
+
+/// Image `i` of the bundled pair as the official model saw it (OpenCV's decode, stored
+/// losslessly in the n16 fixture: our JPEG decoder differs from OpenCV's by up to 4 levels
+/// in a quarter of the pixels, which moves some keypoints by more than 0.5 px).
+fn bundled(i: usize) -> image::DynamicImage {
+    static PAIR: OnceLock<TensorFile> = OnceLock::new();
+    let f = PAIR.get_or_init(|| fixture("aliked_dsc_n16"));
+    let png = f.u8(&format!("image{i}_png")).unwrap().1;
+    image::load_from_memory_with_format(&png, image::ImageFormat::Png).unwrap()
+}
+
+/// For each of `ours`, the official keypoint within 0.5 px, if any.
+fn correspondence(ours: &ImageFeatures, kpts: &[f32]) -> Vec<Option<usize>> {
+    ours.keypoints
+        .iter()
+        .map(|k| {
+            (0..kpts.len() / 2)
+                .map(|i| (i, (kpts[2 * i] - k[0]).hypot(kpts[2 * i + 1] - k[1])))
+                .filter(|(_, d)| *d <= 0.5)
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .map(|(i, _)| i)
+        })
+        .collect()
+}
+
+/// End to end on the bundled pair: the official keypoints (≥ 99 % within 0.5 px), their
+/// descriptors (cosine ≥ 0.999), and the official matches from our matcher on our features.
+fn bundled_pair(model: AlikedModel, name: &str) {
+    let f = fixture(name);
+    let config = AlikedConfig {
+        max_keypoints: Some(2048),
+        ..AlikedConfig::default()
+    };
+    let ex = aliked(model);
+    let ours: Vec<ImageFeatures> = (0..2)
+        .map(|i| {
+            let img = bundled(i);
+            let t = std::time::Instant::now();
+            let f = ex.extract_with(&img, &config).unwrap();
+            eprintln!("{name} image {i}: extracted in {:.2} s", t.elapsed().as_secs_f64());
+            f
+        })
+        .collect();
+    let mut kp = Vec::new();
+    for (i, o) in ours.iter().enumerate() {
+        let k = f.f32(&format!("kpts{i}")).unwrap().data;
+        let s = f.f32(&format!("scores{i}")).unwrap().data;
+        let d = f.f32(&format!("desc{i}")).unwrap().data;
+        compare(o, &k, &s, &d, 0.99, &format!("{name} image {i}"));
+        kp.push(k);
+    }
+    let matcher = lightglue_wgpu::Matcher::new(
+        &gpu(),
+        &common::aliked_lightglue(),
+        lightglue_wgpu::MatcherConfig::default(),
+    )
+    .unwrap();
+    let m = matcher
+        .match_features(&ours[0].features(), &ours[1].features())
+        .unwrap();
+    let (_, official) = f.i32("matches0").unwrap();
+    let (_, stop) = f.i32("stop").unwrap();
+    let to0 = correspondence(&ours[0], &kp[0]);
+    let to1 = correspondence(&ours[1], &kp[1]);
+    let theirs: std::collections::HashSet<(usize, usize)> = official
+        .iter()
+        .enumerate()
+        .filter(|(_, &j)| j >= 0)
+        .map(|(i, &j)| (i, j as usize))
+        .collect();
+    let same = m
+        .matches
+        .iter()
+        .filter(|[i, j]| match (to0[*i as usize], to1[*j as usize]) {
+            (Some(a), Some(b)) => theirs.contains(&(a, b)),
+            _ => false,
+        })
+        .count();
+    eprintln!(
+        "{name}: {} matches, {} official, {same} the same; stop {} (official {})",
+        m.matches.len(),
+        theirs.len(),
+        m.stop_layer,
+        stop[0]
+    );
+    // Exact on this machine (922 of 922 for n16, 721 of 721 for n32); 1 % left for another
+    // CPU's float rounding in lavapipe.
+    assert!(same as f64 >= 0.99 * theirs.len() as f64, "{name}: {same} of {}", theirs.len());
+    assert!(m.matches.len() as f64 <= 1.01 * theirs.len() as f64, "{name}: extra matches");
+    assert_eq!(m.stop_layer as i32, stop[0], "{name}: stop layer");
+}
+
+#[test]
+fn n16_on_the_bundled_pair_gives_the_official_matches() {
+    bundled_pair(AlikedModel::N16, "aliked_dsc_n16");
+}
+
+#[test]
+fn n32_on_the_bundled_pair_gives_the_official_matches() {
+    bundled_pair(AlikedModel::N32, "aliked_dsc_n32");
+}

@@ -872,7 +872,7 @@ def fx_aliked_ops(outdir: Path):
     return {"dkd_K": {k: v["K"] for k, v in info.items() if k.startswith("dkd.")}, "bytes": path.stat().st_size}
 
 
-def fx_aliked_dsc(name: str, model: str, outdir: Path, max_kpts: int = 2048):
+def fx_aliked_dsc(name: str, model: str, outdir: Path, max_kpts: int = 2048, store_images: bool = False):
     p0, p1 = IMAGES / "DSC_0410.JPG", IMAGES / "DSC_0411.JPG"
     ex = aliked_extractor(model, max_kpts)
     t0 = time.perf_counter()
@@ -906,6 +906,10 @@ def fx_aliked_dsc(name: str, model: str, outdir: Path, max_kpts: int = 2048):
         "matches1": i32(res["matches1"][0]), "mscores1": f32(res["matching_scores1"][0]),
         "stop": i32([info["stop"]]),
     }
+    if store_images:
+        # The pixels the official model saw (OpenCV's decoder), for a bit-exact comparison.
+        for k, p in enumerate((p0, p1)):
+            out[f"image{k}"] = torch.from_numpy(np.ascontiguousarray(read_image(p)))
     meta = _meta_common()
     meta.update({
         "model": f"aliked-{model}",
@@ -939,7 +943,7 @@ FIXTURES = {
     "disk_extract_dsc": lambda o: fx_disk_extract_dsc(o),
     "aliked_extract_small": lambda o: fx_aliked_extract_small(o),
     "aliked_ops": lambda o: fx_aliked_ops(o),
-    "aliked_dsc_n16": lambda o: fx_aliked_dsc("aliked_dsc_n16", "n16", o),
+    "aliked_dsc_n16": lambda o: fx_aliked_dsc("aliked_dsc_n16", "n16", o, store_images=True),
     "aliked_dsc_n32": lambda o: fx_aliked_dsc("aliked_dsc_n32", "n32", o),
 }
 

@@ -63,6 +63,10 @@ def slim(name: str, tensors: dict, meta: dict) -> tuple[dict, dict]:
     if name == "disk_extract_dsc" and "image" in t:
         t["image_png"] = _png(t.pop("image"))
         meta["image"] = meta.get("image", "") + "; stored as PNG bytes in image_png (lossless)"
+    if name.startswith("aliked_dsc"):
+        for k in [k for k in ("image0", "image1") if k in t]:
+            t[f"{k}_png"] = _png(t.pop(k))
+            meta[k] = meta.get(k, "") + f"; OpenCV's decode stored as PNG bytes in {k}_png (lossless)"
     if name == "disk_extract_small" and "descriptors_map_step" not in meta:
         t["descriptors_map"] = np.ascontiguousarray(t["descriptors_map"][:, ::STEP, ::STEP])
         meta["descriptors_map_step"] = str(STEP)
