@@ -15,6 +15,9 @@ pub enum Kind {
     LightGlue,
     /// A DISK extractor: the state dict under `extractor` (or `disk`), names kept.
     Disk,
+    /// An ALIKED extractor (Shiaoming/ALIKED `models/aliked-*.pth`): the state dict at top
+    /// level, names kept.
+    Aliked,
 }
 
 impl Kind {
@@ -22,6 +25,7 @@ impl Kind {
         match self {
             Kind::LightGlue => "lightglue",
             Kind::Disk => "disk",
+            Kind::Aliked => "aliked",
         }
     }
 }
@@ -202,8 +206,11 @@ pub(crate) fn convert(
     let top_keys = str_keys(root);
     let kind = kind.unwrap_or_else(|| {
         let has = |k: &str| top_keys.iter().any(|t| t == k);
-        if has("extractor") || has("disk") || top_keys.iter().any(|k| k.starts_with("unet.")) {
+        let prefixed = |p: &str| top_keys.iter().any(|k| k.starts_with(p));
+        if has("extractor") || has("disk") || prefixed("unet.") {
             Kind::Disk
+        } else if prefixed("block1.") && prefixed("desc_head.") {
+            Kind::Aliked
         } else {
             Kind::LightGlue
         }
@@ -218,6 +225,7 @@ pub(crate) fn convert(
     let candidates: &[&str] = match kind {
         Kind::Disk => &["extractor", "disk"],
         Kind::LightGlue => &["model"],
+        Kind::Aliked => &[],
     };
     let (sd, where_) = candidates
         .iter()
@@ -257,7 +265,7 @@ pub(crate) fn convert(
                     continue;
                 }
             }
-            Kind::Disk => {
+            Kind::Disk | Kind::Aliked => {
                 if key.ends_with("num_batches_tracked") {
                     skipped.push(format!("{key} (BatchNorm counter)"));
                     continue;
@@ -305,6 +313,7 @@ pub(crate) fn convert(
         }
         Kind::LightGlue => "released flat layout (self_attn.{i}.*, cross_attn.{i}.*, ...)",
         Kind::Disk => "as stored in the checkpoint (kornia / cvlab-epfl/disk U-Net)",
+        Kind::Aliked => "as stored in the checkpoint (Shiaoming/ALIKED)",
     };
     let skipped_json: Vec<String> = skipped.iter().map(|s| json_str(s)).collect();
     let meta: BTreeMap<String, String> = [
@@ -464,5 +473,115 @@ mod tests {
         assert!(f.metadata("renamed").unwrap().contains("(1 tensors;"));
         let e = convert(&pth[..100], "x.pth", None, false).unwrap_err();
         assert!(matches!(e, Error::Checkpoint { .. }), "{e}");
+    }
+
+    /// A small checkpoint laid out as Shiaoming/ALIKED saves one: the state dict at top level,
+    /// with a BatchNorm counter.
+    fn aliked_pth() -> Vec<u8> {
+        // Every storage holds 6 elements, as the pickle's storage records say.
+        let pickle = state_dict_pickle(
+            &[
+                (
+                    "block1.conv1.weight",
+                    "FloatStorage",
+                    "0",
+                    0,
+                    &[2, 3],
+                    &[1, 2],
+                ),
+                (
+                    "block1.bn1.num_batches_tracked",
+                    "LongStorage",
+                    "1",
+                    0,
+                    &[],
+                    &[],
+                ),
+                (
+                    "desc_head.agg_weights",
+                    "HalfStorage",
+                    "2",
+                    1,
+                    &[2, 2],
+                    &[2, 1],
+                ),
+            ],
+            false,
+        );
+        zip_checkpoint(
+            &pickle,
+            &[
+                (
+                    "0",
+                    [1f32, 2.0, 3.0, 4.0, 5.0, 6.0]
+                        .iter()
+                        .flat_map(|v| v.to_le_bytes())
+                        .collect(),
+                ),
+                (
+                    "1",
+                    [7i64; 6].iter().flat_map(|v| v.to_le_bytes()).collect(),
+                ),
+                (
+                    "2",
+                    [0x3c00u16, 0x4000, 0x4200, 0x4400, 0x4500, 0x4600]
+                        .iter()
+                        .flat_map(|v| v.to_le_bytes())
+                        .collect(),
+                ),
+            ],
+        )
+    }
+
+    #[test]
+    fn aliked_rules() {
+        let pth = aliked_pth();
+        let out = convert(&pth, "aliked-tiny.pth", None, false).unwrap();
+        assert_eq!(
+            out,
+            convert(&pth, "aliked-tiny.pth", Some(Kind::Aliked), false).unwrap(),
+            "the kind is guessed"
+        );
+        let f = crate::tensors::TensorFile::from_bytes(&out, "x").unwrap();
+        assert_eq!(
+            f.names().collect::<Vec<_>>(),
+            ["block1.conv1.weight", "desc_head.agg_weights"]
+        );
+        assert_eq!(
+            f.f32("block1.conv1.weight").unwrap().data,
+            [1.0, 3.0, 5.0, 2.0, 4.0, 6.0]
+        );
+        assert_eq!(
+            f.f32("desc_head.agg_weights").unwrap().data,
+            [2.0, 3.0, 4.0, 5.0]
+        );
+        assert_eq!(f.metadata("kind"), Some("aliked"));
+        assert_eq!(f.metadata("state_dict"), Some("state dict at top level"));
+        assert_eq!(f.metadata("num_params"), Some("10"));
+        assert_eq!(
+            f.metadata("skipped"),
+            Some("[\"block1.bn1.num_batches_tracked (BatchNorm counter)\"]")
+        );
+        // The bytes `python tools/convert_weights.py aliked-tiny.pth out.safetensors` writes
+        // from this checkpoint (rerun it when the checkpoint changes).
+        assert_eq!(
+            sha256_hex(&pth),
+            "85a7a9778f97262d2b8af81d77bea64b95d7759c80cfc5e2c43ae2e3fec19999",
+            "the test checkpoint changed"
+        );
+        assert_eq!(
+            sha256_hex(&out),
+            "0cd99e8b7914680489a62c008bbea70d03fa9199b8804ce64e5be129aaa73af3"
+        );
+        // Without both prefixes it is not taken for ALIKED.
+        let lonely = zip_checkpoint(
+            &state_dict_pickle(
+                &[("block1.conv1.weight", "FloatStorage", "0", 0, &[1], &[1])],
+                false,
+            ),
+            &[("0", vec![0; 24])],
+        );
+        let e = convert(&lonely, "x.pth", None, false).unwrap_err();
+        assert!(e.to_string().contains("no tensors found"), "{e}");
     }
 }

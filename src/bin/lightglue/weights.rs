@@ -57,6 +57,7 @@ enum Command {
 enum KindArg {
     Lightglue,
     Disk,
+    Aliked,
 }
 
 /// Runs `lightglue weights`.
@@ -120,6 +121,7 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             let kind = kind.map(|k| match k {
                 KindArg::Lightglue => Kind::LightGlue,
                 KindArg::Disk => Kind::Disk,
+                KindArg::Aliked => Kind::Aliked,
             });
             pretrained::convert_file(&input, &output, kind, keep_names)?;
             let sha = pretrained::sha256_file(&output)?;
