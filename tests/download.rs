@@ -352,11 +352,15 @@ fn cached_real_weights_have_the_published_sums() {
         assert_eq!(f.metadata("source"), Some(p.pth_name()));
         assert_eq!(f.metadata("source_sha256"), Some(p.pth_sha256()));
         match p {
-            Pretrained::DiskDepth => drop(DiskWeights::from_tensors(&f).unwrap()),
-            _ => assert_eq!(
+            Pretrained::DiskLightGlue | Pretrained::AlikedLightGlue => assert_eq!(
                 Weights::from_tensors(&f).unwrap().parameter_count(),
                 11_884_625
             ),
+            Pretrained::DiskDepth => drop(DiskWeights::from_tensors(&f).unwrap()),
+            Pretrained::AlikedT16
+            | Pretrained::AlikedN16
+            | Pretrained::AlikedN16Rot
+            | Pretrained::AlikedN32 => assert_eq!(f.metadata("kind"), Some("aliked")),
         }
     }
 }

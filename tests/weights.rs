@@ -1,4 +1,4 @@
-//! The weight loader: every committed file loads; damaged files give precise errors.
+//! The weight loader: every released file loads; damaged files give precise errors.
 
 mod common;
 
@@ -6,7 +6,7 @@ use std::collections::HashMap;
 
 use common::weights_path;
 use lightglue_wgpu::weights::pretrained::Pretrained;
-use lightglue_wgpu::{Error, TensorFile, Weights};
+use lightglue_wgpu::{AlikedModel, Error, TensorFile, Weights};
 use safetensors::tensor::TensorView;
 use safetensors::Dtype;
 
@@ -62,6 +62,37 @@ fn released_weights_load() {
         disk.shape("unet.path_up.3.conv.3.weight"),
         Some(&[129, 80, 5, 5][..])
     );
+}
+
+#[test]
+fn released_aliked_weights_load() {
+    for (model, params) in [
+        (AlikedModel::T16, 192_580),
+        (AlikedModel::N16, 678_316),
+        (AlikedModel::N16Rot, 678_316),
+        (AlikedModel::N32, 980_460),
+    ] {
+        let f = TensorFile::open(weights_path(model.weights())).unwrap();
+        let total: usize = f
+            .names()
+            .map(|n| f.shape(n).unwrap().iter().product::<usize>())
+            .sum();
+        assert_eq!(f.names().count(), 68, "{model:?}");
+        assert_eq!(total, params, "{model:?}");
+        for n in f.names() {
+            f.f32_exact(n, f.shape(n).unwrap()).unwrap(); // F32, finite
+        }
+        assert!(!f.names().any(|n| n.ends_with("num_batches_tracked")));
+        let w = model.widths();
+        let (c1, dim, m) = (w.c[0] as usize, w.dim as usize, w.m as usize);
+        assert_eq!(f.shape("block1.conv1.weight"), Some(&[c1, 3, 3, 3][..]));
+        assert_eq!(f.shape("desc_head.agg_weights"), Some(&[m, dim, dim][..]));
+        assert_eq!(
+            f.shape("desc_head.sf_conv.weight"),
+            Some(&[dim, dim, 1, 1][..])
+        );
+        assert_eq!(f.metadata("kind"), Some("aliked"));
+    }
 }
 
 #[test]

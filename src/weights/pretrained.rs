@@ -49,7 +49,15 @@ pub enum Pretrained {
 
 impl Pretrained {
     /// Every released file.
-    pub const ALL: [Self; 3] = [Self::DiskLightGlue, Self::AlikedLightGlue, Self::DiskDepth];
+    pub const ALL: [Self; 7] = [
+        Self::DiskLightGlue,
+        Self::AlikedLightGlue,
+        Self::DiskDepth,
+        Self::AlikedT16,
+        Self::AlikedN16,
+        Self::AlikedN16Rot,
+        Self::AlikedN32,
+    ];
 
     /// The converted file's name in the cache.
     pub fn cache_name(self) -> &'static str {
@@ -132,8 +140,12 @@ impl Pretrained {
                 "84e1ab8e64c82b13e12a48179420d6be6d53e4f2decb980560aa1d8cd44c53e7"
             }
             Self::DiskDepth => "badcc2d0afc1864ac46ce4bfa66eba83b65293804a6271871f8a8983238d409e",
-            // TODO(weights): the converted files' sums.
-            _ => "",
+            Self::AlikedT16 => "6db8458071415462b11bb8a01a729569b79f06a059b0295103bdf245ff0b31a3",
+            Self::AlikedN16 => "e974b59323bc459e4abaae77da80660f85517f235d920b317a94a84b2fe7b0f0",
+            Self::AlikedN16Rot => {
+                "95cb1d16b21f61550f02445def1105608ed719e98f7a7badf410f21d84652064"
+            }
+            Self::AlikedN32 => "8eeeddb675c9aece74f4436d8b1ed7ca9a2848c78b5a9f8bbf8199668ffababe",
         }
     }
 
@@ -150,16 +162,13 @@ impl Pretrained {
             pth_name: self.pth_name().into(),
             url,
             pth_sha256: self.pth_sha256().into(),
-            sha256: Some(self.sha256())
-                .filter(|s| !s.is_empty())
-                .map(Into::into),
+            sha256: Some(self.sha256().into()),
             kind: match self {
-                Self::DiskDepth
-                | Self::AlikedT16
-                | Self::AlikedN16
-                | Self::AlikedN16Rot
-                | Self::AlikedN32 => Kind::Disk,
-                _ => Kind::LightGlue,
+                Self::DiskLightGlue | Self::AlikedLightGlue => Kind::LightGlue,
+                Self::DiskDepth => Kind::Disk,
+                Self::AlikedT16 | Self::AlikedN16 | Self::AlikedN16Rot | Self::AlikedN32 => {
+                    Kind::Aliked
+                }
             },
         }
     }

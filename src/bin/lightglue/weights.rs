@@ -3,7 +3,7 @@
 //! ```sh
 //! lightglue weights path                 # where each file is / would be
 //! lightglue weights fetch                # download what is missing
-//! lightglue weights import DIR           # install the .pth files in DIR
+//! lightglue weights import DIR           # install the released .pth files found in DIR
 //! lightglue weights verify               # exit 1 unless all are cached
 //! lightglue weights convert IN.pth OUT.safetensors
 //! ```
@@ -16,8 +16,8 @@ use lightglue_wgpu::weights::pretrained::{self, Cache, Kind, Pretrained};
 
 use crate::Outcome;
 
-/// Manage the cache of LightGlue / DISK weights (`$LIGHTGLUE_WEIGHTS_DIR`, else the platform
-/// cache).
+/// Manage the cache of LightGlue / DISK / ALIKED weights (`$LIGHTGLUE_WEIGHTS_DIR`, else the
+/// platform cache).
 #[derive(clap::Args, Debug)]
 pub struct Args {
     #[command(subcommand)]
@@ -30,9 +30,11 @@ enum Command {
     Path,
     /// Download (feature `download`), check and convert every missing file.
     Fetch,
-    /// Install the released .pth files found in DIR (sha256-checked) into the cache.
+    /// Install the released .pth files found in DIR (sha256-checked) into the cache; those
+    /// not in DIR are skipped (an error when DIR holds none and some file is not cached).
     Import {
-        /// Folder holding disk_lightglue.pth, aliked_lightglue.pth, disk-depth-save.pth.
+        /// Folder holding some of disk_lightglue.pth, aliked_lightglue.pth,
+        /// disk-depth-save.pth (or depth-save.pth), aliked-{t16,n16,n16rot,n32}.pth.
         dir: PathBuf,
     },
     /// Check that every file is cached with the expected sha256 (exit 1 otherwise).
@@ -79,18 +81,33 @@ pub fn run(args: Args) -> anyhow::Result<Outcome> {
             }
         }
         Command::Import { dir } => {
+            let (mut found, mut skipped) = (0, 0);
             for p in Pretrained::ALL {
                 let source = p.source();
+                let pth = [p.pth_name(), p.released_name()]
+                    .iter()
+                    .map(|n| dir.join(n))
+                    .find(|f| f.is_file());
+                found += usize::from(pth.is_some());
                 if let Ok(Some(path)) = cache.verify(&source) {
                     println!("{} (already cached)", path.display());
                     continue;
                 }
-                let pth = [p.pth_name(), p.released_name()]
-                    .iter()
-                    .map(|n| dir.join(n))
-                    .find(|f| f.is_file())
-                    .unwrap_or_else(|| dir.join(p.pth_name()));
-                println!("{}", cache.install(&source, &pth)?.display());
+                match pth {
+                    Some(pth) => println!("{}", cache.install(&source, &pth)?.display()),
+                    None => {
+                        println!("skipped  {} (not in {})", p.pth_name(), dir.display());
+                        skipped += 1;
+                    }
+                }
+            }
+            if found == 0 && skipped > 0 {
+                bail!("{} holds none of the released .pth files", dir.display());
+            }
+            if skipped > 0 {
+                eprintln!(
+                    "{skipped} file(s) not imported; `lightglue weights verify` lists the cache"
+                );
             }
         }
         Command::Verify => {
