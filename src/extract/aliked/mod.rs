@@ -291,6 +291,7 @@ impl Aliked {
                 padded: ws.acts.size,
                 pad,
                 image: Size { w: dst.0, h: dst.1 },
+                quarter: self.network.quarter,
             };
             let kp = Keypoints {
                 state: &ws.dkd.state,

@@ -73,6 +73,9 @@ pub struct FeatureLevels<'a> {
     pub pad: (u32, u32),
     /// The image (the unpadded map).
     pub image: Size,
+    /// Channels held by level 1 (C/4; C when `x1` holds the whole feature map, as the
+    /// kernel tests give it).
+    pub quarter: u32,
 }
 
 /// The keypoints SDDH describes and where it writes.
@@ -161,7 +164,7 @@ impl Sddh {
             w: f.image.w,
             h: f.image.h,
             dim: self.dim,
-            quarter: self.dim / 4,
+            quarter: f.quarter,
             m: self.m,
             k: self.k,
             chunk: b.chunk,
