@@ -237,6 +237,49 @@ fn loop_models_are_the_measured_counts() {
             ),
         });
     }
+    // ALIKED: the detection's loops grow with the map (the mean) and the limit (the rank
+    // sort); the descriptor head's with the model's widths.
+    {
+        use lightglue_wgpu::extract::aliked::dkd::Detection;
+        let det = |w: u32, h: u32, max_k: u32| Detection {
+            w,
+            h,
+            radius: 2,
+            threshold: 0.2,
+            max_k,
+        };
+        for (w, h) in [(640u32, 480u32), (2048, 2048)] {
+            let d = det(w, h, 2048);
+            cases.push(Case {
+                kernel: "aliked.dkd (mean)",
+                size: format!("{w}x{h}"),
+                model: d.mean_loop_iterations(),
+                measured: measure(
+                    "mean_score",
+                    shader!("extract/aliked/dkd"),
+                    &[],
+                    &[w, h, w, 0, 2, f(0.2), 2048, 0, 0, 0, 0, 0, f(1.0), f(1.0), 0, 0],
+                    ((w as u64 * h as u64 * 4) >> 20) + 1,
+                ),
+            });
+        }
+        for k in [2048u32, 20_000] {
+            let d = det(4096, 4096, k);
+            cases.push(Case {
+                kernel: "aliked.dkd (order)",
+                size: format!("k={k}"),
+                model: d.order_loop_iterations(),
+                measured: measure_with(
+                    "order",
+                    shader!("extract/aliked/dkd"),
+                    &[],
+                    &[64, 64, 64, 0, 2, f(0.2), k, 0, 0, 0, 1 << 20, 0, f(1.0), f(1.0), 0, 0],
+                    1,
+                    &[("state", &[k + 1, 0, 0, k, 0, 0, 0, 0])],
+                ),
+            });
+        }
+    }
     eprintln!(
         "{:<26} {:>12} {:>8} {:>8}",
         "kernel", "size", "model", "measured"

@@ -5,8 +5,8 @@
 //
 // Planes are dense, [c][h][w]. Weights are [cin][taps][cout4] vec4 (output channels
 // innermost, padded to 4), so a deformable conv's columns [cin·9 + tap] read the 3×3 layout
-// as a 1×1 over cin·9 planes. An invocation owns 4 pixels of a row × 8 output channels:
-// per input row, 6 loads and 6 weight vec4s feed 24 vec4 FMAs (lavapipe runs at the pace
+// as a 1×1 over cin·9 planes. An invocation owns 8 pixels of a row × 8 output channels:
+// per input row, 10 loads and 6 weight vec4s feed 48 vec4 FMAs (lavapipe runs at the pace
 // of its loads).
 
 struct Params {
@@ -15,7 +15,7 @@ struct Params {
     cin: u32,      // input planes
     cout: u32,     // output channels
     cout4: u32,    // ceil(cout / 4): weight row width in vec4
-    tiles_x: u32,  // ceil(w / 4)
+    tiles_x: u32,  // ceil(w / 8)
     act: u32,      // 0 none, 1 SELU, 2 sigmoid
     residual: u32, // 1: add `res` (same layout as out) before the activation
 }
@@ -58,70 +58,109 @@ fn finish(co: u32, x: u32, y: u32, v: f32) {
     out[at] = r;
 }
 
-// Bias, then the epilogue, of one vec4 group of channels at 4 pixels.
-fn store(g: u32, x0: u32, y: u32, a: vec4<f32>, b: vec4<f32>, c: vec4<f32>, d: vec4<f32>) {
+// Bias, then the epilogue, of one vec4 group of channels at 8 pixels (runs once per
+// invocation: dynamic indexing is fine here).
+fn store(g: u32, x0: u32, y: u32, acc: array<vec4<f32>, 8>) {
     if (g >= p.cout4) {
         return;
     }
     let bv = bias[g];
-    for (var l = 0u; l < 4u; l++) {
-        finish(4u * g + l, x0, y, a[l] + bv[l]);
-        finish(4u * g + l, x0 + 1u, y, b[l] + bv[l]);
-        finish(4u * g + l, x0 + 2u, y, c[l] + bv[l]);
-        finish(4u * g + l, x0 + 3u, y, d[l] + bv[l]);
+    for (var i = 0u; i < 8u; i++) {
+        let v = acc[i] + bv;
+        for (var l = 0u; l < 4u; l++) {
+            finish(4u * g + l, x0 + i, y, v[l]);
+        }
     }
 }
 
+// Pixels x0 − 1 .. x0 + 8 of row y of plane c (zeros outside).
+fn row10(c: u32, x0: i32, y: u32) -> array<f32, 10> {
+    return array<f32, 10>(pixel(c, x0 - 1, y), pixel(c, x0, y), pixel(c, x0 + 1, y), pixel(c, x0 + 2, y),
+        pixel(c, x0 + 3, y), pixel(c, x0 + 4, y), pixel(c, x0 + 5, y), pixel(c, x0 + 6, y),
+        pixel(c, x0 + 7, y), pixel(c, x0 + 8, y));
+}
+
+// Pixels x0 .. x0 + 7.
+fn row8(c: u32, x0: i32, y: u32) -> array<f32, 8> {
+    return array<f32, 8>(pixel(c, x0, y), pixel(c, x0 + 1, y), pixel(c, x0 + 2, y), pixel(c, x0 + 3, y),
+        pixel(c, x0 + 4, y), pixel(c, x0 + 5, y), pixel(c, x0 + 6, y), pixel(c, x0 + 7, y));
+}
+
+// One kernel row's 3 taps for 4 channels at 8 pixels (constant indices only: registers).
+fn taps3(acc: ptr<function, array<vec4<f32>, 8>>, r: array<f32, 10>, w0: vec4<f32>, w1: vec4<f32>, w2: vec4<f32>) {
+    (*acc)[0] += r[0] * w0 + r[1] * w1 + r[2] * w2;
+    (*acc)[1] += r[1] * w0 + r[2] * w1 + r[3] * w2;
+    (*acc)[2] += r[2] * w0 + r[3] * w1 + r[4] * w2;
+    (*acc)[3] += r[3] * w0 + r[4] * w1 + r[5] * w2;
+    (*acc)[4] += r[4] * w0 + r[5] * w1 + r[6] * w2;
+    (*acc)[5] += r[5] * w0 + r[6] * w1 + r[7] * w2;
+    (*acc)[6] += r[6] * w0 + r[7] * w1 + r[8] * w2;
+    (*acc)[7] += r[7] * w0 + r[8] * w1 + r[9] * w2;
+}
+
+fn tap1(acc: ptr<function, array<vec4<f32>, 8>>, r: array<f32, 8>, w: vec4<f32>) {
+    (*acc)[0] += r[0] * w;
+    (*acc)[1] += r[1] * w;
+    (*acc)[2] += r[2] * w;
+    (*acc)[3] += r[3] * w;
+    (*acc)[4] += r[4] * w;
+    (*acc)[5] += r[5] * w;
+    (*acc)[6] += r[6] * w;
+    (*acc)[7] += r[7] * w;
+}
+
+// 8 pixels × 8 output channels (two vec4 groups); `conv3x3_c4`: one group, for the score
+// head's 4- and 1-channel layers.
 @compute @workgroup_size(8, 8, 1)
 fn conv3x3(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (gid.x >= p.tiles_x || gid.y >= p.h) {
         return;
     }
-    let x0 = gid.x * 4u;
+    let x0 = gid.x * 8u;
     let y = gid.y;
     let g0 = gid.z * 2u;
     let g1 = g0 + 1u;
     let s = p.cout4;
-    var a0 = vec4<f32>(0.0);
-    var a1 = vec4<f32>(0.0);
-    var a2 = vec4<f32>(0.0);
-    var a3 = vec4<f32>(0.0);
-    var b0 = vec4<f32>(0.0);
-    var b1 = vec4<f32>(0.0);
-    var b2 = vec4<f32>(0.0);
-    var b3 = vec4<f32>(0.0);
-    let xi = i32(x0);
+    var a = array<vec4<f32>, 8>();
+    var b = array<vec4<f32>, 8>();
     for (var ci = 0u; ci < p.cin; ci++) {
         for (var ky = 0u; ky < 3u; ky++) {
             let yy = y + ky;
             if (yy < 1u || yy > p.h) {
                 continue;
             }
-            let v0 = pixel(ci, xi - 1, yy - 1u);
-            let v1 = pixel(ci, xi, yy - 1u);
-            let v2 = pixel(ci, xi + 1, yy - 1u);
-            let v3 = pixel(ci, xi + 2, yy - 1u);
-            let v4 = pixel(ci, xi + 3, yy - 1u);
-            let v5 = pixel(ci, xi + 4, yy - 1u);
+            let r = row10(ci, i32(x0), yy - 1u);
             let at = (ci * 9u + ky * 3u) * s;
-            let w0 = weight(at + g0, g0);
-            let w1 = weight(at + s + g0, g0);
-            let w2 = weight(at + 2u * s + g0, g0);
-            let u0 = weight(at + g1, g1);
-            let u1 = weight(at + s + g1, g1);
-            let u2 = weight(at + 2u * s + g1, g1);
-            a0 += v0 * w0 + v1 * w1 + v2 * w2;
-            a1 += v1 * w0 + v2 * w1 + v3 * w2;
-            a2 += v2 * w0 + v3 * w1 + v4 * w2;
-            a3 += v3 * w0 + v4 * w1 + v5 * w2;
-            b0 += v0 * u0 + v1 * u1 + v2 * u2;
-            b1 += v1 * u0 + v2 * u1 + v3 * u2;
-            b2 += v2 * u0 + v3 * u1 + v4 * u2;
-            b3 += v3 * u0 + v4 * u1 + v5 * u2;
+            taps3(&a, r, weight(at + g0, g0), weight(at + s + g0, g0), weight(at + 2u * s + g0, g0));
+            taps3(&b, r, weight(at + g1, g1), weight(at + s + g1, g1), weight(at + 2u * s + g1, g1));
         }
     }
-    store(g0, x0, y, a0, a1, a2, a3);
-    store(g1, x0, y, b0, b1, b2, b3);
+    store(g0, x0, y, a);
+    store(g1, x0, y, b);
+}
+
+@compute @workgroup_size(8, 8, 1)
+fn conv3x3_c4(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= p.tiles_x || gid.y >= p.h) {
+        return;
+    }
+    let x0 = gid.x * 8u;
+    let y = gid.y;
+    let g = gid.z;
+    let s = p.cout4;
+    var a = array<vec4<f32>, 8>();
+    for (var ci = 0u; ci < p.cin; ci++) {
+        for (var ky = 0u; ky < 3u; ky++) {
+            let yy = y + ky;
+            if (yy < 1u || yy > p.h) {
+                continue;
+            }
+            let r = row10(ci, i32(x0), yy - 1u);
+            let at = (ci * 9u + ky * 3u) * s;
+            taps3(&a, r, weight(at + g, g), weight(at + s + g, g), weight(at + 2u * s + g, g));
+        }
+    }
+    store(g, x0, y, a);
 }
 
 @compute @workgroup_size(8, 8, 1)
@@ -129,36 +168,18 @@ fn conv1x1(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (gid.x >= p.tiles_x || gid.y >= p.h) {
         return;
     }
-    let x0 = gid.x * 4u;
+    let x0 = gid.x * 8u;
     let y = gid.y;
     let g0 = gid.z * 2u;
     let g1 = g0 + 1u;
     let s = p.cout4;
-    var a0 = vec4<f32>(0.0);
-    var a1 = vec4<f32>(0.0);
-    var a2 = vec4<f32>(0.0);
-    var a3 = vec4<f32>(0.0);
-    var b0 = vec4<f32>(0.0);
-    var b1 = vec4<f32>(0.0);
-    var b2 = vec4<f32>(0.0);
-    var b3 = vec4<f32>(0.0);
-    let xi = i32(x0);
+    var a = array<vec4<f32>, 8>();
+    var b = array<vec4<f32>, 8>();
     for (var ci = 0u; ci < p.cin; ci++) {
-        let v0 = pixel(ci, xi, y);
-        let v1 = pixel(ci, xi + 1, y);
-        let v2 = pixel(ci, xi + 2, y);
-        let v3 = pixel(ci, xi + 3, y);
-        let w0 = weight(ci * s + g0, g0);
-        let u0 = weight(ci * s + g1, g1);
-        a0 += v0 * w0;
-        a1 += v1 * w0;
-        a2 += v2 * w0;
-        a3 += v3 * w0;
-        b0 += v0 * u0;
-        b1 += v1 * u0;
-        b2 += v2 * u0;
-        b3 += v3 * u0;
+        let r = row8(ci, i32(x0), y);
+        tap1(&a, r, weight(ci * s + g0, g0));
+        tap1(&b, r, weight(ci * s + g1, g1));
     }
-    store(g0, x0, y, a0, a1, a2, a3);
-    store(g1, x0, y, b0, b1, b2, b3);
+    store(g0, x0, y, a);
+    store(g1, x0, y, b);
 }

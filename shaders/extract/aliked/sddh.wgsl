@@ -45,6 +45,8 @@ struct Params {
 @group(0) @binding(6) var<storage, read_write> offsets: array<f32>;
 @group(0) @binding(7) var<storage, read_write> samples: array<f32>;
 @group(0) @binding(8) var<storage, read_write> desc: array<f32>;
+// `wts` again, as vec4 (sf_conv and agg_weights start at multiples of 4 floats).
+@group(0) @binding(9) var<storage, read> wts4: array<vec4<f32>>;
 
 #import shared/math
 #import shared/upsample
@@ -194,67 +196,99 @@ fn sample(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) li
     }
 }
 
-// samples → SELU(sf_conv(samples)) in place is not possible (every output reads the whole
-// sample), so transform writes the upper half of the scratch: rows chunk·M onwards.
+// samples → SELU(sf_conv(samples)) cannot go in place (every output reads the whole
+// sample), so transform writes the upper half of the scratch: rows chunk·M onwards. An
+// invocation owns 4 sample rows × 4 output channels: per input channel, 4 loads of samples
+// and one vec4 of weights feed 16 FMAs.
 @compute @workgroup_size(64, 1, 1)
 fn transform(@builtin(global_invocation_id) gid: vec3<u32>) {
     let d4 = p.dim / 4u;
-    let row = gid.x / d4; // (local keypoint, sample)
-    let o = (gid.x % d4) * 4u;
+    let row = (gid.x / d4) * 4u; // first of 4 (local keypoint, sample) rows
+    let o4 = gid.x % d4;
     let n = p.kp0 + row / p.m;
     if (row >= p.chunk * p.m || n >= state[3]) {
         return;
     }
-    var acc = vec4<f32>(0.0);
+    var a0 = vec4<f32>(0.0);
+    var a1 = vec4<f32>(0.0);
+    var a2 = vec4<f32>(0.0);
+    var a3 = vec4<f32>(0.0);
+    let at = row * p.dim;
     for (var c = 0u; c < p.dim; c++) {
-        let v = samples[row * p.dim + c];
-        let at = p.o_sf + c * p.dim + o;
-        acc += v * vec4<f32>(wts[at], wts[at + 1u], wts[at + 2u], wts[at + 3u]);
+        let w = wts4[p.o_sf / 4u + c * d4 + o4];
+        a0 += samples[at + c] * w;
+        a1 += samples[at + p.dim + c] * w;
+        a2 += samples[at + 2u * p.dim + c] * w;
+        a3 += samples[at + 3u * p.dim + c] * w;
     }
-    let out = (p.chunk * p.m + row) * p.dim + o;
-    samples[out] = selu(acc.x);
-    samples[out + 1u] = selu(acc.y);
-    samples[out + 2u] = selu(acc.z);
-    samples[out + 3u] = selu(acc.w);
+    let out = (p.chunk * p.m + row) * p.dim + 4u * o4;
+    put4(out, a0);
+    put4(out + p.dim, a1);
+    put4(out + 2u * p.dim, a2);
+    put4(out + 3u * p.dim, a3);
 }
 
-var<workgroup> sq: array<f32, 32>;
+fn put4(at: u32, v: vec4<f32>) {
+    samples[at] = selu(v.x);
+    samples[at + 1u] = selu(v.y);
+    samples[at + 2u] = selu(v.z);
+    samples[at + 3u] = selu(v.w);
+}
+
+// 4 keypoints per workgroup, 4 output channels per invocation: per (sample, channel), one
+// vec4 of agg_weights and 4 loads of transformed samples feed 16 FMAs.
+var<workgroup> sq: array<vec4<f32>, 32>;
+var<workgroup> norms: vec4<f32>;
 
 @compute @workgroup_size(32, 1, 1)
 fn describe(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid3: vec3<u32>) {
     let lid = lid3.x;
-    let n = p.kp0 + wg.x;
-    if (n >= keypoint_count(lid)) {
+    let n0 = p.kp0 + 4u * wg.x;
+    let count = keypoint_count(lid);
+    if (n0 >= count) {
         return;
     }
     let d4 = p.dim / 4u;
-    let o = lid * 4u;
-    var acc = vec4<f32>(0.0);
-    if (lid < d4) {
-        let base = (p.chunk * p.m + (n - p.kp0) * p.m) * p.dim;
-        for (var s = 0u; s < p.m; s++) {
-            for (var c = 0u; c < p.dim; c++) {
-                let v = samples[base + s * p.dim + c];
-                let at = p.o_agg + (s * p.dim + c) * p.dim + o;
-                acc += v * vec4<f32>(wts[at], wts[at + 1u], wts[at + 2u], wts[at + 3u]);
-            }
-        }
+    let o4 = min(lid, d4 - 1u);
+    // The rows of keypoints n0 .. n0 + 3 (the chunk's scratch holds whole multiples of 4).
+    let stride = p.m * p.dim;
+    let base = (p.chunk * p.m + (n0 - p.kp0) * p.m) * p.dim;
+    var a0 = vec4<f32>(0.0);
+    var a1 = vec4<f32>(0.0);
+    var a2 = vec4<f32>(0.0);
+    var a3 = vec4<f32>(0.0);
+    for (var e = 0u; e < stride; e++) {
+        let w = wts4[p.o_agg / 4u + e * d4 + o4];
+        a0 += samples[base + e] * w;
+        a1 += samples[base + stride + e] * w;
+        a2 += samples[base + 2u * stride + e] * w;
+        a3 += samples[base + 3u * stride + e] * w;
     }
-    sq[lid] = dot(acc, acc);
+    let live = lid < d4;
+    sq[lid] = select(vec4<f32>(0.0), vec4<f32>(dot(a0, a0), dot(a1, a1), dot(a2, a2), dot(a3, a3)), live);
     workgroupBarrier();
     if (lid == 0u) {
-        var s = 0.0;
+        var s = vec4<f32>(0.0);
         for (var i = 0u; i < 32u; i++) {
             s += sq[i];
         }
-        sq[0] = max(sqrt(s), 1e-12);
+        norms = max(sqrt(s), vec4<f32>(1e-12));
     }
     workgroupBarrier();
-    if (lid < d4) {
-        let v = acc / sq[0];
-        desc[n * p.dim + o] = v.x;
-        desc[n * p.dim + o + 1u] = v.y;
-        desc[n * p.dim + o + 2u] = v.z;
-        desc[n * p.dim + o + 3u] = v.w;
+    if (!live) {
+        return;
+    }
+    let nv = norms;
+    let accs = array<vec4<f32>, 4>(a0 / nv.x, a1 / nv.y, a2 / nv.z, a3 / nv.w);
+    for (var i = 0u; i < 4u; i++) {
+        let n = n0 + i;
+        if (n < count) {
+            let v = accs[i];
+            let at = n * p.dim + 4u * o4;
+            desc[at] = v.x;
+            desc[at + 1u] = v.y;
+            desc[at + 2u] = v.z;
+            desc[at + 3u] = v.w;
+        }
     }
 }

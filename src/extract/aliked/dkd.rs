@@ -75,15 +75,25 @@ impl Detection {
     pub fn loop_iterations(&self) -> u64 {
         let side = 2 * self.radius as u64 + 1;
         let window = side * side + side + 1;
+        let refine = 2 * side * side + 2;
         let scan = 2 * self.n_segs().1.div_ceil(256) as u64 + 11;
-        let mean = (self.w as u64 * self.h as u64).div_ceil(256) + 1;
-        let rank = self.keypoint_capacity() as u64 + 1;
         window
+            .max(refine)
             .max(scan)
             .max(SEG as u64 + 1)
             .max(259)
-            .max(mean)
-            .max(rank)
+            .max(self.mean_loop_iterations())
+            .max(self.order_loop_iterations())
+    }
+
+    /// `mean_score`: a stride of 256 over the map, then the halvings of the reduction.
+    pub fn mean_loop_iterations(&self) -> u64 {
+        (self.w as u64 * self.h as u64).div_ceil(256) + 10
+    }
+
+    /// `order`: one pass over the kept keypoints.
+    pub fn order_loop_iterations(&self) -> u64 {
+        self.keypoint_capacity() as u64 + 1
     }
 }
 

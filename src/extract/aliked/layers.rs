@@ -101,6 +101,7 @@ kernels! {
     /// The convolutions.
     pub struct ConvKernels from "extract/aliked/conv" with ConvParams {
         conv3x3: "conv3x3",
+        conv3x3_c4: "conv3x3_c4",
         conv1x1: "conv1x1",
     }
 }
@@ -218,13 +219,15 @@ impl Layers {
             cin: c.cin,
             cout: c.cout,
             cout4: c.cout.div_ceil(4),
-            tiles_x: s.w.div_ceil(4),
+            tiles_x: s.w.div_ceil(8),
             act: act as u32,
             residual: res.is_some() as u32,
         };
-        let kernel = match c.taps {
-            9 => &self.conv.conv3x3,
-            _ => &self.conv.conv1x1,
+        // The 4-channel kernel where a second group of 4 would be all padding.
+        let (kernel, per) = match (c.taps, c.cout <= 4) {
+            (9, true) => (&self.conv.conv3x3_c4, 4),
+            (9, false) => (&self.conv.conv3x3, 8),
+            _ => (&self.conv.conv1x1, 8),
         };
         let groups = kernel.groups([params.tiles_x, s.h, 1]);
         rec.dispatch(
@@ -237,7 +240,7 @@ impl Layers {
                 read("res", res.unwrap_or(&c.bias)),
                 write("out", out),
             ],
-            [groups[0], groups[1], c.cout.div_ceil(8)],
+            [groups[0], groups[1], c.cout.div_ceil(per)],
         );
     }
 

@@ -13,7 +13,9 @@ pub mod network;
 pub mod sddh;
 pub mod weights;
 
+use std::collections::BTreeMap;
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
 
 use crate::error::{Error, Result};
@@ -21,7 +23,7 @@ use crate::extract::disk::act::{Act as ImagePlanes, Geometry};
 use crate::extract::disk::preprocess::{resized_size, Preprocess, Resampling};
 use crate::extract::{ExtractFuture, ExtractOptions, Extractor, ExtractorKind};
 use crate::features::{GpuFeatures, ImageFeatures};
-use crate::gpu::{GpuContext, Readback, Recorder, RecorderState};
+use crate::gpu::{GpuContext, Profiler, Readback, Recorder, RecorderState};
 use crate::weights::pretrained::Pretrained;
 
 use dkd::{Detection, Dkd, DkdBuffers, MapLayout, STATE_COUNT};
@@ -184,6 +186,7 @@ pub struct Aliked {
     dkd: Dkd,
     sddh: Sddh,
     workspace: Mutex<Option<Workspace>>,
+    profiling: AtomicBool,
 }
 
 /// ALIKED's intermediate results of one image (tests and debugging): what the official
@@ -212,6 +215,7 @@ impl Aliked {
             dkd: Dkd::new(gpu)?,
             sddh: Sddh::new(gpu, &weights.sddh, weights.model.widths().m)?,
             workspace: Mutex::new(None),
+            profiling: AtomicBool::new(false),
         };
         gpu.prepare_pipelines()?;
         Ok(aliked)
@@ -230,6 +234,40 @@ impl Aliked {
     /// The model.
     pub fn model(&self) -> AlikedModel {
         self.model
+    }
+
+    /// Turns GPU timing per stage on or off (timestamp queries; each extraction then waits
+    /// for its timings). Without TIMESTAMP_QUERY nothing is measured.
+    pub fn set_profiling(&self, on: bool) {
+        self.profiling.store(on, Ordering::Relaxed);
+        if let Ok(mut ws) = self.workspace.lock() {
+            if let Some(ws) = ws.as_mut().filter(|_| !on) {
+                ws.binds.profiler = None;
+            }
+        }
+    }
+
+    /// GPU milliseconds and pass counts per stage (`aliked.block1`, `aliked.dkd`, ...) since
+    /// profiling was turned on for the current image size; empty when off.
+    pub fn profile_ms(&self) -> BTreeMap<&'static str, (f64, u32)> {
+        self.workspace
+            .lock()
+            .ok()
+            .and_then(|ws| {
+                ws.as_ref()
+                    .and_then(|w| w.binds.profiler.as_ref().map(|p| p.totals_ms()))
+            })
+            .unwrap_or_default()
+    }
+
+    /// Bytes of GPU memory the workspace (activations and scratch of the last image size)
+    /// holds.
+    pub fn workspace_bytes(&self) -> u64 {
+        self.workspace
+            .lock()
+            .ok()
+            .and_then(|ws| ws.as_ref().map(|w| w.bufs.acts.bytes))
+            .unwrap_or(0)
     }
 
     /// Extracts keypoints from an image (grayscale is expanded to RGB, alpha dropped).
@@ -516,6 +554,9 @@ impl Aliked {
             });
         }
         let ws = slot.as_mut().expect("workspace");
+        if self.profiling.load(Ordering::Relaxed) && ws.binds.profiler.is_none() {
+            ws.binds.profiler = Profiler::new(&self.gpu, 1024);
+        }
         let mut bytes = rgb.to_vec();
         bytes.resize(rgb.len().next_multiple_of(4), 0);
         self.gpu.write(&ws.bufs.rgb, 0, &bytes);

@@ -119,6 +119,8 @@ impl Sddh {
             &w.agg,
         ];
         for (i, part) in parts.iter().enumerate() {
+            // Whole vec4s: the kernels read sf_conv and agg_weights as vec4.
+            all.resize(all.len().next_multiple_of(4), 0.0);
             offsets[i] = all.len() as u32;
             all.extend_from_slice(part);
         }
@@ -140,9 +142,11 @@ impl Sddh {
             .min(limits.max_buffer_size);
         // Samples and their transforms: 2·M·C floats per keypoint.
         let per = 2 * self.m as u64 * self.dim as u64 * 4;
-        // transform's grid: C/4 invocations per sample, 64 per workgroup, 65,535 workgroups.
-        let grid = 65_535 * 64 * 4 / (self.m as u64 * self.dim as u64);
-        let chunk = (max / per).min(grid).clamp(1, cap.max(1) as u64) as u32;
+        // transform's grid: C/4 invocations per 4 samples, 64 per workgroup, 65,535
+        // workgroups; describe takes 4 keypoints at a time.
+        let grid = 65_535 * 64 * 16 / (self.m as u64 * self.dim as u64);
+        let cap4 = cap.max(1).next_multiple_of(4) as u64;
+        let chunk = ((max / per).min(grid) / 4 * 4).clamp(4, cap4) as u32;
         Ok(SddhBuffers {
             offsets: gpu.storage(
                 "aliked.sddh.offsets",
@@ -183,6 +187,7 @@ impl Sddh {
         while kp0 < kp.cap {
             let n = b.chunk.min(kp.cap - kp0);
             let p = Params { kp0, ..base };
+            rec.stage("aliked.sddh.offsets");
             rec.dispatch(
                 &k.offsets,
                 &p,
@@ -196,6 +201,7 @@ impl Sddh {
                 ],
                 [n, 1, 1],
             );
+            rec.stage("aliked.sddh.sample");
             rec.dispatch(
                 &k.sample,
                 &p,
@@ -209,26 +215,28 @@ impl Sddh {
                 ],
                 [n, 1, 1],
             );
+            rec.stage("aliked.sddh.transform");
             rec.dispatch(
                 &k.transform,
                 &p,
                 &[
                     read("state", kp.state),
-                    read("wts", &self.wts),
+                    read("wts4", &self.wts),
                     write("samples", &b.samples),
                 ],
-                k.transform.groups([n * self.m * self.dim / 4, 1, 1]),
+                k.transform.groups([n * self.m * self.dim / 16, 1, 1]),
             );
+            rec.stage("aliked.sddh.describe");
             rec.dispatch(
                 &k.describe,
                 &p,
                 &[
                     read("state", kp.state),
-                    read("wts", &self.wts),
+                    read("wts4", &self.wts),
                     read("samples", &b.samples),
                     write("desc", kp.descriptors),
                 ],
-                [n, 1, 1],
+                [n.div_ceil(4), 1, 1],
             );
             kp0 += n;
         }

@@ -1,0 +1,128 @@
+//! ALIKED extraction benchmark, each model beside DISK in the same run, at 640×480 and
+//! 1024×768 (no resize; ALIKED with 2048 keypoints at most, as DISK): median wall time, GPU
+//! time per stage, workspace memory. Writes `target/bench/aliked.json`;
+//! `tools/bench_reference.py --aliked` times the official models on the same images and
+//! CPU cores (`target/bench/aliked_reference.json`), `tools/bench_compare.sh aliked` runs
+//! both.
+//!
+//! ```sh
+//! cargo bench --bench aliked                      # all four models and DISK
+//! LGW_BENCH_MODELS=aliked-n16,disk cargo bench --bench aliked
+//! ```
+
+use std::time::{Duration, Instant};
+
+use lightglue_wgpu::extract::{self, ExtractOptions, Extractor, ExtractorKind};
+use lightglue_wgpu::GpuContext;
+
+fn main() {
+    let reps: usize = std::env::var("LGW_BENCH_REPS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(3);
+    let kinds: Vec<ExtractorKind> = match std::env::var("LGW_BENCH_MODELS") {
+        Ok(s) => s.split(',').map(|n| n.trim().parse().unwrap()).collect(),
+        Err(_) => ExtractorKind::ALL.to_vec(),
+    };
+    let sizes: Vec<(u32, u32)> = match std::env::var("LGW_BENCH_SIZES") {
+        Ok(s) => s
+            .split(',')
+            .map(|wh| {
+                let (w, h) = wh.split_once('x').expect("sizes: WxH,WxH");
+                (w.parse().unwrap(), h.parse().unwrap())
+            })
+            .collect(),
+        Err(_) => vec![(640, 480), (1024, 768)],
+    };
+    let gpu = GpuContext::new().expect("no adapter: apt-get install mesa-vulkan-drivers");
+    let root = env!("CARGO_MANIFEST_DIR");
+    let photo = image::open(format!("{root}/assets/sacre_coeur1.jpg")).unwrap();
+    println!(
+        "adapter: {} ({:?}), driver {}",
+        gpu.adapter().name,
+        gpu.adapter().backend,
+        gpu.adapter().driver
+    );
+    let mut rows = Vec::new();
+    for kind in kinds {
+        let ex = extract::pretrained(&gpu, kind).unwrap();
+        for &(w, h) in &sizes {
+            let img = photo.resize_exact(w, h, image::imageops::FilterType::Triangle);
+            let options = ExtractOptions {
+                max_keypoints: Some(2048),
+                resize: None,
+                detection_threshold: None,
+            };
+            let k = ex.extract(&img, &options).unwrap(); // warm-up: workspace
+            let mut times: Vec<Duration> = (0..reps)
+                .map(|_| {
+                    let t = Instant::now();
+                    ex.extract(&img, &options).unwrap();
+                    t.elapsed()
+                })
+                .collect();
+            times.sort();
+            let median = times[times.len() / 2];
+            let (prof, bytes) = profile(ex.as_ref(), &img, &options);
+            let gpu_total: f64 = prof.iter().map(|v| v.1).sum();
+            println!(
+                "{kind} {w}×{h}: {:.1} ms median of {reps}, {} keypoints, GPU {gpu_total:.1} ms, workspace {:.1} MiB",
+                median.as_secs_f64() * 1e3,
+                k.len(),
+                bytes as f64 / (1 << 20) as f64
+            );
+            for (stage, ms, passes) in &prof {
+                println!("      {stage:<22} {ms:>8.1} ms  ({passes} passes)");
+            }
+            rows.push(serde_json::json!({
+                "extractor": kind.name(), "size": [w, h], "median_ms": median.as_secs_f64() * 1e3,
+                "reps": reps, "keypoints": k.len(),
+                "gpu_ms": prof.iter().map(|(k, v, _)| (k.to_string(), *v)).collect::<std::collections::BTreeMap<_, _>>(),
+                "workspace_bytes": bytes,
+            }));
+        }
+    }
+    let dir = std::path::Path::new(root).join("target/bench");
+    std::fs::create_dir_all(&dir).unwrap();
+    let report = serde_json::json!({"adapter": gpu.adapter().name, "driver": gpu.adapter().driver, "cases": rows});
+    std::fs::write(
+        dir.join("aliked.json"),
+        serde_json::to_string_pretty(&report).unwrap(),
+    )
+    .unwrap();
+}
+
+/// GPU time per stage of one extraction, and the workspace's bytes (each extractor's own
+/// profiler).
+fn profile(
+    ex: &dyn Extractor,
+    img: &image::DynamicImage,
+    options: &ExtractOptions,
+) -> (Vec<(String, f64, u32)>, u64) {
+    let gpu = ex.gpu().clone();
+    let rgb = img.to_rgb8();
+    let (w, h) = rgb.dimensions();
+    match ex.kind() {
+        ExtractorKind::Disk => {
+            let disk = lightglue_wgpu::Disk::depth(&gpu).unwrap();
+            let cfg = lightglue_wgpu::DiskConfig::from_options(options);
+            disk.extract(img, &cfg).unwrap();
+            disk.set_profiling(true);
+            disk.extract(img, &cfg).unwrap();
+            let p = disk.profile_ms();
+            let rows = p.iter().map(|(k, v)| (k.to_string(), v.0, v.1)).collect();
+            (rows, disk.workspace_bytes())
+        }
+        ExtractorKind::Aliked(m) => {
+            let a = lightglue_wgpu::Aliked::pretrained(&gpu, m).unwrap();
+            let cfg = lightglue_wgpu::AlikedConfig::from_options(options);
+            let _ = (w, h);
+            a.extract_with(img, &cfg).unwrap();
+            a.set_profiling(true);
+            a.extract_with(img, &cfg).unwrap();
+            let p = a.profile_ms();
+            let rows = p.iter().map(|(k, v)| (k.to_string(), v.0, v.1)).collect();
+            (rows, a.workspace_bytes())
+        }
+    }
+}
