@@ -7,6 +7,7 @@
 //! layout, and computes in f64 where it stands as the oracle of the shader's f32.
 //! Nothing outside this module may depend on it.
 
+pub mod aliked;
 pub mod assignment;
 pub mod compact;
 pub mod confidence;

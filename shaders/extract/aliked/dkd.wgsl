@@ -127,7 +127,10 @@ fn grow(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
 }
 
-// The score map's mean (one workgroup), for the fallback threshold.
+// The score map's mean (one workgroup), for the fallback threshold, and whether the
+// fallback runs: mean[1] = 1 when the first candidates pass found none. candidates reads
+// that flag, not state[0], which its own fallback pass increments (a later workgroup would
+// see the first fallback candidates and stop).
 var<workgroup> partial: array<f32, 256>;
 
 @compute @workgroup_size(256, 1, 1)
@@ -147,6 +150,7 @@ fn mean_score(@builtin(local_invocation_id) lid: vec3<u32>) {
     }
     if (lid.x == 0u) {
         mean[0] = partial[0] / f32(n);
+        mean[1] = select(0.0, 1.0, atomicLoad(&state[0]) == 0u);
     }
 }
 
@@ -157,7 +161,7 @@ fn candidates(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (x >= p.w || y >= p.h) {
         return;
     }
-    if (p.fallback == 1u && atomicLoad(&state[0]) != 0u) {
+    if (p.fallback == 1u && mean[1] == 0.0) {
         return;
     }
     let th = select(p.threshold, mean[0], p.fallback == 1u);

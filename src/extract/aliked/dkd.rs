@@ -127,7 +127,7 @@ impl DkdBuffers {
             mask: s("mask", px)?,
             supp: s("suppressed", px)?,
             supp_scores: s("suppressed_scores", px)?,
-            mean: s("mean", 4)?,
+            mean: s("mean", 8)?,
             sorted: s("sorted", cap * 4)?,
             keypoints: s("keypoints", cap * 8)?,
             normalized: s("normalized", cap * 8)?,
@@ -230,7 +230,11 @@ impl Dkd {
                 rec.dispatch(
                     &self.mean,
                     &p,
-                    &[read("heat", score), write("mean", &b.mean)],
+                    &[
+                        read("heat", score),
+                        read("state", &b.state),
+                        write("mean", &b.mean),
+                    ],
                     [1, 1, 1],
                 );
             }

@@ -98,6 +98,13 @@ pub struct SddhBuffers {
     chunk: u32,
 }
 
+impl SddhBuffers {
+    /// `[cap][2M]` sampling offsets in pixels (x in `0..M`, y in `M..2M`), clamped (tests).
+    pub fn offsets(&self) -> &wgpu::Buffer {
+        &self.offsets
+    }
+}
+
 impl Sddh {
     /// Uploads the weights and compiles the kernels.
     pub fn new(gpu: &GpuContext, w: &SddhWeights, m: u32) -> Result<Self> {
