@@ -192,7 +192,10 @@ fn bundled_pair(model: AlikedModel, name: &str) {
             let img = bundled(i);
             let t = std::time::Instant::now();
             let f = ex.extract_with(&img, &config).unwrap();
-            eprintln!("{name} image {i}: extracted in {:.2} s", t.elapsed().as_secs_f64());
+            eprintln!(
+                "{name} image {i}: extracted in {:.2} s",
+                t.elapsed().as_secs_f64()
+            );
             f
         })
         .collect();
@@ -240,8 +243,15 @@ fn bundled_pair(model: AlikedModel, name: &str) {
     );
     // Exact on this machine (922 of 922 for n16, 721 of 721 for n32); 1 % left for another
     // CPU's float rounding in lavapipe.
-    assert!(same as f64 >= 0.99 * theirs.len() as f64, "{name}: {same} of {}", theirs.len());
-    assert!(m.matches.len() as f64 <= 1.01 * theirs.len() as f64, "{name}: extra matches");
+    assert!(
+        same as f64 >= 0.99 * theirs.len() as f64,
+        "{name}: {same} of {}",
+        theirs.len()
+    );
+    assert!(
+        m.matches.len() as f64 <= 1.01 * theirs.len() as f64,
+        "{name}: extra matches"
+    );
     assert_eq!(m.stop_layer as i32, stop[0], "{name}: stop layer");
 }
 

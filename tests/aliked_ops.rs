@@ -10,7 +10,7 @@ use std::sync::OnceLock;
 use common::{fixture, gpu, random};
 use lightglue_wgpu::cpu::aliked as reference;
 use lightglue_wgpu::extract::aliked::dkd::{Detection, Dkd, DkdBuffers, MapLayout, STATE_COUNT};
-use lightglue_wgpu::extract::aliked::layers::{Act, Conv, Layers, Level, Size};
+use lightglue_wgpu::extract::aliked::layers::{Act, Columns, Conv, Io, Layers, Level, Size};
 use lightglue_wgpu::extract::aliked::sddh::{FeatureLevels, Keypoints, Sddh};
 use lightglue_wgpu::extract::aliked::weights::{ConvWeights, SddhWeights};
 use lightglue_wgpu::extract::aliked::{Aliked, AlikedModel, AlikedWeights};
@@ -86,8 +86,18 @@ fn gpu_deform(
     };
     let conv = Conv::columns(&g, "dcn", &cw).unwrap();
     run(&g, |rec| {
-        layers.deform_columns(rec, s, cin as u32, &xb, &ob, max_offset, &cols);
-        layers.conv(rec, &conv, s, &cols, None, Act::None, &out);
+        layers.deform_columns(
+            rec,
+            s,
+            cin as u32,
+            max_offset,
+            Columns {
+                inp: &xb,
+                offsets: &ob,
+                cols: &cols,
+            },
+        );
+        layers.conv(rec, &conv, s, Io::new(&cols, &out), Act::None);
     });
     (
         g.read(&cols, 0, cin * 9 * h * w).unwrap(),
@@ -145,9 +155,19 @@ fn gpu_deformable_layer(
     let out = g.storage("out", (cout * h * w * 4) as u64).unwrap();
     let max_offset = h.max(w) as f32 / 4.0;
     run(&g, |rec| {
-        layers.conv(rec, &offset, s, &xb, None, Act::None, &ob);
-        layers.deform_columns(rec, s, cin as u32, &xb, &ob, max_offset, &cols);
-        layers.conv(rec, &conv, s, &cols, None, Act::None, &out);
+        layers.conv(rec, &offset, s, Io::new(&xb, &ob), Act::None);
+        layers.deform_columns(
+            rec,
+            s,
+            cin as u32,
+            max_offset,
+            Columns {
+                inp: &xb,
+                offsets: &ob,
+                cols: &cols,
+            },
+        );
+        layers.conv(rec, &conv, s, Io::new(&cols, &out), Act::None);
     });
     (
         g.read(&ob, 0, 18 * h * w).unwrap(),

@@ -176,7 +176,6 @@ pub struct MapLayout {
 impl Dkd {
     /// Records the detection on `score` (laid out as `layout`); `scale` = resized /
     /// original size per axis (f32), for the keypoints in the original image.
-    #[allow(clippy::too_many_arguments)]
     pub fn record(
         &self,
         rec: &mut Recorder,

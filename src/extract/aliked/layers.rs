@@ -9,6 +9,7 @@ use crate::error::Result;
 use crate::gpu::{kernels, read, write, GpuContext, Recorder};
 
 use super::weights::ConvWeights;
+use crate::extract::disk::act::Act as ImagePlanes;
 
 /// What follows a convolution.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -176,12 +177,56 @@ impl Size {
     }
 
     /// Divided by `f` (pooling).
-    pub fn div(self, f: u32) -> Self {
+    pub fn scaled_down(self, f: u32) -> Self {
         Self {
             w: self.w / f,
             h: self.h / f,
         }
     }
+}
+
+/// The planes a convolution reads and writes.
+#[derive(Clone, Copy)]
+pub struct Io<'a> {
+    /// Its input.
+    pub inp: &'a wgpu::Buffer,
+    /// Added before the activation (a ResBlock's identity), same layout as `out`.
+    pub res: Option<&'a wgpu::Buffer>,
+    /// Its output.
+    pub out: &'a wgpu::Buffer,
+}
+
+impl<'a> Io<'a> {
+    /// `inp` to `out`.
+    pub fn new(inp: &'a wgpu::Buffer, out: &'a wgpu::Buffer) -> Self {
+        Self {
+            inp,
+            res: None,
+            out,
+        }
+    }
+}
+
+/// The buffers of a deformable conv's sampling.
+#[derive(Clone, Copy)]
+pub struct Columns<'a> {
+    /// The layer's input.
+    pub inp: &'a wgpu::Buffer,
+    /// Its 18 offset planes.
+    pub offsets: &'a wgpu::Buffer,
+    /// Out: `[cin · 9][h][w]`.
+    pub cols: &'a wgpu::Buffer,
+}
+
+/// InputPadder's geometry: the image inside the padded plane.
+#[derive(Clone, Copy, Debug)]
+pub struct Padding {
+    /// The (resized) image.
+    pub image: Size,
+    /// The padded size (multiples of 32).
+    pub padded: Size,
+    /// Columns and rows before the image.
+    pub before: (u32, u32),
 }
 
 /// The layers' kernels.
@@ -202,17 +247,8 @@ impl Layers {
     }
 
     /// `out = act(conv(inp) + bias [+ res])` at size `s` (zero padding for 3×3).
-    #[allow(clippy::too_many_arguments)]
-    pub fn conv(
-        &self,
-        rec: &mut Recorder,
-        c: &Conv,
-        s: Size,
-        inp: &wgpu::Buffer,
-        res: Option<&wgpu::Buffer>,
-        act: Act,
-        out: &wgpu::Buffer,
-    ) {
+    pub fn conv(&self, rec: &mut Recorder, c: &Conv, s: Size, io: Io, act: Act) {
+        let Io { inp, res, out } = io;
         let params = ConvParams {
             w: s.w,
             h: s.h,
@@ -244,18 +280,17 @@ impl Layers {
         );
     }
 
-    /// The columns of a deformable 3×3 conv of `inp` (`cin` planes) moved by `offsets`.
-    #[allow(clippy::too_many_arguments)]
+    /// The columns of a deformable 3×3 conv of `b.inp` (`cin` planes) moved by `b.offsets`
+    /// (clamped to ±`max_offset`).
     pub fn deform_columns(
         &self,
         rec: &mut Recorder,
         s: Size,
         cin: u32,
-        inp: &wgpu::Buffer,
-        offsets: &wgpu::Buffer,
         max_offset: f32,
-        cols: &wgpu::Buffer,
+        b: Columns,
     ) {
+        let Columns { inp, offsets, cols } = b;
         let params = DeformParams {
             w: s.w,
             h: s.h,
@@ -274,18 +309,15 @@ impl Layers {
         );
     }
 
-    /// The padded input from the preprocessed planes `src` (DISK's layout, `geom`).
-    #[allow(clippy::too_many_arguments)]
-    pub fn pad(
-        &self,
-        rec: &mut Recorder,
-        src: &wgpu::Buffer,
-        geom: crate::extract::disk::act::Geometry,
-        image: Size,
-        padded: Size,
-        pad: (u32, u32),
-        dst: &wgpu::Buffer,
-    ) {
+    /// The padded input from the preprocessed planes `src` (DISK's layout).
+    pub fn pad(&self, rec: &mut Recorder, src: &ImagePlanes, padding: Padding, dst: &wgpu::Buffer) {
+        let Padding {
+            image,
+            padded,
+            before: pad,
+        } = padding;
+        let geom = src.geom;
+        let src = &src.chunks[0].buffer;
         let params = ResampleParams {
             w: padded.w,
             h: padded.h,
@@ -317,7 +349,7 @@ impl Layers {
         src: &wgpu::Buffer,
         dst: &wgpu::Buffer,
     ) {
-        let o = s.div(f);
+        let o = s.scaled_down(f);
         let params = ResampleParams {
             w: o.w,
             h: o.h,

@@ -27,7 +27,7 @@ use crate::gpu::{GpuContext, Profiler, Readback, Recorder, RecorderState};
 use crate::weights::pretrained::Pretrained;
 
 use dkd::{Detection, Dkd, DkdBuffers, MapLayout, STATE_COUNT};
-use layers::{Layers, Size};
+use layers::{Layers, Padding, Size};
 use network::{Activations, Network, SCALE};
 use sddh::{FeatureLevels, Keypoints, Sddh, SddhBuffers};
 pub use weights::AlikedWeights;
@@ -386,7 +386,7 @@ impl Aliked {
         let mut blocks = Vec::new();
         let mut levels = Vec::new();
         for i in 0..4 {
-            let px = size.div(SCALE[i]).pixels();
+            let px = size.scaled_down(SCALE[i]).pixels();
             blocks.push(gpu.read::<f32>(ws.acts.block(i), 0, (c[i] as u64 * px) as usize)?);
             let level = match i {
                 0 => &ws.acts.x1,
@@ -421,15 +421,12 @@ impl Aliked {
         );
         let dst = ws.resampling.dst;
         let (_, pad) = map_layout(ws.acts.size, dst);
-        self.layers.pad(
-            rec,
-            &ws.image.chunks[0].buffer,
-            ws.image.geom,
-            Size { w: dst.0, h: dst.1 },
-            ws.acts.size,
-            pad,
-            &ws.acts.input,
-        );
+        let padding = Padding {
+            image: Size { w: dst.0, h: dst.1 },
+            padded: ws.acts.size,
+            before: pad,
+        };
+        self.layers.pad(rec, &ws.image, padding, &ws.acts.input);
         ws.acts.record(rec, &self.layers, &self.network);
     }
 
@@ -451,7 +448,7 @@ impl Aliked {
                 rgb.len()
             )));
         }
-        if !(config.detection_threshold > 0.0) {
+        if config.detection_threshold.is_nan() || config.detection_threshold <= 0.0 {
             return Err(Error::InvalidInput(format!(
                 "ALIKED's detection_threshold must be positive (the official top-k mode is not offered), is {}",
                 config.detection_threshold

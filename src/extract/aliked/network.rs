@@ -11,7 +11,7 @@
 use crate::error::{Error, Result};
 use crate::gpu::{GpuContext, Recorder};
 
-use super::layers::{Act, Conv, Layers, Level, Size};
+use super::layers::{Act, Columns, Conv, Io, Layers, Level, Size};
 use super::weights::{AlikedWeights, Layer};
 
 /// A block's 3×3 layer on the GPU.
@@ -49,6 +49,14 @@ pub struct Network {
     pub channels: [u32; 4],
     /// C / 4.
     pub quarter: u32,
+}
+
+/// Where a block's layer runs.
+struct At {
+    level: usize,
+    size: Size,
+    /// DeformableConv2d's clamp: max(h, w) / 4 of its input.
+    max_offset: f32,
 }
 
 /// Pooling before blocks 2, 3 and 4.
@@ -159,7 +167,7 @@ impl Activations {
             (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let cin = [3, c[0], c[1], c[2]];
         for i in 0..4 {
-            let px = size.div(SCALE[i]).pixels();
+            let px = size.scaled_down(SCALE[i]).pixels();
             out.push(alloc(&format!("block{}", i + 1), c[i] as u64 * px)?);
             mid.push(alloc(&format!("block{}.mid", i + 1), c[i] as u64 * px)?);
             pooled.push(match i {
@@ -186,12 +194,12 @@ impl Activations {
             });
         }
         let x1 = alloc("x1", q * full)?;
-        let lower: u64 = (1..4).map(|i| size.div(SCALE[i]).pixels()).sum();
+        let lower: u64 = (1..4).map(|i| size.scaled_down(SCALE[i]).pixels()).sum();
         let packed = alloc("levels", q * lower)?;
         let head_packed = alloc("head.levels", 8 * lower)?;
         let (mut x, mut y) = (Vec::new(), Vec::new());
-        for i in 1..4 {
-            let px = size.div(SCALE[i]).pixels();
+        for (i, scale) in SCALE.iter().enumerate().skip(1) {
+            let px = size.scaled_down(*scale).pixels();
             x.push(alloc(&format!("x{}", i + 1), q * px)?);
             y.push(alloc(&format!("head.y{}", i + 1), 8 * px)?);
         }
@@ -222,7 +230,7 @@ impl Activations {
         let full = (self.size.w, self.size.h);
         let mut base = 0u32;
         std::array::from_fn(|i| {
-            let s = self.size.div(SCALE[i + 1]);
+            let s = self.size.scaled_down(SCALE[i + 1]);
             let l = Level::new(base, (s.w, s.h), full);
             base += channels * s.w * s.h;
             l
@@ -239,7 +247,7 @@ impl Activations {
         let c = net.channels;
         let cin = [3, c[0], c[1], c[2]];
         for (i, b) in net.blocks.iter().enumerate() {
-            let s = self.size.div(SCALE[i]);
+            let s = self.size.scaled_down(SCALE[i]);
             rec.stage(
                 [
                     "aliked.block1",
@@ -253,120 +261,87 @@ impl Activations {
                 _ => {
                     let src = &self.out[i - 1];
                     let pooled = self.pooled[i].as_ref().expect("pooled");
-                    layers.pool(
-                        rec,
-                        self.size.div(SCALE[i - 1]),
-                        cin[i],
-                        POOL[i],
-                        src,
-                        pooled,
-                    );
+                    let from = self.size.scaled_down(SCALE[i - 1]);
+                    layers.pool(rec, from, cin[i], POOL[i], src, pooled);
                     pooled
                 }
             };
             // ResBlock: gate(bn2(conv2(gate(bn1(conv1(x))))) + downsample(x)); ConvBlock
             // gates both without an identity.
-            let max_offset = s.w.max(s.h) as f32 / 4.0;
-            self.layer(
-                rec,
-                layers,
-                &b.conv1,
-                i,
-                s,
-                cin[i],
-                x,
-                None,
-                &self.mid[i],
-                max_offset,
-            );
+            let at = At {
+                level: i,
+                size: s,
+                max_offset: s.w.max(s.h) as f32 / 4.0,
+            };
+            let mid = &self.mid[i];
+            self.layer(rec, layers, &b.conv1, &at, cin[i], Io::new(x, mid));
             let ident = match (&b.downsample, &self.ident[i]) {
                 (Some(d), Some(buf)) => {
-                    layers.conv(rec, d, s, x, None, Act::None, buf);
+                    layers.conv(rec, d, s, Io::new(x, buf), Act::None);
                     Some(buf)
                 }
                 _ => None,
             };
-            self.layer(
-                rec,
-                layers,
-                &b.conv2,
-                i,
-                s,
-                c[i],
-                &self.mid[i],
-                ident,
-                &self.out[i],
-                max_offset,
-            );
+            let io = Io {
+                inp: mid,
+                res: ident,
+                out: &self.out[i],
+            };
+            self.layer(rec, layers, &b.conv2, &at, c[i], io);
         }
         rec.stage("aliked.aggregate");
         let full = self.size;
-        layers.conv(
-            rec,
-            &net.aggregate[0],
-            full,
-            &self.out[0],
-            None,
-            Act::Selu,
-            &self.x1,
-        );
+        let x1 = Io::new(&self.out[0], &self.x1);
+        layers.conv(rec, &net.aggregate[0], full, x1, Act::Selu);
         let xl = self.levels(net.quarter);
         let yl = self.levels(8);
         for i in 1..4 {
-            let s = self.size.div(SCALE[i]);
+            let s = self.size.scaled_down(SCALE[i]);
             let (x, y) = (&self.x[i - 1], &self.y[i - 1]);
-            layers.conv(rec, &net.aggregate[i], s, &self.out[i], None, Act::Selu, x);
-            layers.conv(rec, &net.head0[i], s, x, None, Act::None, y);
+            layers.conv(
+                rec,
+                &net.aggregate[i],
+                s,
+                Io::new(&self.out[i], x),
+                Act::Selu,
+            );
+            layers.conv(rec, &net.head0[i], s, Io::new(x, y), Act::None);
             rec.copy(x, 0, &self.packed, xl[i - 1].base as u64 * 4, x.size());
             rec.copy(y, 0, &self.head_packed, yl[i - 1].base as u64 * 4, y.size());
         }
         rec.stage("aliked.score_head");
         let s8 = self.head_input();
-        layers.conv(rec, &net.head0[0], full, &self.x1, None, Act::None, s8);
+        let [h1, h2] = &self.h4;
+        layers.conv(rec, &net.head0[0], full, Io::new(&self.x1, s8), Act::None);
         layers.aggregate(rec, full, 8, yl, &self.head_packed, s8);
-        layers.conv(rec, &net.head[0], full, s8, None, Act::Selu, &self.h4[0]);
-        layers.conv(
-            rec,
-            &net.head[1],
-            full,
-            &self.h4[0],
-            None,
-            Act::Selu,
-            &self.h4[1],
-        );
+        layers.conv(rec, &net.head[0], full, Io::new(s8, h1), Act::Selu);
+        layers.conv(rec, &net.head[1], full, Io::new(h1, h2), Act::Selu);
         layers.conv(
             rec,
             &net.head[2],
             full,
-            &self.h4[1],
-            None,
+            Io::new(h2, &self.score),
             Act::Sigmoid,
-            &self.score,
         );
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn layer(
-        &self,
-        rec: &mut Recorder,
-        layers: &Layers,
-        l: &GpuLayer,
-        level: usize,
-        s: Size,
-        cin: u32,
-        x: &wgpu::Buffer,
-        res: Option<&wgpu::Buffer>,
-        out: &wgpu::Buffer,
-        max_offset: f32,
-    ) {
+    /// One 3×3 layer of block `at.level` (`cin` input channels), SELU after.
+    fn layer(&self, rec: &mut Recorder, layers: &Layers, l: &GpuLayer, at: &At, cin: u32, io: Io) {
+        let s = at.size;
         match l {
-            GpuLayer::Conv(conv) => layers.conv(rec, conv, s, x, res, Act::Selu, out),
+            GpuLayer::Conv(conv) => layers.conv(rec, conv, s, io, Act::Selu),
             GpuLayer::Deform { offset, conv } => {
-                let off = self.offsets[level].as_ref().expect("offsets");
-                let cols = self.cols[level].as_ref().expect("columns");
-                layers.conv(rec, offset, s, x, None, Act::None, off);
-                layers.deform_columns(rec, s, cin, x, off, max_offset, cols);
-                layers.conv(rec, conv, s, cols, res, Act::Selu, out);
+                let off = self.offsets[at.level].as_ref().expect("offsets");
+                let cols = self.cols[at.level].as_ref().expect("columns");
+                layers.conv(rec, offset, s, Io::new(io.inp, off), Act::None);
+                let b = Columns {
+                    inp: io.inp,
+                    offsets: off,
+                    cols,
+                };
+                layers.deform_columns(rec, s, cin, at.max_offset, b);
+                let on_cols = Io { inp: cols, ..io };
+                layers.conv(rec, conv, s, on_cols, Act::Selu);
             }
         }
     }
