@@ -2,10 +2,11 @@
 //! ([`ImageFeatures`], and [`Features`], the matcher's view of keypoints and descriptors
 //! in arrays of the caller's) or in GPU buffers ([`GpuFeatures`]).
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
 use crate::error::{Error, Result};
+use crate::extract::ExtractorKind;
 use crate::gpu::{GpuContext, Readback};
 use crate::tensors::TensorFile;
 
@@ -165,6 +166,24 @@ pub struct ImageFeatures {
 /// `metadata["format"]` of the feature files written here.
 pub const FEATURE_FORMAT: &str = "lightglue-wgpu features";
 
+/// `metadata["extractor"]` of a feature file: the name of the extractor that made it
+/// ([`ExtractorKind::name`]), written by [`ImageFeatures::write_with`] (the pipeline's
+/// feature stores, `lightglue pairs --features`) and read by [`recorded_extractor`]. Files
+/// without it (written before it was recorded, or by [`ImageFeatures::write`]) say nothing
+/// of their extractor.
+pub const EXTRACTOR_KEY: &str = "extractor";
+
+/// The extractor a parsed feature file records ([`EXTRACTOR_KEY`]); `None` when it records
+/// none.
+pub fn recorded_extractor(file: &TensorFile) -> Result<Option<ExtractorKind>> {
+    file.metadata(EXTRACTOR_KEY)
+        .map(|name| {
+            name.parse()
+                .map_err(|e| Error::InvalidInput(format!("{}: {e}", file.name())))
+        })
+        .transpose()
+}
+
 fn f32_bytes(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
 }
@@ -189,8 +208,17 @@ impl ImageFeatures {
         )
     }
 
-    /// The feature file's bytes (safetensors, little-endian f32).
+    /// The feature file's bytes (safetensors, little-endian f32), its metadata the format
+    /// only.
     pub fn to_safetensors(&self) -> Result<Vec<u8>> {
+        self.to_safetensors_with(&BTreeMap::new())
+    }
+
+    /// [`ImageFeatures::to_safetensors`] with `metadata` besides the format (as
+    /// [`EXTRACTOR_KEY`] and the other settings of
+    /// [`crate::pipeline::PipelineConfig::feature_settings`]); a `format` entry there is
+    /// ignored.
+    pub fn to_safetensors_with(&self, metadata: &BTreeMap<String, String>) -> Result<Vec<u8>> {
         let n = self.len();
         let k: Vec<f32> = self.keypoints.iter().flatten().copied().collect();
         let size = [self.image_size[0] as f32, self.image_size[1] as f32];
@@ -216,7 +244,11 @@ impl ImageFeatures {
                     .map_err(bad)?,
             ));
         }
-        let meta = HashMap::from([("format".to_string(), FEATURE_FORMAT.to_string())]);
+        let mut meta: HashMap<String, String> = metadata
+            .iter()
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect();
+        meta.insert("format".to_string(), FEATURE_FORMAT.to_string());
         safetensors::serialize(views, Some(meta)).map_err(bad)
     }
 
@@ -224,6 +256,16 @@ impl ImageFeatures {
     /// kill never leaves a partial file).
     pub fn write(&self, path: impl AsRef<Path>) -> Result<()> {
         crate::files::write_atomic(path.as_ref(), &self.to_safetensors()?)
+    }
+
+    /// [`ImageFeatures::write`] with `metadata` besides the format
+    /// ([`ImageFeatures::to_safetensors_with`]).
+    pub fn write_with(
+        &self,
+        path: impl AsRef<Path>,
+        metadata: &BTreeMap<String, String>,
+    ) -> Result<()> {
+        crate::files::write_atomic(path.as_ref(), &self.to_safetensors_with(metadata)?)
     }
 
     /// Reads a feature file (`scores` may be absent: zeros then).

@@ -1,5 +1,6 @@
 //! The `lightglue` command end to end: `match` on a small real pair and on bad input, every
-//! subcommand's `--help`, `pairs --shard auto` outside a job array.
+//! subcommand's `--help`, `pairs --shard auto` outside a job array, `--extractor` (unknown
+//! names, aliked-t16 refused, `match-features` choosing its matcher by the files' extractor).
 
 mod common;
 
@@ -8,6 +9,7 @@ use std::process::{Command, Output};
 use std::sync::OnceLock;
 
 use common::path;
+use lightglue_wgpu::{ExtractorKind, ImageFeatures};
 
 /// The command (built in this profile and target directory).
 fn binary() -> &'static Path {
@@ -124,6 +126,8 @@ fn matches_a_small_pair() {
         );
     }
     assert!(!doc["device"]["adapter"].as_str().unwrap().is_empty());
+    assert_eq!(doc["config"]["extractor"], "disk");
+    assert_eq!(doc["config"]["detection_threshold"], 0.0);
     assert!(doc["device"]["backend"].is_string());
     let png = image::open(dir.join("m.png")).unwrap();
     assert_eq!(png.height(), 198 + 60, "common height plus the caption bar");
@@ -256,5 +260,252 @@ fn shard_auto_outside_a_job_array_fails_clearly() {
         assert!(stderr.contains(var), "{var} not named: {stderr}");
     }
     assert!(!dir.join("out.db").exists(), "a database was created");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `lightglue ARGS` in `dir`.
+fn lightglue(dir: &Path, args: &[&str]) -> Output {
+    Command::new(binary())
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("running lightglue")
+}
+
+/// The files in `dir`, sorted.
+fn listing(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    names
+}
+
+/// A feature file of `n` points with `dim`-D descriptors, recording `extractor` when given.
+fn feature_file(path: &Path, n: usize, dim: usize, extractor: Option<&str>, seed: u64) {
+    let r = common::random(n * (dim + 2), seed);
+    let f = ImageFeatures {
+        keypoints: (0..n)
+            .map(|i| [100.0 + 90.0 * r[2 * i], 80.0 + 70.0 * r[2 * i + 1]])
+            .collect(),
+        scores: vec![1.0; n],
+        descriptors: r[2 * n..].to_vec(),
+        descriptor_dim: dim,
+        image_size: [200, 160],
+    };
+    let meta = extractor
+        .map(|e| [("extractor".to_string(), e.to_string())].into())
+        .unwrap_or_default();
+    f.write_with(path, &meta).unwrap();
+}
+
+/// An unknown `--extractor` is a usage error (exit 2) listing every name, in each command
+/// that takes one; names are taken in any case.
+#[test]
+fn unknown_extractors_are_refused_with_the_list_of_names() {
+    let dir = scratch("extractor-names");
+    let a = path("assets/DSC_0410.JPG");
+    let a = a.to_str().unwrap();
+    let commands: [&[&str]; 3] = [
+        &["match", a, a],
+        &[
+            "pairs",
+            "--images",
+            ".",
+            "--exhaustive",
+            "--database",
+            "o.db",
+        ],
+        &["match-features", "a.safetensors", "b.safetensors"],
+    ];
+    for cmd in commands {
+        let out = lightglue(&dir, &[cmd, &["--extractor", "superpoint"]].concat());
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{cmd:?}: {stderr}");
+        assert!(stderr.contains("superpoint"), "{cmd:?}: {stderr}");
+        for k in ExtractorKind::ALL {
+            assert!(
+                stderr.contains(k.name()),
+                "{cmd:?}: {} not listed: {stderr}",
+                k.name()
+            );
+        }
+    }
+    assert!(listing(&dir).is_empty(), "left {:?}", listing(&dir));
+    // Any case; the help lists the names.
+    let out = lightglue(&dir, &["pairs", "--help"]);
+    let help = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        help.contains("--extractor") && help.contains("aliked-n16rot"),
+        "{help}"
+    );
+    let out = lightglue(
+        &dir,
+        &[
+            "match",
+            "missing.jpg",
+            a,
+            "--extractor",
+            "ALIKED-N16",
+            "--no-viz",
+        ],
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "parsed, then the image is missing: {stderr}"
+    );
+    assert!(stderr.contains("missing.jpg"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// aliked-t16's 64-D descriptors have no released LightGlue: refused (exit 2, one line
+/// naming the 128-D ALIKED descriptors it takes) before any output exists, by `match`,
+/// `pairs` and `match-features`; so are feature files of two extractors, or of another
+/// than `--extractor`.
+#[test]
+fn aliked_t16_and_mixed_features_are_refused_before_any_output() {
+    let dir = scratch("t16");
+    let a = path("assets/DSC_0410.JPG");
+    let b = path("assets/DSC_0411.JPG");
+    let (a, b) = (a.to_str().unwrap(), b.to_str().unwrap());
+    std::fs::write(dir.join("pairs.txt"), "DSC_0410.JPG DSC_0411.JPG\n").unwrap();
+    feature_file(&dir.join("t16.safetensors"), 10, 64, Some("aliked-t16"), 1);
+    feature_file(&dir.join("n16.safetensors"), 10, 128, Some("aliked-n16"), 2);
+    feature_file(&dir.join("disk.safetensors"), 10, 128, Some("disk"), 3);
+    feature_file(&dir.join("plain.safetensors"), 10, 128, None, 4);
+    let before = listing(&dir);
+    let assets = path("assets");
+    let mut pairs = vec![
+        "pairs",
+        "--images",
+        assets.to_str().unwrap(),
+        "--pairs",
+        "pairs.txt",
+        "--database",
+        "o.db",
+        "--json",
+        "json",
+        "--features",
+        "feats",
+        "--extractor",
+        "aliked-t16",
+    ];
+    if cfg!(feature = "hdf5") {
+        pairs.extend(["--h5", "h5"]);
+    }
+    let t16 = "aliked-t16 gives 64-D descriptors, but the released LightGlue for ALIKED (aliked_lightglue) takes 128-D ALIKED descriptors";
+    let rows: [(&[&str], &str); 6] = [
+        (
+            &[
+                "match",
+                a,
+                b,
+                "--extractor",
+                "aliked-t16",
+                "--output",
+                "m.json",
+                "--viz",
+                "m.png",
+            ],
+            t16,
+        ),
+        (&pairs, t16),
+        (
+            &["match-features", "t16.safetensors", "t16.safetensors"],
+            t16,
+        ),
+        (
+            &[
+                "match-features",
+                "plain.safetensors",
+                "plain.safetensors",
+                "--extractor",
+                "aliked-t16",
+            ],
+            t16,
+        ),
+        (
+            &["match-features", "disk.safetensors", "n16.safetensors"],
+            "disk.safetensors records extractor disk, n16.safetensors records aliked-n16",
+        ),
+        (
+            &[
+                "match-features",
+                "plain.safetensors",
+                "n16.safetensors",
+                "--extractor",
+                "aliked-n32",
+            ],
+            "n16.safetensors records extractor aliked-n16, but --extractor is aliked-n32",
+        ),
+    ];
+    for (args, expect) in rows {
+        let out = lightglue(&dir, args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert_eq!(
+            stderr.lines().count(),
+            1,
+            "{args:?}: not one line: {stderr}"
+        );
+        assert!(stderr.contains(expect), "{args:?}: {stderr}");
+        assert_eq!(listing(&dir), before, "{args:?} left files");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `match-features` matches ALIKED features (a file recording `aliked-n16`) with
+/// aliked_lightglue, as the official LightGlue does (tools/reference.py's fixture), and says
+/// so in the report.
+#[test]
+fn match_features_takes_the_matcher_of_the_files_extractor() {
+    let dir = scratch("match-features-aliked");
+    let f = common::fixture("aliked_sacre_1024");
+    let pair = common::Pair::load(&f);
+    let meta = [("extractor".to_string(), "aliked-n16".to_string())].into();
+    for i in 0..2 {
+        let n = pair.kpts[i].len();
+        ImageFeatures {
+            keypoints: pair.kpts[i].clone(),
+            scores: vec![0.0; n],
+            descriptors: pair.desc[i].clone(),
+            descriptor_dim: 128,
+            image_size: pair.size[i].map(|v| v as u32),
+        }
+        .write_with(dir.join(format!("f{i}.safetensors")), &meta)
+        .unwrap();
+    }
+    let out = lightglue(
+        &dir,
+        &[
+            "match-features",
+            "f0.safetensors",
+            "f1.safetensors",
+            "--output",
+            "m.json",
+        ],
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let doc: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("m.json")).unwrap()).unwrap();
+    assert_eq!(doc["config"]["extractor"], "aliked-n16");
+    // The official adaptive run's matches (tools/reference.py), to a few: another matcher's
+    // weights find far fewer.
+    let want: Vec<i32> = f.i32("adaptive.matches0").unwrap().1;
+    let got: Vec<i32> = serde_json::from_value(doc["matches0"].clone()).unwrap();
+    let same = got
+        .iter()
+        .zip(&want)
+        .filter(|(g, w)| g == w && **w >= 0)
+        .count();
+    let official = want.iter().filter(|&&m| m >= 0).count();
+    assert!(
+        same as f64 >= 0.95 * official as f64,
+        "{same} of the official {official} matches"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -12,7 +12,7 @@ use std::sync::{Mutex, OnceLock};
 
 use common::path;
 use lightglue_wgpu::io::colmap::{Contents, Database, MAX_IMAGE_ID};
-use lightglue_wgpu::ImageFeatures;
+use lightglue_wgpu::{ImageFeatures, TensorFile};
 
 /// The command, as cargo built it for this test (with this test's features).
 fn binary() -> &'static Path {
@@ -313,6 +313,58 @@ fn database_reads_back_what_was_written() {
     );
     assert_eq!(out.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&out.stderr).contains("max_keypoints"));
+    // The extractor and its options are recorded: in the settings, the reports, the feature
+    // files.
+    let settings = Database::open(&db).unwrap().job_settings().unwrap();
+    assert_eq!(settings["extractor"], "disk");
+    assert_eq!(settings["detection_threshold"], "0");
+    assert_eq!(report["config"]["extractor"], "disk");
+    assert_eq!(report["config"]["detection_threshold"], 0.0);
+    let file = TensorFile::open(feats.join("sacre_coeur1.jpg.safetensors")).unwrap();
+    assert_eq!(file.metadata("extractor"), Some("disk"));
+    assert_eq!(file.metadata("max_keypoints"), Some("512"));
+    // Another extractor (or another threshold) is refused by each output before any
+    // extraction (so this holds while ALIKED is unbuilt), naming both; nothing is created.
+    let other_db = dir.join("other.db");
+    let mut rows: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec!["--extractor", "aliked-n16", "--database", s(&db)],
+            "written with extractor = disk, this run has extractor = aliked-n16; use another database",
+        ),
+        (
+            vec!["--detection-threshold", "1", "--database", s(&db)],
+            "written with detection_threshold = 0, this run has detection_threshold = 1",
+        ),
+        (
+            vec!["--extractor", "aliked-n16", "--database", s(&other_db), "--features", s(&feats)],
+            "sacre_coeur1.jpg.safetensors: extracted with extractor = disk, this run has extractor = aliked-n16",
+        ),
+    ];
+    let h5_dir = dir.join("h5");
+    if cfg!(feature = "hdf5") {
+        rows.push((
+            vec!["--extractor", "aliked-n32", "--h5", s(&h5_dir)],
+            "written with extractor = disk, this run has extractor = aliked-n32; use another --h5 folder",
+        ));
+    }
+    for (extra, expect) in rows {
+        let mut args = vec![
+            "--images",
+            s(&images),
+            "--pairs",
+            s(&pairs),
+            "--max-keypoints",
+            "512",
+        ];
+        args.extend(extra);
+        let out = run(&args, &[]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
+        assert!(err.contains(expect), "{args:?}: {err}");
+    }
+    assert!(!other_db.exists(), "a database was created");
+    assert!((contents(&db), h5_contents(&h5_dir)) == before);
     let _ = std::fs::remove_dir_all(&dir);
 }
 

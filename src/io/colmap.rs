@@ -473,7 +473,8 @@ impl Database {
     }
 
     /// Records the job's settings, or checks them against those already recorded: a rerun or
-    /// a merge with other settings is refused, naming the first difference.
+    /// a merge with other settings is refused, naming the first difference (the `extractor`
+    /// before the others, whose differences it explains).
     pub fn check_job_settings(&self, settings: &BTreeMap<String, String>) -> DbResult<()> {
         let old = self.job_settings()?;
         if old.is_empty() {
@@ -487,7 +488,7 @@ impl Database {
             }
             return Ok(());
         }
-        for (k, v) in settings {
+        for (k, v) in extractor_first(settings) {
             let was = old.get(k).map(String::as_str).unwrap_or("(unset)");
             if was != v {
                 return Err(self.err(format!(
@@ -798,6 +799,17 @@ impl Database {
         }
         Ok(Contents { images, matches })
     }
+}
+
+/// Job settings in the order they are checked: `extractor` first (another extractor
+/// explains every other difference), then by key.
+fn extractor_first(
+    settings: &BTreeMap<String, String>,
+) -> impl Iterator<Item = (&String, &String)> {
+    let first = settings.get_key_value("extractor");
+    first
+        .into_iter()
+        .chain(settings.iter().filter(|(k, _)| k.as_str() != "extractor"))
 }
 
 #[cfg(test)]

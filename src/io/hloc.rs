@@ -257,7 +257,10 @@ impl H5 {
                     .map_err(|e| self.err(e))
             }
             Some(old) => {
-                for (k, v) in settings {
+                // The extractor first: another one explains every other difference.
+                let first = settings.get_key_value("extractor");
+                let rest = settings.iter().filter(|(k, _)| k.as_str() != "extractor");
+                for (k, v) in first.into_iter().chain(rest) {
                     let was = old.get(k).map(String::as_str).unwrap_or("(unset)");
                     if was != v {
                         return Err(self.err(format!(

@@ -45,12 +45,20 @@ pub struct PruningReport {
 /// The settings the pair was matched with.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ConfigReport {
-    /// DISK keypoints per image at most (absent when the features came from files).
+    /// The extractor (`disk`, `aliked-n16`, `aliked-n16rot`, `aliked-n32`): the one that
+    /// extracted the images, or that the feature files record (absent in older documents).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub extractor: Option<String>,
+    /// Keypoints per image at most (absent when the features came from files).
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub max_keypoints: Option<usize>,
-    /// DISK's resize of the long side (null: the image's own size; absent for files).
+    /// The extractor's resize of the long side (null: the image's own size; absent for
+    /// files).
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub resize: Option<Option<u32>>,
+    /// The extractor's detection threshold, its default included (absent for files).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub detection_threshold: Option<f32>,
     /// Early-exit confidence α (negative: off).
     pub depth_confidence: f32,
     /// Pruning confidence (negative: off).
@@ -68,8 +76,10 @@ impl ConfigReport {
     /// The matcher's part of the settings (the extractor's fields unset).
     pub fn from_matcher(c: &MatcherConfig) -> Self {
         Self {
+            extractor: None,
             max_keypoints: None,
             resize: None,
+            detection_threshold: None,
             depth_confidence: c.depth_confidence,
             width_confidence: c.width_confidence,
             filter_threshold: c.filter_threshold,

@@ -166,7 +166,7 @@ impl Outputs {
     }
 
     /// Adds hloc's files in `dir` (created, or resumed; refused if written with other
-    /// `settings`), noting which of `pairs` they hold. `resize` is DISK's, for hloc's
+    /// `settings`), noting which of `pairs` they hold. `resize` is the extractor's, for hloc's
     /// keypoint uncertainty.
     #[cfg(feature = "hdf5")]
     pub fn open_h5(

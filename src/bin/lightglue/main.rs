@@ -1,9 +1,10 @@
-//! `lightglue`: DISK + LightGlue matching on wgpu from the command line (cargo feature `cli`,
-//! with `hdf5` for hloc's h5 files).
+//! `lightglue`: DISK or ALIKED + LightGlue matching on wgpu from the command line (cargo
+//! feature `cli`, with `hdf5` for hloc's h5 files).
 //!
 //! ```sh
 //! cargo install lightglue-wgpu --features cli,hdf5
 //! lightglue match a.jpg b.jpg                    # matches.json and matches.png
+//! lightglue match a.jpg b.jpg --extractor aliked-n16
 //! lightglue match-features a.safetensors b.safetensors
 //! lightglue pairs --images DIR --pairs pairs.txt --database out.db [--h5 OUT] [--shard i/n]
 //! lightglue merge --database all.db s0.db s1.db
@@ -31,7 +32,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-/// Match images with DISK + LightGlue on the GPU (WGSL on wgpu).
+/// Match images with DISK or ALIKED + LightGlue on the GPU (WGSL on wgpu).
 #[derive(Parser, Debug)]
 #[command(name = "lightglue", version)]
 struct Cli {

@@ -4,17 +4,25 @@
 //! and `image_size` (f32 `[2]`, width, height), as `lightglue_wgpu::ImageFeatures::write`
 //! and `lightglue pairs --features DIR` write them. The JSON is the crate's pair report
 //! (`lightglue_wgpu::io::report`, version 1) with `matches0` and `matches1`.
+//!
+//! The matcher follows the features' extractor: the one the files record (metadata
+//! `extractor`, as `lightglue pairs --features` writes it), else `--extractor` (default
+//! `disk`); `aliked_lightglue` for every ALIKED model. Files recording two extractors, or
+//! one other than `--extractor`, are refused, as is aliked-t16 (no released LightGlue takes
+//! its 64-D descriptors) unless `--weights` gives a matcher that does.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use lightglue_wgpu::features::recorded_extractor;
 use lightglue_wgpu::io::report::{ConfigReport, DeviceReport, ImageReport, PairReport, Timings};
-use lightglue_wgpu::{GpuContext, ImageFeatures, Matcher, Weights};
+use lightglue_wgpu::pipeline::check_released_matcher;
+use lightglue_wgpu::{ExtractorKind, GpuContext, ImageFeatures, Matcher, TensorFile, Weights};
 
-use crate::model_args::MatcherArgs;
+use crate::model_args::{bad_input, extractor_parser, MatcherArgs};
 use crate::output::Output;
 use crate::progress::{self, Steps};
-use crate::Outcome;
+use crate::{BadInput, Outcome};
 
 /// Match two feature files (safetensors) with LightGlue.
 #[derive(clap::Args, Debug)]
@@ -26,8 +34,14 @@ pub struct Args {
     /// Where to write the JSON result.
     #[arg(long, default_value = "matches.json")]
     output: PathBuf,
-    /// LightGlue weights (safetensors; default: the released DISK LightGlue from the weights
-    /// cache, filled by tools/fetch_weights.sh or downloaded on first use).
+    /// The extractor that made the features, for files that do not record it (default:
+    /// disk); it picks the matcher: disk_lightglue, or aliked_lightglue for every ALIKED
+    /// model.
+    #[arg(long, value_name = "NAME", ignore_case = true, value_parser = extractor_parser())]
+    extractor: Option<ExtractorKind>,
+    /// LightGlue weights (safetensors; default: the released LightGlue of the features'
+    /// extractor from the weights cache, filled by tools/fetch_weights.sh or downloaded on
+    /// first use).
     #[arg(long)]
     weights: Option<PathBuf>,
     /// Prune an image only while it has at least this many points (0 = always, the official
@@ -43,13 +57,31 @@ pub fn run(args: &Args, quiet: bool) -> anyhow::Result<Outcome> {
     let t0 = Instant::now();
     let steps = Steps::new(quiet);
     let output = Output::check(&args.output)?;
-    let a = ImageFeatures::read(&args.features0)?;
-    let b = ImageFeatures::read(&args.features1)?;
+    let (a, tag0) = read(&args.features0)?;
+    let (b, tag1) = read(&args.features1)?;
+    let extractor = extractor_of(
+        [(&args.features0, tag0), (&args.features1, tag1)],
+        args.extractor,
+    )?;
+    if args.weights.is_none() {
+        check_released_matcher(extractor).map_err(bad_input)?;
+    }
     steps.step("Weights");
     let weights = match &args.weights {
         Some(p) => Weights::from_file(p),
-        None => Weights::disk(),
+        None => Weights::from_file(extractor.matcher_weights().path()?),
     }?;
+    let input_dim = weights.variant.input_dim;
+    for (path, f) in [(&args.features0, &a), (&args.features1, &b)] {
+        if f.descriptor_dim != input_dim && !f.is_empty() {
+            return Err(BadInput(format!(
+                "{}: {}-D descriptors, but the matcher takes {input_dim}-D ones",
+                path.display(),
+                f.descriptor_dim
+            ))
+            .into());
+        }
+    }
     let t_load = t0.elapsed();
     steps.step("Opening the GPU");
     let gpu = GpuContext::new()?;
@@ -69,7 +101,10 @@ pub fn run(args: &Args, quiet: bool) -> anyhow::Result<Outcome> {
     let mut out = PairReport::new(
         &m,
         cfg.n_layers,
-        ConfigReport::from_matcher(&cfg),
+        ConfigReport {
+            extractor: Some(extractor.name().to_string()),
+            ..ConfigReport::from_matcher(&cfg)
+        },
         DeviceReport::of(&gpu),
     );
     for (entry, (path, f)) in [&mut out.image0, &mut out.image1]
@@ -101,4 +136,44 @@ pub fn run(args: &Args, quiet: bool) -> anyhow::Result<Outcome> {
         args.output.display()
     );
     Ok(Outcome::Done)
+}
+
+/// A feature file and the extractor it records, if any.
+fn read(path: &Path) -> anyhow::Result<(ImageFeatures, Option<ExtractorKind>)> {
+    let file = TensorFile::open(path)?;
+    Ok((
+        ImageFeatures::from_tensors(&file)?,
+        recorded_extractor(&file)?,
+    ))
+}
+
+/// The features' extractor: the one the files record, else `flag`, else DISK. Refused
+/// (exit status 2) when the files record two, or one other than `flag`.
+fn extractor_of(
+    files: [(&PathBuf, Option<ExtractorKind>); 2],
+    flag: Option<ExtractorKind>,
+) -> anyhow::Result<ExtractorKind> {
+    let recorded: Vec<(&PathBuf, ExtractorKind)> = files
+        .iter()
+        .filter_map(|(p, k)| Some((*p, (*k)?)))
+        .collect();
+    if let [(p0, k0), (p1, k1)] = recorded[..] {
+        if k0 != k1 {
+            return Err(BadInput(format!(
+                "{} records extractor {k0}, {} records {k1}: LightGlue matches the features of one extractor",
+                p0.display(),
+                p1.display()
+            ))
+            .into());
+        }
+    }
+    match (recorded.first(), flag) {
+        (Some((p, k)), Some(f)) if *k != f => Err(BadInput(format!(
+            "{} records extractor {k}, but --extractor is {f}",
+            p.display()
+        ))
+        .into()),
+        (Some((_, k)), _) => Ok(*k),
+        (None, f) => Ok(f.unwrap_or_default()),
+    }
 }

@@ -11,7 +11,6 @@ use lightglue_wgpu::io::image as image_io;
 use lightglue_wgpu::io::report::{self, DeviceReport, ImageReport, PairReport, Timings};
 use lightglue_wgpu::io::viz;
 use lightglue_wgpu::pipeline::Pipeline;
-use lightglue_wgpu::weights::pretrained::Pretrained;
 use lightglue_wgpu::GpuContext;
 
 use crate::model_args::ModelArgs;
@@ -19,7 +18,7 @@ use crate::output::Output;
 use crate::progress::{self, Steps};
 use crate::Outcome;
 
-/// Match two images with DISK + LightGlue.
+/// Match two images with DISK or ALIKED (`--extractor`) + LightGlue.
 ///
 /// Reads JPEG and PNG, turned upright by their EXIF orientation as the official pipeline's
 /// cv2.imread does (`--ignore-exif`: as stored, IMREAD_IGNORE_ORIENTATION). The JSON follows
@@ -52,11 +51,12 @@ fn ms(t: Instant) -> f64 {
 pub fn run(args: &Args, quiet: bool) -> anyhow::Result<Outcome> {
     let t_total = Instant::now();
     let steps = Steps::new(quiet);
+    let config = args.model.pipeline()?;
     let json_out = Output::check(&args.output)?;
     let png_out = (!args.no_viz)
         .then(|| Output::check(&args.viz))
         .transpose()?;
-    let config = args.model.pipeline();
+    let extractor = config.extractor;
 
     let t = Instant::now();
     let paths = [&args.image0, &args.image1];
@@ -68,20 +68,19 @@ pub fn run(args: &Args, quiet: bool) -> anyhow::Result<Outcome> {
 
     let t = Instant::now();
     steps.step("Weights");
-    let disk_file = args.model.weights_file(Pretrained::DiskDepth)?;
-    let matcher_file = args.model.weights_file(Pretrained::DiskLightGlue)?;
+    let (extractor_file, matcher_file) = args.model.weights_files()?;
     steps.step("Opening the GPU");
     let gpu = GpuContext::new()?;
     progress::show_compilation(&gpu, quiet);
-    steps.step("Building DISK and LightGlue");
-    let pipeline = Pipeline::from_files(&gpu, disk_file, matcher_file, config.clone())?;
+    steps.step(&format!("Building {extractor} and LightGlue"));
+    let pipeline = Pipeline::from_files(&gpu, extractor_file, matcher_file, config.clone())?;
     let t_setup = ms(t);
 
     let mut t_extract = [0.0; 2];
     let mut feats = Vec::new();
     for (i, img) in images.iter().enumerate() {
         steps.step(&format!(
-            "Extracting DISK keypoints of {}",
+            "Extracting {extractor} keypoints of {}",
             file_name(paths[i])
         ));
         let t = Instant::now();

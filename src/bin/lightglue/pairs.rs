@@ -1,10 +1,11 @@
-//! `lightglue pairs`: many image pairs matched with DISK + LightGlue into a COLMAP database
-//! (as hloc's `match_features` + `import_features/matches` would) and/or hloc's own
-//! `features.h5` and `matches.h5` (feature `hdf5`, module `hloc`).
+//! `lightglue pairs`: many image pairs matched with DISK or ALIKED (`--extractor`) +
+//! LightGlue into a COLMAP database (as hloc's `match_features` + `import_features/matches`
+//! would) and/or hloc's own `features.h5` and `matches.h5` (feature `hdf5`, module `hloc`).
 //!
 //! ```sh
 //! lightglue pairs --images DIR --pairs pairs.txt --database out.db [--json DIR] [--features DIR] [--shard i/n]
 //! lightglue pairs --images DIR --pairs pairs.txt --h5 OUT [--database out.db] [--h5-half]
+//! lightglue pairs --images DIR --exhaustive --database out.db --extractor aliked-n16
 //! ```
 //!
 //! Then COLMAP verifies and maps: `colmap matches_importer --database_path out.db
@@ -17,8 +18,10 @@
 //! - Resumable: a rerun skips the pairs already in every output; writes are committed in
 //!   batches, so a job killed at any moment leaves the database as of its last commit and a
 //!   rerun completes it. The h5 files are written only at those commits and closed in
-//!   between (HDF5 has no journal). The job's settings are recorded and a rerun with others
-//!   is refused.
+//!   between (HDF5 has no journal). The job's settings (the extractor and its options
+//!   first) are recorded and a rerun with others is refused, before any image is read; so
+//!   are the feature files of `--features DIR` (each records the settings it was extracted
+//!   with; one without counts as DISK's).
 //! - `--shard i/n` takes the i-th of n contiguous blocks of the pair list (`--shard auto`:
 //!   from a Slurm array's or Kubernetes Indexed Job's environment, docs/JOBS.md); image ids are
 //!   the ranks of the names in the whole list's images, so shards agree and `merge` joins
@@ -31,16 +34,16 @@
 //! - Test hook: `LIGHTGLUE_WGPU_ABORT_AFTER_PAIRS=K` aborts the process right after the K-th
 //!   pair's matches are written into the (uncommitted) transaction (module `job`).
 
-use std::collections::{BTreeMap, HashMap};
-use std::path::PathBuf;
+use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::io::Read;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context};
 #[cfg(feature = "hdf5")]
 use lightglue_wgpu::io::hloc::Precision;
 use lightglue_wgpu::io::report::DeviceReport;
-use lightglue_wgpu::pipeline::{FeatureStore, Pipeline};
-use lightglue_wgpu::weights::pretrained::Pretrained;
+use lightglue_wgpu::pipeline::{FeatureStore, Pipeline, PipelineConfig};
 use lightglue_wgpu::GpuContext;
 
 use crate::job::{Job, ReportBase, Tally};
@@ -54,7 +57,8 @@ use crate::Outcome;
 /// What starts the job's messages on standard error.
 pub const PREFIX: &str = "lightglue pairs";
 
-/// Match image pairs with DISK + LightGlue into a COLMAP database and/or hloc's h5 files.
+/// Match image pairs with DISK or ALIKED + LightGlue into a COLMAP database and/or hloc's h5
+/// files.
 ///
 /// A rerun resumes: pairs already in every output are skipped. Exit status 2 when some
 /// pairs failed or input lines were rejected (each reported) and the rest was matched.
@@ -107,6 +111,8 @@ pub fn run(args: &Args, quiet: bool) -> anyhow::Result<Outcome> {
     // First: a job array task without its index should fail before anything else.
     let env: HashMap<String, String> = std::env::vars().collect();
     let shard = args.shard.map(|s| s.resolve(&env)).transpose()?;
+    // Then what the released weights cannot run (aliked-t16), before any output exists.
+    let config = args.model.pipeline()?;
     let images = &args.images;
     #[cfg(feature = "hdf5")]
     let h5_dir = args.h5.as_ref();
@@ -151,8 +157,12 @@ pub fn run(args: &Args, quiet: bool) -> anyhow::Result<Outcome> {
         None => &all_pairs[..],
     };
 
-    let config = args.model.pipeline();
-    let settings = job_settings(&args.model, &config);
+    let settings = job_settings(&config);
+    let store = match &args.features {
+        Some(d) => FeatureStore::with_dir(d).with_settings(config.feature_settings()),
+        None => FeatureStore::in_memory(),
+    };
+    check_feature_files(&store, pairs)?;
     let mut outputs = Outputs::open(args.database.as_deref(), &settings, &canonical)?;
     #[cfg(feature = "hdf5")]
     if let Some(dir) = h5_dir {
@@ -164,7 +174,7 @@ pub fn run(args: &Args, quiet: bool) -> anyhow::Result<Outcome> {
         } else {
             Precision::Float32
         };
-        outputs.open_h5(dir, precision, &settings, pairs, config.disk.resize)?;
+        outputs.open_h5(dir, precision, &settings, pairs, config.extract.resize)?;
     }
     let remaining: Vec<(String, String)> = pairs
         .iter()
@@ -206,16 +216,8 @@ pub fn run(args: &Args, quiet: bool) -> anyhow::Result<Outcome> {
     let t_setup = Instant::now();
     let gpu = GpuContext::new()?;
     progress::show_compilation(&gpu, quiet);
-    let pipeline = Pipeline::from_files(
-        &gpu,
-        args.model.weights_file(Pretrained::DiskDepth)?,
-        args.model.weights_file(Pretrained::DiskLightGlue)?,
-        config.clone(),
-    )?;
-    let store = match &args.features {
-        Some(d) => FeatureStore::with_dir(d),
-        None => FeatureStore::in_memory(),
-    };
+    let (extractor_file, matcher_file) = args.model.weights_files()?;
+    let pipeline = Pipeline::from_files(&gpu, extractor_file, matcher_file, config.clone())?;
     let job = Job {
         pipeline: &pipeline,
         store: &store,
@@ -252,24 +254,71 @@ pub fn run(args: &Args, quiet: bool) -> anyhow::Result<Outcome> {
 }
 
 /// The settings that decide the outputs' contents, recorded in them: a rerun or a shard with
-/// other settings is refused rather than mixed in.
-fn job_settings(
-    model: &ModelArgs,
-    config: &lightglue_wgpu::pipeline::PipelineConfig,
-) -> BTreeMap<String, String> {
-    let m = &model.matcher;
-    [
-        ("extractor", "disk".to_string()),
-        ("max_keypoints", model.max_keypoints.to_string()),
-        ("resize", format!("{:?}", config.disk.resize)),
-        ("depth_confidence", m.depth_confidence.to_string()),
-        ("width_confidence", m.width_confidence.to_string()),
-        ("filter_threshold", m.filter_threshold.to_string()),
-        ("n_layers", config.matcher.n_layers.to_string()),
-        ("exif_orientation", (!model.ignore_exif).to_string()),
-        ("keypoints", "opencv+0.5".to_string()),
-    ]
-    .into_iter()
-    .map(|(k, v)| (k.to_string(), v))
-    .collect()
+/// other settings is refused rather than mixed in. The extraction's
+/// ([`PipelineConfig::feature_settings`]: `extractor`, `max_keypoints`, `resize`,
+/// `detection_threshold`, `exif_orientation`), the matcher's, and the keypoints' convention.
+fn job_settings(config: &PipelineConfig) -> BTreeMap<String, String> {
+    let m = &config.matcher;
+    let mut settings = config.feature_settings();
+    settings.extend(
+        [
+            ("depth_confidence", m.depth_confidence.to_string()),
+            ("width_confidence", m.width_confidence.to_string()),
+            ("filter_threshold", m.filter_threshold.to_string()),
+            ("n_layers", m.n_layers.to_string()),
+            ("keypoints", "opencv+0.5".to_string()),
+        ]
+        .map(|(k, v)| (k.to_string(), v)),
+    );
+    settings
+}
+
+/// Refuses, before any work, a `--features` folder holding a file of the job's images
+/// extracted with other settings (another extractor first): only the files' headers are
+/// read.
+fn check_feature_files(store: &FeatureStore, pairs: &[(String, String)]) -> anyhow::Result<()> {
+    let names: BTreeSet<&str> = pairs
+        .iter()
+        .flat_map(|(a, b)| [a.as_str(), b.as_str()])
+        .collect();
+    for name in names {
+        let Some(path) = store.path_for(name).filter(|p| p.is_file()) else {
+            continue;
+        };
+        let recorded = header_metadata(&path)?;
+        store
+            .check_recorded(&path, |k| recorded.get(k).map(String::as_str))
+            .map_err(|e| match e {
+                lightglue_wgpu::Error::InvalidInput(m) => anyhow::anyhow!(m),
+                e => e.into(),
+            })?;
+    }
+    Ok(())
+}
+
+/// The `__metadata__` of a safetensors file, from its header alone.
+fn header_metadata(path: &Path) -> anyhow::Result<BTreeMap<String, String>> {
+    let bad = |what: &str| anyhow::anyhow!("{}: not a feature file ({what})", path.display());
+    let mut file =
+        std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut len = [0u8; 8];
+    file.read_exact(&mut len).map_err(|_| bad("too short"))?;
+    let len = u64::from_le_bytes(len);
+    if len > 100_000_000 {
+        return Err(bad("header too large"));
+    }
+    let mut header = vec![0u8; len as usize];
+    file.read_exact(&mut header)
+        .map_err(|_| bad("truncated header"))?;
+    let header: serde_json::Value =
+        serde_json::from_slice(&header).map_err(|_| bad("bad header"))?;
+    Ok(header
+        .get("__metadata__")
+        .and_then(|m| m.as_object())
+        .map(|m| {
+            m.iter()
+                .filter_map(|(k, v)| Some((k.clone(), v.as_str()?.to_string())))
+                .collect()
+        })
+        .unwrap_or_default())
 }
