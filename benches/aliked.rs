@@ -1,9 +1,9 @@
 //! ALIKED extraction benchmark, each model beside DISK in the same run, at 640×480 and
-//! 1024×768 (no resize; ALIKED with 2048 keypoints at most, as DISK): median wall time, GPU
-//! time per stage, workspace memory. Writes `target/bench/aliked.json`;
-//! `tools/bench_reference.py --aliked` times the official models on the same images and
-//! CPU cores (`target/bench/aliked_reference.json`), `tools/bench_compare.sh aliked` runs
-//! both.
+//! 1024×768 (no resize; 2048 keypoints at most): median wall time, GPU time per stage,
+//! workspace memory. Writes `target/bench/aliked.json` and the images it used
+//! (`target/bench/aliked_WxH.png`), on which `tools/bench_aliked_reference.py` times the
+//! official models on the same CPU cores; `tools/bench_aliked.sh` runs both and prints the
+//! table.
 //!
 //! ```sh
 //! cargo bench --bench aliked                      # all four models and DISK
@@ -43,6 +43,13 @@ fn main() {
         gpu.adapter().backend,
         gpu.adapter().driver
     );
+    let dir = std::path::Path::new(root).join("target/bench");
+    std::fs::create_dir_all(&dir).unwrap();
+    // The official models read the same pixels (tools/bench_aliked_reference.py).
+    for &(w, h) in &sizes {
+        let img = photo.resize_exact(w, h, image::imageops::FilterType::Triangle);
+        img.save(dir.join(format!("aliked_{w}x{h}.png"))).unwrap();
+    }
     let mut rows = Vec::new();
     for kind in kinds {
         let ex = extract::pretrained(&gpu, kind).unwrap();
@@ -82,8 +89,6 @@ fn main() {
             }));
         }
     }
-    let dir = std::path::Path::new(root).join("target/bench");
-    std::fs::create_dir_all(&dir).unwrap();
     let report = serde_json::json!({"adapter": gpu.adapter().name, "driver": gpu.adapter().driver, "cases": rows});
     std::fs::write(
         dir.join("aliked.json"),

@@ -12,7 +12,8 @@
 //! - [`matcher`]: [`Matcher`], weights in, matches out: its settings, the adaptive rules
 //!   ([`matcher::decisions`]), the Fig. 3 loop and the two kernel sets behind one engine
 //!   interface.
-//! - [`extract`]: local-feature extractors on the GPU; [`Disk`] today.
+//! - [`extract`]: local-feature extractors on the GPU behind one [`Extractor`] interface:
+//!   [`Disk`] and [`Aliked`] (the four released models), chosen by [`ExtractorKind`].
 //! - [`features`]: what extractors give and the matcher takes ([`ImageFeatures`] and the
 //!   matcher's view [`Features`]; [`GpuFeatures`] on the GPU).
 //! - [`io`]: images read upright by their EXIF orientation, the match picture, the pair
