@@ -12,6 +12,10 @@
 
 use std::time::{Duration, Instant};
 
+#[path = "support/cost.rs"]
+#[allow(dead_code)]
+mod cost;
+
 use lightglue_wgpu::extract::{self, ExtractOptions, Extractor, ExtractorKind};
 use lightglue_wgpu::GpuContext;
 
@@ -89,7 +93,10 @@ fn main() {
             }));
         }
     }
-    let report = serde_json::json!({"adapter": gpu.adapter().name, "driver": gpu.adapter().driver, "cases": rows});
+    let report = serde_json::json!({
+        "adapter": gpu.adapter().name, "driver": gpu.adapter().driver, "cases": rows,
+        "gpu_estimate": estimate(&sizes),
+    });
     std::fs::write(
         dir.join("aliked.json"),
         serde_json::to_string_pretty(&report).unwrap(),
@@ -130,4 +137,36 @@ fn profile(
             (rows, a.workspace_bytes())
         }
     }
+}
+
+/// The cost model's estimate of each ALIKED model on the two GPU classes (from the shapes, not
+/// a measurement), at 2048 keypoints and ~4 µs per dispatch (about 60).
+fn estimate(sizes: &[(u32, u32)]) -> serde_json::Value {
+    use lightglue_wgpu::AlikedModel;
+    let mut out = Vec::new();
+    for m in AlikedModel::ALL {
+        let wd = m.widths();
+        let a = cost::AlikedWidths {
+            c: wd.c.map(|v| v as f64),
+            dim: wd.dim as f64,
+            m: wd.m as f64,
+        };
+        for &(w, h) in sizes {
+            let (pw, ph) = (w.next_multiple_of(32) as f64, h.next_multiple_of(32) as f64);
+            let ks = cost::aliked(a, pw, ph, 2048.0);
+            let gflop: f64 = ks.iter().map(|k| k.flops).sum::<f64>() / 1e9;
+            let mib: f64 = ks.iter().map(|k| k.bytes).sum::<f64>() / (1 << 20) as f64;
+            let mut est = serde_json::Map::new();
+            let mut line = format!("model, {} {w}×{h}: {gflop:.2} GFLOP, {mib:.0} MiB;", m.name());
+            for g in cost::GPUS {
+                let t: f64 = ks.iter().map(|k| cost::seconds(false, k, &g, 0.0)).sum::<f64>()
+                    + 60.0 * 4e-6;
+                line += &format!(" {}: {:.1} ms", g.name, t * 1e3);
+                est.insert(g.name.to_string(), serde_json::json!(t * 1e3));
+            }
+            println!("{line}");
+            out.push(serde_json::json!({"extractor": m.name(), "size": [w, h], "gflop": gflop, "estimate_ms": est}));
+        }
+    }
+    serde_json::Value::Array(out)
 }

@@ -32,3 +32,17 @@ fn the_tiled_layer_moves_no_m_by_n_bytes() {
     assert!(layered > 3.0 * small, "{layered} vs {small}");
     assert_eq!(layer(true, 1.0, 1.0).len(), 12);
 }
+
+#[test]
+fn aliked_n16_at_640_by_480_is_a_few_gflop() {
+    let n16 = AlikedWidths {
+        c: [16.0, 32.0, 64.0, 128.0],
+        dim: 128.0,
+        m: 16.0,
+    };
+    let (f, b) = total(&aliked(n16, 640.0, 480.0, 2048.0));
+    // The convolutions are ~3 GMAC (blocks 1 and 2 most of it); SDDH at 2048 keypoints
+    // ~1.5 GFLOP more.
+    assert!((7.0e9..10.0e9).contains(&f), "{f}");
+    assert!(b > 0.2e9 && b < 1.0e9, "{b}");
+}

@@ -393,6 +393,20 @@ fn guard_refuses_what_the_budget_cannot_hold() {
     let err = disk.extract_rgb8(&rgb, side, side, &config).unwrap_err();
     eprintln!("{err}");
     assert!(matches!(err, Error::TooLarge(_)) && err.to_string().contains("disk.unet"));
+
+    // ALIKED's detection averages the whole map in one workgroup (the official fallback
+    // threshold): 8192² pixels outrun the budget.
+    use lightglue_wgpu::extract::{ExtractOptions, Extractor};
+    use lightglue_wgpu::{Aliked, AlikedModel};
+    let n16 = Pretrained::AlikedN16;
+    let aliked = Aliked::from_file(&gpu, AlikedModel::N16, common::weights_path(n16)).unwrap();
+    let options = ExtractOptions {
+        resize: None,
+        ..ExtractOptions::default()
+    };
+    let err = aliked.extract_rgb8(&rgb, side, side, &options).unwrap_err();
+    eprintln!("{err}");
+    assert!(matches!(err, Error::TooLarge(_)) && err.to_string().contains("aliked.dkd"));
 }
 
 /// Several queries per invocation (what CPU adapters without a loop budget use) give what one

@@ -172,6 +172,75 @@ pub fn assignment(tiled: bool, m: f64, n: f64) -> Vec<KernelCost> {
     v
 }
 
+/// ALIKED's channel widths `[c1, c2, c3, c4]`, descriptor width C and sampling positions M
+/// (the official `cfgs` row).
+#[derive(Clone, Copy, Debug)]
+pub struct AlikedWidths {
+    /// Blocks 1–4.
+    pub c: [f64; 4],
+    /// C.
+    pub dim: f64,
+    /// M.
+    pub m: f64,
+}
+
+/// ALIKED on a `w × h` padded image with `k` keypoints, as the crate's kernels do it: the
+/// convolutions as products over their input taps (3×3 and 1×1 direct convolutions, register
+/// tiles without workgroup tiles, so the per-point efficiency), the deformable blocks'
+/// sampling, pooling, the levels' aggregation and the detection as memory passes, and SDDH's
+/// four products at the keypoints. Planes are read once and written once per dispatch.
+pub fn aliked(a: AlikedWidths, w: f64, h: f64, k: f64) -> Vec<KernelCost> {
+    let mut v = Vec::new();
+    let cin = [3.0, a.c[0], a.c[1], a.c[2]];
+    let scale = [1.0, 2.0, 8.0, 32.0];
+    let q = a.dim / 4.0;
+    let conv = |v: &mut Vec<KernelCost>, name, px: f64, taps: f64, ci: f64, co: f64| {
+        v.push(product(name, px, taps * ci, co, 0.0));
+    };
+    for i in 0..4 {
+        let px = w * h / (scale[i] * scale[i]);
+        if i > 0 {
+            let from = w * h / (scale[i - 1] * scale[i - 1]);
+            v.push(elementwise("avg pool", px * cin[i], 1.0, F32 * (from + px) * cin[i]));
+            conv(&mut v, "downsample 1×1", px, 1.0, cin[i], a.c[i]);
+        }
+        for (ci, name) in [(cin[i], "block conv1"), (a.c[i], "block conv2")] {
+            if i >= 2 {
+                // Offsets (3×3 to 18), columns (9 bilinear reads each), the 1×1 over them.
+                conv(&mut v, "offset conv 3×3", px, 9.0, ci, 18.0);
+                v.push(elementwise(
+                    "deformable sampling",
+                    px * ci * 9.0,
+                    12.0,
+                    F32 * px * (18.0 + ci * 9.0 * 5.0),
+                ));
+                conv(&mut v, "deformable conv over columns", px, 1.0, 9.0 * ci, a.c[i]);
+            } else {
+                conv(&mut v, name, px, 9.0, ci, a.c[i]);
+            }
+        }
+        conv(&mut v, "aggregation 1×1", px, 1.0, a.c[i], q);
+        conv(&mut v, "score head 1×1 share", px, 1.0, q, 8.0);
+    }
+    let full = w * h;
+    v.push(elementwise("levels upsampled and added", full * 8.0, 12.0, F32 * full * 8.0 * 5.0));
+    conv(&mut v, "score head 3×3 8→4", full, 9.0, 8.0, 4.0);
+    conv(&mut v, "score head 3×3 4→4", full, 9.0, 4.0, 4.0);
+    conv(&mut v, "score head 3×3 4→1", full, 9.0, 4.0, 1.0);
+    v.push(elementwise("DKD: NMS (5 passes), candidates, mean", full * 7.0, 25.0, F32 * full * 14.0));
+    let patch = 9.0 * a.dim;
+    v.push(product("SDDH offsets (K×K conv, 1×1)", k, patch, 2.0 * a.m, 0.0));
+    v.push(elementwise(
+        "SDDH samples (4 corners × C, normalised)",
+        k * a.m * 4.0 * a.dim,
+        6.0,
+        F32 * k * a.m * (4.0 * a.dim * 2.0 + a.dim),
+    ));
+    v.push(product("SDDH sf_conv", k * a.m, a.dim, a.dim, 0.0));
+    v.push(product("SDDH aggregation", k, a.m * a.dim, a.dim, 0.0));
+    v
+}
+
 /// A GPU for the roofline estimate.
 #[derive(Clone, Copy, Debug)]
 pub struct Gpu {
