@@ -157,9 +157,15 @@ fn estimate(sizes: &[(u32, u32)]) -> serde_json::Value {
             let gflop: f64 = ks.iter().map(|k| k.flops).sum::<f64>() / 1e9;
             let mib: f64 = ks.iter().map(|k| k.bytes).sum::<f64>() / (1 << 20) as f64;
             let mut est = serde_json::Map::new();
-            let mut line = format!("model, {} {w}×{h}: {gflop:.2} GFLOP, {mib:.0} MiB;", m.name());
+            let mut line = format!(
+                "model, {} {w}×{h}: {gflop:.2} GFLOP, {mib:.0} MiB;",
+                m.name()
+            );
             for g in cost::GPUS {
-                let t: f64 = ks.iter().map(|k| cost::seconds(false, k, &g, 0.0)).sum::<f64>()
+                let t: f64 = ks
+                    .iter()
+                    .map(|k| cost::seconds(false, k, &g, 0.0))
+                    .sum::<f64>()
                     + 60.0 * 4e-6;
                 line += &format!(" {}: {:.1} ms", g.name, t * 1e3);
                 est.insert(g.name.to_string(), serde_json::json!(t * 1e3));

@@ -588,7 +588,10 @@ fn gpu_sddh(
     let n = kpts_norm.len();
     let cap = cap.max(n).max(1);
     let sddh = Sddh::new(&g, wts, m as u32).unwrap();
-    let x1 = g.upload("x1", x).unwrap();
+    // SDDH reads its levels [h][w][c].
+    let px = w * h;
+    let hwc: Vec<f32> = (0..c * px).map(|i| x[(i % c) * px + i / c]).collect();
+    let x1 = g.upload("x1", &hwc).unwrap();
     let packed = g.storage("levels", 16).unwrap();
     let mut state = [0u32; 8];
     state[STATE_COUNT] = n as u32;

@@ -201,7 +201,12 @@ pub fn aliked(a: AlikedWidths, w: f64, h: f64, k: f64) -> Vec<KernelCost> {
         let px = w * h / (scale[i] * scale[i]);
         if i > 0 {
             let from = w * h / (scale[i - 1] * scale[i - 1]);
-            v.push(elementwise("avg pool", px * cin[i], 1.0, F32 * (from + px) * cin[i]));
+            v.push(elementwise(
+                "avg pool",
+                px * cin[i],
+                1.0,
+                F32 * (from + px) * cin[i],
+            ));
             conv(&mut v, "downsample 1×1", px, 1.0, cin[i], a.c[i]);
         }
         for (ci, name) in [(cin[i], "block conv1"), (a.c[i], "block conv2")] {
@@ -214,7 +219,14 @@ pub fn aliked(a: AlikedWidths, w: f64, h: f64, k: f64) -> Vec<KernelCost> {
                     12.0,
                     F32 * px * (18.0 + ci * 9.0 * 5.0),
                 ));
-                conv(&mut v, "deformable conv over columns", px, 1.0, 9.0 * ci, a.c[i]);
+                conv(
+                    &mut v,
+                    "deformable conv over columns",
+                    px,
+                    1.0,
+                    9.0 * ci,
+                    a.c[i],
+                );
             } else {
                 conv(&mut v, name, px, 9.0, ci, a.c[i]);
             }
@@ -223,13 +235,29 @@ pub fn aliked(a: AlikedWidths, w: f64, h: f64, k: f64) -> Vec<KernelCost> {
         conv(&mut v, "score head 1×1 share", px, 1.0, q, 8.0);
     }
     let full = w * h;
-    v.push(elementwise("levels upsampled and added", full * 8.0, 12.0, F32 * full * 8.0 * 5.0));
+    v.push(elementwise(
+        "levels upsampled and added",
+        full * 8.0,
+        12.0,
+        F32 * full * 8.0 * 5.0,
+    ));
     conv(&mut v, "score head 3×3 8→4", full, 9.0, 8.0, 4.0);
     conv(&mut v, "score head 3×3 4→4", full, 9.0, 4.0, 4.0);
     conv(&mut v, "score head 3×3 4→1", full, 9.0, 4.0, 1.0);
-    v.push(elementwise("DKD: NMS (5 passes), candidates, mean", full * 7.0, 25.0, F32 * full * 14.0));
+    v.push(elementwise(
+        "DKD: NMS (5 passes), candidates, mean",
+        full * 7.0,
+        25.0,
+        F32 * full * 14.0,
+    ));
     let patch = 9.0 * a.dim;
-    v.push(product("SDDH offsets (K×K conv, 1×1)", k, patch, 2.0 * a.m, 0.0));
+    v.push(product(
+        "SDDH offsets (K×K conv, 1×1)",
+        k,
+        patch,
+        2.0 * a.m,
+        0.0,
+    ));
     v.push(elementwise(
         "SDDH samples (4 corners × C, normalised)",
         k * a.m * 4.0 * a.dim,

@@ -3,7 +3,7 @@
 // BatchNorm folded into weights and bias at load, and the epilogue each needs: an optional
 // residual add (ResBlock's identity), then SELU or sigmoid.
 //
-// Planes are dense, [c][h][w]. Weights are [cin][taps][cout4] vec4 (output channels
+// Planes are dense, [c][h][w] (or [h][w][c], the aggregated levels SDDH reads as vec4). Weights are [cin][taps][cout4] vec4 (output channels
 // innermost, padded to 4), so a deformable conv's columns [cin·9 + tap] read the 3×3 layout
 // as a 1×1 over cin·9 planes. An invocation owns 8 pixels of a row × 8 output channels:
 // per input row, 10 loads and 6 weight vec4s feed 48 vec4 FMAs (lavapipe runs at the pace
@@ -18,6 +18,10 @@ struct Params {
     tiles_x: u32,  // ceil(w / 8)
     act: u32,      // 0 none, 1 SELU, 2 sigmoid
     residual: u32, // 1: add `res` (same layout as out) before the activation
+    planes: u32,   // bit 0: the input is [h][w][c]; bit 1: the output is (else [c][h][w])
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -33,6 +37,9 @@ fn pixel(c: u32, x: i32, y: u32) -> f32 {
     if (x < 0 || x >= i32(p.w)) {
         return 0.0;
     }
+    if ((p.planes & 1u) != 0u) {
+        return inp[(y * p.w + u32(x)) * p.cin + c];
+    }
     return inp[(c * p.h + y) * p.w + u32(x)];
 }
 
@@ -45,7 +52,10 @@ fn finish(co: u32, x: u32, y: u32, v: f32) {
     if (co >= p.cout || x >= p.w) {
         return;
     }
-    let at = (co * p.h + y) * p.w + x;
+    var at = (co * p.h + y) * p.w + x;
+    if ((p.planes & 2u) != 0u) {
+        at = (y * p.w + x) * p.cout + co;
+    }
     var r = v;
     if (p.residual == 1u) {
         r += res[at];

@@ -27,6 +27,16 @@ struct Params {
 #import shared/math
 #import shared/upsample
 
+// Channel c of a [c][h][w] level at full-resolution pixel (x, y); reads `levels`.
+fn level_at(l: Level, c: u32, x: u32, y: u32) -> f32 {
+    let t = upsample_taps(l.size.x, l.size.y, l.scale, x, y);
+    let w = l.size.x;
+    let at = l.base + c * l.plane;
+    let top = (1.0 - t.lx) * levels[at + t.y0 * w + t.x0] + t.lx * levels[at + t.y0 * w + t.x1];
+    let bottom = (1.0 - t.lx) * levels[at + t.y1 * w + t.x0] + t.lx * levels[at + t.y1 * w + t.x1];
+    return (1.0 - t.ly) * top + t.ly * bottom;
+}
+
 @compute @workgroup_size(8, 8, 1)
 fn pad(@builtin(global_invocation_id) gid: vec3<u32>) {
     let x = gid.x;

@@ -9,8 +9,9 @@
 //
 // The feature map is never stored: a pixel's 4·(C/4) channels are the level-1 features and
 // the three lower levels upsampled there (align_corners=True), normalised over channels
-// (F.normalize, eps 1e-12), computed where SDDH reads them. Keypoints are processed in
-// chunks; `n` is a keypoint's index, `n − kp0` its row in the chunk's scratch.
+// (F.normalize, eps 1e-12), computed where SDDH reads them. The levels are [h][w][C/4], so
+// 4 channels are one vec4 load (lavapipe pays per load, not per byte). Keypoints are
+// processed in chunks; `n` is a keypoint's index, `n − kp0` its row in the chunk's scratch.
 
 struct Params {
     wp: u32,        // padded size (the network's resolution)
@@ -20,14 +21,14 @@ struct Params {
     w: u32,         // the image (the unpadded feature map)
     h: u32,
     dim: u32,       // C
-    quarter: u32,   // C / 4: channels per level
+    quarter: u32,   // channels held by level 1 (C/4; C when it holds the whole map)
     m: u32,         // M sampling positions
     k: u32,         // K, the patch side
     kp0: u32,       // first keypoint of the chunk
     chunk: u32,
     max_offset: f32,
-    o_w0: u32,      // offsets into `wts`: offset_conv.0 weight [2M][C][K·K], bias [2M]
-    o_b0: u32,
+    o_w0: u32,      // float offsets into `wts` (multiples of 4): offset_conv.0 weight as
+    o_b0: u32,      //   [2M][K·K][C], bias [2M]
     o_w1: u32,      // offset_conv.2 weight [2M][2M], bias [2M]
     o_b1: u32,
     o_sf: u32,      // sf_conv, transposed: [C_in][C_out]
@@ -37,15 +38,15 @@ struct Params {
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> x1: array<f32>;
-@group(0) @binding(2) var<storage, read> levels: array<f32>;
+@group(0) @binding(1) var<storage, read> x1: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> levels: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> state: array<u32>;
 @group(0) @binding(4) var<storage, read> kpts_norm: array<vec2<f32>>;
 @group(0) @binding(5) var<storage, read> wts: array<f32>;
 @group(0) @binding(6) var<storage, read_write> offsets: array<f32>;
-@group(0) @binding(7) var<storage, read_write> samples: array<f32>;
+@group(0) @binding(7) var<storage, read_write> samples: array<vec4<f32>>;
 @group(0) @binding(8) var<storage, read_write> desc: array<f32>;
-// `wts` again, as vec4 (sf_conv and agg_weights start at multiples of 4 floats).
+// `wts` again, as vec4.
 @group(0) @binding(9) var<storage, read> wts4: array<vec4<f32>>;
 
 #import shared/math
@@ -61,22 +62,34 @@ fn keypoint_count(lid: u32) -> u32 {
     return workgroupUniformLoad(&count_wg);
 }
 
-// Channel c of the aggregated (not yet normalised) feature map at image pixel (x, y).
-fn feature(c: u32, x: u32, y: u32) -> f32 {
+// Channels 4·c4 .. 4·c4 + 3 of a [h][w][C/4] level at full-resolution pixel (x, y).
+fn level4_at(l: Level, c4: u32, x: u32, y: u32) -> vec4<f32> {
+    let t = upsample_taps(l.size.x, l.size.y, l.scale, x, y);
+    let w = l.size.x;
+    let q4 = p.quarter / 4u;
+    let at = l.base / 4u + c4;
+    let top = (1.0 - t.lx) * levels[at + (t.y0 * w + t.x0) * q4] + t.lx * levels[at + (t.y0 * w + t.x1) * q4];
+    let bottom = (1.0 - t.lx) * levels[at + (t.y1 * w + t.x0) * q4] + t.lx * levels[at + (t.y1 * w + t.x1) * q4];
+    return (1.0 - t.ly) * top + t.ly * bottom;
+}
+
+// Channels 4·c4 .. 4·c4 + 3 of the aggregated (not yet normalised) feature map at image
+// pixel (x, y).
+fn feature4(c4: u32, x: u32, y: u32) -> vec4<f32> {
     let px = x + p.pad_x;
     let py = y + p.pad_y;
-    let q = p.quarter;
-    if (c < q) {
-        return x1[(c * p.hp + py) * p.wp + px];
+    let q4 = p.quarter / 4u;
+    if (c4 < q4) {
+        return x1[(py * p.wp + px) * q4 + c4];
     }
-    return level_at(p.levels[c / q - 1u], c % q, px, py);
+    return level4_at(p.levels[c4 / q4 - 1u], c4 % q4, px, py);
 }
 
 fn norm_at(x: u32, y: u32) -> f32 {
     var s = 0.0;
-    for (var c = 0u; c < p.dim; c++) {
-        let v = feature(c, x, y);
-        s += v * v;
+    for (var c4 = 0u; c4 < p.dim / 4u; c4++) {
+        let v = feature4(c4, x, y);
+        s += dot(v, v);
     }
     return max(sqrt(s), 1e-12);
 }
@@ -87,13 +100,13 @@ fn keypoint_px(n: u32) -> vec2<f32> {
     return (kpts_norm[n] / 2.0 + 0.5) * wh;
 }
 
-const PATCH_MAX: u32 = 1152u; // C · K² for C = 128, K = 3
-const HIDDEN_MAX: u32 = 64u;  // 2M for M = 32
-var<workgroup> patch_vals: array<f32, PATCH_MAX>;
+const PATCH_MAX: u32 = 288u; // K² · C/4 for C = 128, K = 3
+const HIDDEN_MAX: u32 = 64u; // 2M for M = 32
+var<workgroup> patch_vals: array<vec4<f32>, PATCH_MAX>; // [tap][C/4]
 var<workgroup> patch_norm: array<f32, 9>;
 var<workgroup> hidden: array<f32, HIDDEN_MAX>;
 
-@compute @workgroup_size(64, 1, 1)
+@compute @workgroup_size(32, 1, 1)
 fn offsets_conv(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid3: vec3<u32>) {
     let lid = lid3.x;
     let n = p.kp0 + wg.x;
@@ -101,41 +114,42 @@ fn offsets_conv(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_
         return;
     }
     let kk = p.k * p.k;
+    let c4n = p.dim / 4u;
     let kp = keypoint_px(n);
     // get_patches: corner = long(long(kp) − K/2 + 1), clamped to [0, size − 1 − K].
     let kl = vec2<f32>(vec2<u32>(kp));
     let cf = kl - f32(p.k) / 2.0 + 1.0;
     let cx = u32(clamp(i32(cf.x), 0, i32(p.w) - 1 - i32(p.k)));
     let cy = u32(clamp(i32(cf.y), 0, i32(p.h) - 1 - i32(p.k)));
-    for (var e = lid; e < p.dim * kk; e += 64u) {
-        let t = e % kk;
-        patch_vals[e] = feature(e / kk, cx + t % p.k, cy + t / p.k);
+    for (var e = lid; e < kk * c4n; e += 32u) {
+        let t = e / c4n;
+        patch_vals[e] = feature4(e % c4n, cx + t % p.k, cy + t / p.k);
     }
     workgroupBarrier();
     if (lid < kk) {
         var s = 0.0;
-        for (var c = 0u; c < p.dim; c++) {
-            let v = patch_vals[c * kk + lid];
-            s += v * v;
+        for (var c4 = 0u; c4 < c4n; c4++) {
+            let v = patch_vals[lid * c4n + c4];
+            s += dot(v, v);
         }
         patch_norm[lid] = max(sqrt(s), 1e-12);
     }
     workgroupBarrier();
-    for (var e = lid; e < p.dim * kk; e += 64u) {
-        patch_vals[e] = patch_vals[e] / patch_norm[e % kk];
+    for (var e = lid; e < kk * c4n; e += 32u) {
+        patch_vals[e] = patch_vals[e] / patch_norm[e / c4n];
     }
     workgroupBarrier();
     let m2 = 2u * p.m;
-    for (var j = lid; j < m2; j += 64u) {
+    for (var j = lid; j < m2; j += 32u) {
         var o = wts[p.o_b0 + j];
-        let row = p.o_w0 + j * p.dim * kk;
-        for (var e = 0u; e < p.dim * kk; e++) {
-            o += wts[row + e] * patch_vals[e];
+        let row = p.o_w0 / 4u + j * kk * c4n;
+        for (var e = 0u; e < kk * c4n; e++) {
+            o += dot(wts4[row + e], patch_vals[e]);
         }
         hidden[j] = selu(o);
     }
     workgroupBarrier();
-    for (var j = lid; j < m2; j += 64u) {
+    for (var j = lid; j < m2; j += 32u) {
         var o = wts[p.o_b1 + j];
         for (var i = 0u; i < m2; i++) {
             o += wts[p.o_w1 + j * m2 + i] * hidden[i];
@@ -176,35 +190,35 @@ fn sample(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) li
         corner_norm[lid] = select(1.0, norm_at(u32(q.x), u32(q.y)), inside(q));
     }
     workgroupBarrier();
-    let c = lid;
-    if (c >= p.dim) {
-        return;
-    }
-    for (var s = 0u; s < p.m; s++) {
+    // Invocation (group g, channels c4): the samples g, g + groups, ...
+    let c4n = p.dim / 4u;
+    let c4 = lid % c4n;
+    let groups = 128u / c4n;
+    for (var s = lid / c4n; s < p.m; s += groups) {
         let at = sample_px(n, s);
         let f = at - floor(at);
         // grid_sample's weights: nw, ne, sw, se.
-        let wts4 = vec4<f32>((1.0 - f.x) * (1.0 - f.y), f.x * (1.0 - f.y), (1.0 - f.x) * f.y, f.x * f.y);
-        var v = 0.0;
+        let wk = vec4<f32>((1.0 - f.x) * (1.0 - f.y), f.x * (1.0 - f.y), (1.0 - f.x) * f.y, f.x * f.y);
+        var v = vec4<f32>(0.0);
         for (var k = 0u; k < 4u; k++) {
             let q = corner_of(at, k);
             if (inside(q)) {
-                v += feature(c, u32(q.x), u32(q.y)) / corner_norm[4u * s + k] * wts4[k];
+                v += feature4(c4, u32(q.x), u32(q.y)) / corner_norm[4u * s + k] * wk[k];
             }
         }
-        samples[((n - p.kp0) * p.m + s) * p.dim + c] = v;
+        samples[((n - p.kp0) * p.m + s) * c4n + c4] = v;
     }
 }
 
 // samples → SELU(sf_conv(samples)) cannot go in place (every output reads the whole
 // sample), so transform writes the upper half of the scratch: rows chunk·M onwards. An
-// invocation owns 4 sample rows × 4 output channels: per input channel, 4 loads of samples
-// and one vec4 of weights feed 16 FMAs.
+// invocation owns 4 sample rows × 4 output channels: per 4 input channels, 4 vec4 loads of
+// samples and 4 of weights feed 64 FMAs.
 @compute @workgroup_size(64, 1, 1)
 fn transform(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let d4 = p.dim / 4u;
-    let row = (gid.x / d4) * 4u; // first of 4 (local keypoint, sample) rows
-    let o4 = gid.x % d4;
+    let c4n = p.dim / 4u;
+    let row = (gid.x / c4n) * 4u; // first of 4 (local keypoint, sample) rows
+    let o4 = gid.x % c4n;
     let n = p.kp0 + row / p.m;
     if (row >= p.chunk * p.m || n >= state[3]) {
         return;
@@ -213,30 +227,36 @@ fn transform(@builtin(global_invocation_id) gid: vec3<u32>) {
     var a1 = vec4<f32>(0.0);
     var a2 = vec4<f32>(0.0);
     var a3 = vec4<f32>(0.0);
-    let at = row * p.dim;
-    for (var c = 0u; c < p.dim; c++) {
-        let w = wts4[p.o_sf / 4u + c * d4 + o4];
-        a0 += samples[at + c] * w;
-        a1 += samples[at + p.dim + c] * w;
-        a2 += samples[at + 2u * p.dim + c] * w;
-        a3 += samples[at + 3u * p.dim + c] * w;
+    let at = row * c4n;
+    let wsf = p.o_sf / 4u + o4;
+    for (var c4 = 0u; c4 < c4n; c4++) {
+        let w0 = wts4[wsf + (4u * c4) * c4n];
+        let w1 = wts4[wsf + (4u * c4 + 1u) * c4n];
+        let w2 = wts4[wsf + (4u * c4 + 2u) * c4n];
+        let w3 = wts4[wsf + (4u * c4 + 3u) * c4n];
+        a0 += mix4(samples[at + c4], w0, w1, w2, w3);
+        a1 += mix4(samples[at + c4n + c4], w0, w1, w2, w3);
+        a2 += mix4(samples[at + 2u * c4n + c4], w0, w1, w2, w3);
+        a3 += mix4(samples[at + 3u * c4n + c4], w0, w1, w2, w3);
     }
-    let out = (p.chunk * p.m + row) * p.dim + 4u * o4;
-    put4(out, a0);
-    put4(out + p.dim, a1);
-    put4(out + 2u * p.dim, a2);
-    put4(out + 3u * p.dim, a3);
+    let out = (p.chunk * p.m + row) * c4n + o4;
+    samples[out] = selu4(a0);
+    samples[out + c4n] = selu4(a1);
+    samples[out + 2u * c4n] = selu4(a2);
+    samples[out + 3u * c4n] = selu4(a3);
 }
 
-fn put4(at: u32, v: vec4<f32>) {
-    samples[at] = selu(v.x);
-    samples[at + 1u] = selu(v.y);
-    samples[at + 2u] = selu(v.z);
-    samples[at + 3u] = selu(v.w);
+// v · [w0; w1; w2; w3]: 4 input channels into 4 outputs.
+fn mix4(v: vec4<f32>, w0: vec4<f32>, w1: vec4<f32>, w2: vec4<f32>, w3: vec4<f32>) -> vec4<f32> {
+    return v.x * w0 + v.y * w1 + v.z * w2 + v.w * w3;
 }
 
-// 4 keypoints per workgroup, 4 output channels per invocation: per (sample, channel), one
-// vec4 of agg_weights and 4 loads of transformed samples feed 16 FMAs.
+fn selu4(v: vec4<f32>) -> vec4<f32> {
+    return vec4<f32>(selu(v.x), selu(v.y), selu(v.z), selu(v.w));
+}
+
+// 4 keypoints per workgroup, 4 output channels per invocation: per (sample, 4 channels),
+// 4 vec4 of agg_weights and 4 of transformed samples feed 64 FMAs.
 var<workgroup> sq: array<vec4<f32>, 32>;
 var<workgroup> norms: vec4<f32>;
 
@@ -248,23 +268,28 @@ fn describe(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) 
     if (n0 >= count) {
         return;
     }
-    let d4 = p.dim / 4u;
-    let o4 = min(lid, d4 - 1u);
+    let c4n = p.dim / 4u;
+    let o4 = min(lid, c4n - 1u);
     // The rows of keypoints n0 .. n0 + 3 (the chunk's scratch holds whole multiples of 4).
-    let stride = p.m * p.dim;
-    let base = (p.chunk * p.m + (n0 - p.kp0) * p.m) * p.dim;
+    let stride = p.m * c4n;
+    let base = (p.chunk * p.m + (n0 - p.kp0) * p.m) * c4n;
     var a0 = vec4<f32>(0.0);
     var a1 = vec4<f32>(0.0);
     var a2 = vec4<f32>(0.0);
     var a3 = vec4<f32>(0.0);
-    for (var e = 0u; e < stride; e++) {
-        let w = wts4[p.o_agg / 4u + e * d4 + o4];
-        a0 += samples[base + e] * w;
-        a1 += samples[base + stride + e] * w;
-        a2 += samples[base + 2u * stride + e] * w;
-        a3 += samples[base + 3u * stride + e] * w;
+    let agg = p.o_agg / 4u + o4;
+    for (var e4 = 0u; e4 < stride; e4++) {
+        // Row e = 4·e4 + i of agg_weights viewed as [M·C][C].
+        let w0 = wts4[agg + (4u * e4) * c4n];
+        let w1 = wts4[agg + (4u * e4 + 1u) * c4n];
+        let w2 = wts4[agg + (4u * e4 + 2u) * c4n];
+        let w3 = wts4[agg + (4u * e4 + 3u) * c4n];
+        a0 += mix4(samples[base + e4], w0, w1, w2, w3);
+        a1 += mix4(samples[base + stride + e4], w0, w1, w2, w3);
+        a2 += mix4(samples[base + 2u * stride + e4], w0, w1, w2, w3);
+        a3 += mix4(samples[base + 3u * stride + e4], w0, w1, w2, w3);
     }
-    let live = lid < d4;
+    let live = lid < c4n;
     sq[lid] = select(vec4<f32>(0.0), vec4<f32>(dot(a0, a0), dot(a1, a1), dot(a2, a2), dot(a3, a3)), live);
     workgroupBarrier();
     if (lid == 0u) {

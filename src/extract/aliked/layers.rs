@@ -34,6 +34,8 @@ struct ConvParams {
     tiles_x: u32,
     act: u32,
     residual: u32,
+    planes: u32,
+    _pad: [u32; 3],
 }
 
 /// Mirrors `Params` in `deform.wgsl`.
@@ -194,15 +196,21 @@ pub struct Io<'a> {
     pub res: Option<&'a wgpu::Buffer>,
     /// Its output.
     pub out: &'a wgpu::Buffer,
+    /// The input is `[h][w][c]` (else `[c][h][w]`).
+    pub hwc_in: bool,
+    /// The output is `[h][w][c]`.
+    pub hwc_out: bool,
 }
 
 impl<'a> Io<'a> {
-    /// `inp` to `out`.
+    /// `inp` to `out`, both `[c][h][w]`.
     pub fn new(inp: &'a wgpu::Buffer, out: &'a wgpu::Buffer) -> Self {
         Self {
             inp,
             res: None,
             out,
+            hwc_in: false,
+            hwc_out: false,
         }
     }
 }
@@ -248,7 +256,7 @@ impl Layers {
 
     /// `out = act(conv(inp) + bias [+ res])` at size `s` (zero padding for 3×3).
     pub fn conv(&self, rec: &mut Recorder, c: &Conv, s: Size, io: Io, act: Act) {
-        let Io { inp, res, out } = io;
+        let Io { inp, res, out, .. } = io;
         let params = ConvParams {
             w: s.w,
             h: s.h,
@@ -258,6 +266,8 @@ impl Layers {
             tiles_x: s.w.div_ceil(8),
             act: act as u32,
             residual: res.is_some() as u32,
+            planes: io.hwc_in as u32 | (io.hwc_out as u32) << 1,
+            _pad: [0; 3],
         };
         // The 4-channel kernel where a second group of 4 would be all padding.
         let (kernel, per) = match (c.taps, c.cout <= 4) {

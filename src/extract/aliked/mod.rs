@@ -392,7 +392,10 @@ impl Aliked {
                 0 => &ws.acts.x1,
                 _ => ws.acts.level(i + 1),
             };
-            levels.push(gpu.read::<f32>(level, 0, (q * px) as usize)?);
+            // [h][w][C/4] on the GPU, [C/4][h][w] here.
+            let hwc = gpu.read::<f32>(level, 0, (q * px) as usize)?;
+            let (q, px) = (q as usize, px as usize);
+            levels.push((0..q * px).map(|i| hwc[(i % px) * q + i / px]).collect());
         }
         let full = gpu.read::<f32>(&ws.acts.score, 0, size.pixels() as usize)?;
         let (layout, _) = map_layout(size, dst);

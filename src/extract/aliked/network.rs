@@ -121,7 +121,7 @@ pub struct Activations {
     ident: Vec<Option<wgpu::Buffer>>,
     offsets: Vec<Option<wgpu::Buffer>>,
     cols: Vec<Option<wgpu::Buffer>>,
-    /// Level 1's aggregated features, `[C/4][h][w]`.
+    /// Level 1's aggregated features, `[h][w][C/4]`.
     pub x1: wgpu::Buffer,
     /// Levels 2–4's aggregated features, packed (see [`Activations::levels`]).
     pub packed: wgpu::Buffer,
@@ -283,36 +283,40 @@ impl Activations {
                 _ => None,
             };
             let io = Io {
-                inp: mid,
                 res: ident,
-                out: &self.out[i],
+                ..Io::new(mid, &self.out[i])
             };
             self.layer(rec, layers, &b.conv2, &at, c[i], io);
         }
+        // The levels are written [h][w][C/4], the layout SDDH reads as vec4; the score
+        // head's shares read them so.
         rec.stage("aliked.aggregate");
         let full = self.size;
-        let x1 = Io::new(&self.out[0], &self.x1);
+        let to_hwc = |inp, out| Io {
+            hwc_out: true,
+            ..Io::new(inp, out)
+        };
+        let from_hwc = |inp, out| Io {
+            hwc_in: true,
+            ..Io::new(inp, out)
+        };
+        let x1 = to_hwc(&self.out[0], &self.x1);
         layers.conv(rec, &net.aggregate[0], full, x1, Act::Selu);
         let xl = self.levels(net.quarter);
         let yl = self.levels(8);
         for i in 1..4 {
             let s = self.size.scaled_down(SCALE[i]);
             let (x, y) = (&self.x[i - 1], &self.y[i - 1]);
-            layers.conv(
-                rec,
-                &net.aggregate[i],
-                s,
-                Io::new(&self.out[i], x),
-                Act::Selu,
-            );
-            layers.conv(rec, &net.head0[i], s, Io::new(x, y), Act::None);
+            let agg = &net.aggregate[i];
+            layers.conv(rec, agg, s, to_hwc(&self.out[i], x), Act::Selu);
+            layers.conv(rec, &net.head0[i], s, from_hwc(x, y), Act::None);
             rec.copy(x, 0, &self.packed, xl[i - 1].base as u64 * 4, x.size());
             rec.copy(y, 0, &self.head_packed, yl[i - 1].base as u64 * 4, y.size());
         }
         rec.stage("aliked.score_head");
         let s8 = self.head_input();
         let [h1, h2] = &self.h4;
-        layers.conv(rec, &net.head0[0], full, Io::new(&self.x1, s8), Act::None);
+        layers.conv(rec, &net.head0[0], full, from_hwc(&self.x1, s8), Act::None);
         layers.aggregate(rec, full, 8, yl, &self.head_packed, s8);
         layers.conv(rec, &net.head[0], full, Io::new(s8, h1), Act::Selu);
         layers.conv(rec, &net.head[1], full, Io::new(h1, h2), Act::Selu);

@@ -117,8 +117,18 @@ impl Sddh {
                 sf_t[i * dim + o] = w.sf.weight[o * dim + i];
             }
         }
+        // offset_conv.0 as [2M][K·K][C]: a tap's channels contiguous, read as vec4.
+        let (m2, taps) = (w.offset0.cout, w.offset0.taps);
+        let mut w0 = vec![0f32; m2 * taps * dim];
+        for j in 0..m2 {
+            for c in 0..dim {
+                for t in 0..taps {
+                    w0[(j * taps + t) * dim + c] = w.offset0.weight[(j * dim + c) * taps + t];
+                }
+            }
+        }
         let parts: [&[f32]; 6] = [
-            &w.offset0.weight,
+            &w0,
             &w.offset0.bias,
             &w.offset1.weight,
             &w.offset1.bias,
@@ -126,7 +136,7 @@ impl Sddh {
             &w.agg,
         ];
         for (i, part) in parts.iter().enumerate() {
-            // Whole vec4s: the kernels read sf_conv and agg_weights as vec4.
+            // Whole vec4s: the kernels read the weights as vec4.
             all.resize(all.len().next_multiple_of(4), 0.0);
             offsets[i] = all.len() as u32;
             all.extend_from_slice(part);
@@ -204,6 +214,7 @@ impl Sddh {
                     read("state", kp.state),
                     read("kpts_norm", kp.normalized),
                     read("wts", &self.wts),
+                    read("wts4", &self.wts),
                     write("offsets", &b.offsets),
                 ],
                 [n, 1, 1],
