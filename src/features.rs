@@ -340,57 +340,67 @@ impl GpuFeatures {
     /// [`GpuFeatures::download`] without blocking the thread: one submission copies the
     /// three buffers, the future waits for it.
     pub async fn download_async(&self, gpu: &GpuContext) -> Result<ImageFeatures> {
-        let n = self.count;
-        let (k_len, d_len) = (2 * n as u64 * 4, (n * self.descriptor_dim) as u64 * 4);
-        let k_rb = Readback::new(gpu, "features.keypoints", k_len);
-        let d_rb = Readback::new(gpu, "features.descriptors", d_len);
-        let s_rb = Readback::new(gpu, "features.scores", n as u64 * 4);
+        let rb = self.copy_out(gpu);
+        let mut parts = Vec::with_capacity(3);
+        for r in &rb {
+            parts.push(r.wait_async::<f32>(gpu).await?);
+        }
+        Ok(self.assemble(parts))
+    }
+
+    /// Copies (x, y) keypoints, descriptors and scores (zeros without) to the CPU, in one
+    /// submission.
+    pub fn download(&self, gpu: &GpuContext) -> Result<ImageFeatures> {
+        let rb = self.copy_out(gpu);
+        let parts = rb
+            .iter()
+            .map(|r| r.wait::<f32>(gpu))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(self.assemble(parts))
+    }
+
+    /// Submits the copies of keypoints, descriptors and scores into staging buffers.
+    fn copy_out(&self, gpu: &GpuContext) -> [Readback; 3] {
+        let n = self.count as u64;
+        let lens = [2 * n * 4, n * self.descriptor_dim as u64 * 4, n * 4];
+        let rb = [
+            Readback::new(gpu, "features.keypoints", lens[0]),
+            Readback::new(gpu, "features.descriptors", lens[1]),
+            Readback::new(gpu, "features.scores", lens[2]),
+        ];
         let mut enc = gpu
             .device()
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("features download"),
             });
         if n > 0 {
-            enc.copy_buffer_to_buffer(&self.keypoints, 0, k_rb.staging(), 0, k_len);
-            enc.copy_buffer_to_buffer(&self.descriptors, 0, d_rb.staging(), 0, d_len);
+            enc.copy_buffer_to_buffer(&self.keypoints, 0, rb[0].staging(), 0, lens[0]);
+            enc.copy_buffer_to_buffer(&self.descriptors, 0, rb[1].staging(), 0, lens[1]);
             if let Some(s) = &self.scores {
-                enc.copy_buffer_to_buffer(s, 0, s_rb.staging(), 0, n as u64 * 4);
+                enc.copy_buffer_to_buffer(s, 0, rb[2].staging(), 0, lens[2]);
             }
         }
         gpu.queue().submit([enc.finish()]);
-        let k = k_rb.wait_async::<f32>(gpu).await?;
-        let d = d_rb.wait_async::<f32>(gpu).await?;
-        let scores = match &self.scores {
-            Some(_) => s_rb.wait_async::<f32>(gpu).await?[..n].to_vec(),
-            None => vec![0.0; n],
-        };
-        Ok(ImageFeatures {
-            keypoints: k[..2 * n].chunks_exact(2).map(|c| [c[0], c[1]]).collect(),
-            scores,
-            descriptors: d[..n * self.descriptor_dim].to_vec(),
-            descriptor_dim: self.descriptor_dim,
-            image_size: self.image_size.map(|v| v as u32),
-        })
+        rb
     }
 
-    /// Copies (x, y) keypoints, descriptors and scores (zeros without) to the CPU.
-    pub fn download(&self, gpu: &GpuContext) -> Result<ImageFeatures> {
+    /// The features from the staging buffers' contents.
+    fn assemble(&self, parts: Vec<Vec<f32>>) -> ImageFeatures {
         let n = self.count;
-        let read = |b: &wgpu::Buffer, len: usize| match len {
-            0 => Ok(Vec::new()),
-            _ => gpu.read::<f32>(b, 0, len),
-        };
-        let k = read(&self.keypoints, 2 * n)?;
+        let dim = self.descriptor_dim;
         let scores = match &self.scores {
-            Some(s) => read(s, n)?,
+            Some(_) => parts[2][..n].to_vec(),
             None => vec![0.0; n],
         };
-        Ok(ImageFeatures {
-            keypoints: k.chunks_exact(2).map(|c| [c[0], c[1]]).collect(),
+        ImageFeatures {
+            keypoints: parts[0][..2 * n]
+                .chunks_exact(2)
+                .map(|c| [c[0], c[1]])
+                .collect(),
             scores,
-            descriptors: read(&self.descriptors, n * self.descriptor_dim)?,
-            descriptor_dim: self.descriptor_dim,
+            descriptors: parts[1][..n * dim].to_vec(),
+            descriptor_dim: dim,
             image_size: self.image_size.map(|v| v as u32),
-        })
+        }
     }
 }

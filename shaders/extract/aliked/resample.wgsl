@@ -27,9 +27,9 @@ struct Params {
 #import shared/math
 #import shared/upsample
 
-// Channel c of a [c][h][w] level at full-resolution pixel (x, y); reads `levels`.
-fn level_at(l: Level, c: u32, x: u32, y: u32) -> f32 {
-    let t = upsample_taps(l.size.x, l.size.y, l.scale, x, y);
+// Channel c of a [c][h][w] level at the full-resolution pixel whose taps are `t`; reads
+// `levels`.
+fn tapped(l: Level, t: Taps, c: u32) -> f32 {
     let w = l.size.x;
     let at = l.base + c * l.plane;
     let top = (1.0 - t.lx) * levels[at + t.y0 * w + t.x0] + t.lx * levels[at + t.y0 * w + t.x1];
@@ -70,21 +70,26 @@ fn pool(@builtin(global_invocation_id) gid: vec3<u32>) {
 }
 
 // dst (the level-1 term, full resolution) += the three upsampled lower levels; then SELU.
+// An invocation does every channel of one pixel: the taps are computed once per level.
 @compute @workgroup_size(8, 8, 1)
 fn aggregate(@builtin(global_invocation_id) gid: vec3<u32>) {
     let x = gid.x;
     let y = gid.y;
-    let c = gid.z;
-    if (x >= p.w || y >= p.h || c >= p.channels) {
+    if (x >= p.w || y >= p.h) {
         return;
     }
-    let at = (c * p.h + y) * p.w + x;
-    var v = dst[at];
-    for (var l = 0u; l < 3u; l++) {
-        v += level_at(p.levels[l], c, x, y);
+    let l0 = p.levels[0];
+    let l1 = p.levels[1];
+    let l2 = p.levels[2];
+    let t0 = upsample_taps(l0.size.x, l0.size.y, l0.scale, x, y);
+    let t1 = upsample_taps(l1.size.x, l1.size.y, l1.scale, x, y);
+    let t2 = upsample_taps(l2.size.x, l2.size.y, l2.scale, x, y);
+    for (var c = 0u; c < p.channels; c++) {
+        let at = (c * p.h + y) * p.w + x;
+        var v = dst[at] + tapped(l0, t0, c) + tapped(l1, t1, c) + tapped(l2, t2, c);
+        if (p.act == 1u) {
+            v = selu(v);
+        }
+        dst[at] = v;
     }
-    if (p.act == 1u) {
-        v = selu(v);
-    }
-    dst[at] = v;
 }

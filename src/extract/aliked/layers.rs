@@ -275,7 +275,8 @@ impl Layers {
             (9, false) => (&self.conv.conv3x3, 8),
             _ => (&self.conv.conv1x1, 8),
         };
-        let groups = kernel.groups([params.tiles_x, s.h, 1]);
+        // An invocation owns 4 rows.
+        let groups = kernel.groups([params.tiles_x, s.h.div_ceil(4), 1]);
         rec.dispatch(
             kernel,
             &params,
@@ -399,7 +400,7 @@ impl Layers {
             &self.resample.aggregate,
             &params,
             &[read("levels", packed), write("dst", dst)],
-            self.resample.aggregate.groups([s.w, s.h, channels]),
+            self.resample.aggregate.groups([s.w, s.h, 1]),
         );
     }
 }

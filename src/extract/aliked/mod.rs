@@ -591,6 +591,18 @@ impl Extractor for Aliked {
         &self.gpu
     }
 
+    // Blocking without the async path's helper thread.
+    fn extract_gpu_rgb8(
+        &self,
+        rgb: &[u8],
+        width: u32,
+        height: u32,
+        options: &ExtractOptions,
+    ) -> Result<GpuFeatures> {
+        let config = AlikedConfig::from_options(options);
+        pollster::block_on(self.extract_on_gpu(rgb, width, height, &config, false))
+    }
+
     fn extract_gpu_rgb8_async<'a>(
         &'a self,
         rgb: &'a [u8],
