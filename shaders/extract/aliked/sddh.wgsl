@@ -212,38 +212,61 @@ fn sample(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) li
 
 // samples → SELU(sf_conv(samples)) cannot go in place (every output reads the whole
 // sample), so transform writes the upper half of the scratch: rows chunk·M onwards. An
-// invocation owns 4 sample rows × 4 output channels: per 4 input channels, 4 vec4 loads of
-// samples and 4 of weights feed 64 FMAs.
+// invocation owns 8 sample rows × 8 output channels: per 4 input channels, 8 vec4 loads of
+// samples and 8 of weights feed 256 FMAs.
 @compute @workgroup_size(64, 1, 1)
 fn transform(@builtin(global_invocation_id) gid: vec3<u32>) {
     let c4n = p.dim / 4u;
-    let row = (gid.x / c4n) * 4u; // first of 4 (local keypoint, sample) rows
-    let o4 = gid.x % c4n;
+    let o8n = c4n / 2u;
+    let row = (gid.x / o8n) * 8u; // first of 8 (local keypoint, sample) rows
+    let o4 = (gid.x % o8n) * 2u;
     let n = p.kp0 + row / p.m;
     if (row >= p.chunk * p.m || n >= state[3]) {
         return;
     }
-    var a0 = vec4<f32>(0.0);
-    var a1 = vec4<f32>(0.0);
-    var a2 = vec4<f32>(0.0);
-    var a3 = vec4<f32>(0.0);
-    let at = row * c4n;
+    var a = array<vec4<f32>, 8>();
+    var b = array<vec4<f32>, 8>();
     let wsf = p.o_sf / 4u + o4;
     for (var c4 = 0u; c4 < c4n; c4++) {
-        let w0 = wts4[wsf + (4u * c4) * c4n];
-        let w1 = wts4[wsf + (4u * c4 + 1u) * c4n];
-        let w2 = wts4[wsf + (4u * c4 + 2u) * c4n];
-        let w3 = wts4[wsf + (4u * c4 + 3u) * c4n];
-        a0 += mix4(samples[at + c4], w0, w1, w2, w3);
-        a1 += mix4(samples[at + c4n + c4], w0, w1, w2, w3);
-        a2 += mix4(samples[at + 2u * c4n + c4], w0, w1, w2, w3);
-        a3 += mix4(samples[at + 3u * c4n + c4], w0, w1, w2, w3);
+        let w = wsf + 4u * c4 * c4n;
+        let wa = array<vec4<f32>, 4>(wts4[w], wts4[w + c4n], wts4[w + 2u * c4n], wts4[w + 3u * c4n]);
+        let wb = array<vec4<f32>, 4>(wts4[w + 1u], wts4[w + c4n + 1u], wts4[w + 2u * c4n + 1u], wts4[w + 3u * c4n + 1u]);
+        rows8(&a, &b, row * c4n + c4, c4n, wa, wb);
     }
     let out = (p.chunk * p.m + row) * c4n + o4;
-    samples[out] = selu4(a0);
-    samples[out + c4n] = selu4(a1);
-    samples[out + 2u * c4n] = selu4(a2);
-    samples[out + 3u * c4n] = selu4(a3);
+    for (var r = 0u; r < 8u; r++) {
+        samples[out + r * c4n] = selu4(a[r]);
+        samples[out + r * c4n + 1u] = selu4(b[r]);
+    }
+}
+
+// 8 rows (vec4 `at`, `stride` apart) of 4 input channels into two groups of 4 outputs.
+fn rows8(a: ptr<function, array<vec4<f32>, 8>>, b: ptr<function, array<vec4<f32>, 8>>, at: u32, stride: u32,
+         wa: array<vec4<f32>, 4>, wb: array<vec4<f32>, 4>) {
+    let v0 = samples[at];
+    let v1 = samples[at + stride];
+    let v2 = samples[at + 2u * stride];
+    let v3 = samples[at + 3u * stride];
+    let v4 = samples[at + 4u * stride];
+    let v5 = samples[at + 5u * stride];
+    let v6 = samples[at + 6u * stride];
+    let v7 = samples[at + 7u * stride];
+    (*a)[0] += mix4(v0, wa[0], wa[1], wa[2], wa[3]);
+    (*a)[1] += mix4(v1, wa[0], wa[1], wa[2], wa[3]);
+    (*a)[2] += mix4(v2, wa[0], wa[1], wa[2], wa[3]);
+    (*a)[3] += mix4(v3, wa[0], wa[1], wa[2], wa[3]);
+    (*a)[4] += mix4(v4, wa[0], wa[1], wa[2], wa[3]);
+    (*a)[5] += mix4(v5, wa[0], wa[1], wa[2], wa[3]);
+    (*a)[6] += mix4(v6, wa[0], wa[1], wa[2], wa[3]);
+    (*a)[7] += mix4(v7, wa[0], wa[1], wa[2], wa[3]);
+    (*b)[0] += mix4(v0, wb[0], wb[1], wb[2], wb[3]);
+    (*b)[1] += mix4(v1, wb[0], wb[1], wb[2], wb[3]);
+    (*b)[2] += mix4(v2, wb[0], wb[1], wb[2], wb[3]);
+    (*b)[3] += mix4(v3, wb[0], wb[1], wb[2], wb[3]);
+    (*b)[4] += mix4(v4, wb[0], wb[1], wb[2], wb[3]);
+    (*b)[5] += mix4(v5, wb[0], wb[1], wb[2], wb[3]);
+    (*b)[6] += mix4(v6, wb[0], wb[1], wb[2], wb[3]);
+    (*b)[7] += mix4(v7, wb[0], wb[1], wb[2], wb[3]);
 }
 
 // v · [w0; w1; w2; w3]: 4 input channels into 4 outputs.

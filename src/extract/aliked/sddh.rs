@@ -159,9 +159,9 @@ impl Sddh {
             .min(limits.max_buffer_size);
         // Samples and their transforms: 2·M·C floats per keypoint.
         let per = 2 * self.m as u64 * self.dim as u64 * 4;
-        // transform's grid: C/4 invocations per 4 samples, 64 per workgroup, 65,535
+        // transform's grid: C/8 invocations per 8 samples, 64 per workgroup, 65,535
         // workgroups; describe takes 4 keypoints at a time.
-        let grid = 65_535 * 64 * 16 / (self.m as u64 * self.dim as u64);
+        let grid = 65_535 * 64 * 64 / (self.m as u64 * self.dim as u64);
         let cap4 = cap.max(1).next_multiple_of(4) as u64;
         let chunk = ((max / per).min(grid) / 4 * 4).clamp(4, cap4) as u32;
         Ok(SddhBuffers {
@@ -242,7 +242,8 @@ impl Sddh {
                     read("wts4", &self.wts),
                     write("samples", &b.samples),
                 ],
-                k.transform.groups([n * self.m * self.dim / 16, 1, 1]),
+                // 8 rows × 8 channels per invocation.
+                k.transform.groups([n * self.m * self.dim / 64, 1, 1]),
             );
             rec.stage("aliked.sddh.describe");
             rec.dispatch(
