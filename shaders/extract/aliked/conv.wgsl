@@ -231,47 +231,26 @@ fn conv3x3_c4(@builtin(global_invocation_id) gid: vec3<u32>) {
     store_rows(g, x0, y0, a0, a1, a2, a3);
 }
 
-// 4 rows × 8 pixels × 8 output channels: per input channel, 32 loads and 2 weight vec4s
-// feed 64 vec4 FMAs.
+// One row × 8 pixels × 8 output channels: per input channel, 8 loads and 2 weight vec4s
+// feed 16 vec4 FMAs. (4 rows, as the 3×3s have, measured slower: the deformable blocks'
+// columns are small planes, and a 4-row tile leaves most of their lanes idle.)
 @compute @workgroup_size(8, 8, 1)
 fn conv1x1(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let y0 = gid.y * 4u;
-    if (gid.x >= p.tiles_x || y0 >= p.h) {
+    if (gid.x >= p.tiles_x || gid.y >= p.h) {
         return;
     }
     let x0 = gid.x * 8u;
+    let y = gid.y;
     let g0 = gid.z * 2u;
     let g1 = g0 + 1u;
     let s = p.cout4;
-    var a0 = array<vec4<f32>, 8>();
-    var a1 = array<vec4<f32>, 8>();
-    var a2 = array<vec4<f32>, 8>();
-    var a3 = array<vec4<f32>, 8>();
-    var b0 = array<vec4<f32>, 8>();
-    var b1 = array<vec4<f32>, 8>();
-    var b2 = array<vec4<f32>, 8>();
-    var b3 = array<vec4<f32>, 8>();
-    let xi = i32(x0);
-    // Rows past the plane read row h − 1 and are not stored.
-    let y1 = min(y0 + 1u, p.h - 1u);
-    let y2 = min(y0 + 2u, p.h - 1u);
-    let y3 = min(y0 + 3u, p.h - 1u);
+    var a = array<vec4<f32>, 8>();
+    var b = array<vec4<f32>, 8>();
     for (var ci = 0u; ci < p.cin; ci++) {
-        let wa = weight(ci * s + g0, g0);
-        let wb = weight(ci * s + g1, g1);
-        let r0 = row8(ci, xi, y0);
-        tap1(&a0, r0, wa);
-        tap1(&b0, r0, wb);
-        let r1 = row8(ci, xi, y1);
-        tap1(&a1, r1, wa);
-        tap1(&b1, r1, wb);
-        let r2 = row8(ci, xi, y2);
-        tap1(&a2, r2, wa);
-        tap1(&b2, r2, wb);
-        let r3 = row8(ci, xi, y3);
-        tap1(&a3, r3, wa);
-        tap1(&b3, r3, wb);
+        let r = row8(ci, i32(x0), y);
+        tap1(&a, r, weight(ci * s + g0, g0));
+        tap1(&b, r, weight(ci * s + g1, g1));
     }
-    store_rows(g0, x0, y0, a0, a1, a2, a3);
-    store_rows(g1, x0, y0, b0, b1, b2, b3);
+    store(g0, x0, y, a);
+    store(g1, x0, y, b);
 }
