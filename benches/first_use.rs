@@ -1,4 +1,4 @@
-//! First use on a cold driver cache: how long each pipeline of DISK and of the matcher takes
+//! First use on a cold driver cache: how long each pipeline of DISK, ALIKED and of the matcher takes
 //! to create and to compile (its first dispatch, where lavapipe compiles), summed per kernel
 //! family (shader file). Writes `target/bench/first_use.json`.
 //!
@@ -106,6 +106,18 @@ fn main() {
         &gpu.pipelines().timings(),
     ));
     drop(disk);
+
+    // ALIKED on a device of its own (its models share the kernels: one is enough).
+    let gpu = context();
+    let t = Instant::now();
+    let aliked = lightglue_wgpu::Aliked::pretrained(&gpu, lightglue_wgpu::AlikedModel::N16)
+        .expect("ALIKED weights (tools/fetch_weights.sh)");
+    rows.push(report(
+        "ALIKED",
+        t.elapsed().as_secs_f64(),
+        &gpu.pipelines().timings(),
+    ));
+    drop(aliked);
 
     for choice in kernels {
         // A device of its own: nothing compiled for DISK (or the other set) is reused.

@@ -5,8 +5,9 @@
 //
 // Planes are dense, [c][h][w] (or [h][w][c], the aggregated levels SDDH reads as vec4). Weights are [cin][taps][cout4] vec4 (output channels
 // innermost, padded to 4), so a deformable conv's columns [cin·9 + tap] read the 3×3 layout
-// as a 1×1 over cin·9 planes. Register tiles of 8 pixels × 8 output channels (and 4 rows
-// for the 3×3s): lavapipe runs at the pace of its loads.
+// as a 1×1 over cin·9 planes. An invocation owns 8 pixels of a row × 8 output channels:
+// per input row, 10 loads and 6 weight vec4s feed 48 vec4 FMAs (lavapipe runs at the pace
+// of its loads).
 
 struct Params {
     w: u32,        // plane size (input = output)
@@ -118,122 +119,60 @@ fn tap1(acc: ptr<function, array<vec4<f32>, 8>>, r: array<f32, 8>, w: vec4<f32>)
     (*acc)[7] += r[7] * w;
 }
 
-// Pixels x0 − 1 .. x0 + 8 of row y (zeros for rows outside the plane).
-fn row_at(c: u32, x0: i32, y: i32) -> array<f32, 10> {
-    if (y < 0 || y >= i32(p.h)) {
-        return array<f32, 10>();
-    }
-    return row10(c, x0, u32(y));
-}
-
-// The 9 taps' weights of one vec4 group of output channels for input channel ci.
-fn taps9(ci: u32, g: u32) -> array<vec4<f32>, 9> {
-    let s = p.cout4;
-    let at = ci * 9u * s + g;
-    return array<vec4<f32>, 9>(weight(at, g), weight(at + s, g), weight(at + 2u * s, g),
-        weight(at + 3u * s, g), weight(at + 4u * s, g), weight(at + 5u * s, g),
-        weight(at + 6u * s, g), weight(at + 7u * s, g), weight(at + 8u * s, g));
-}
-
-// Output rows y0 .. y0 + 3 of one group from input rows y0 − 1 .. y0 + 4 (r0 .. r5): each
-// input row feeds the (up to 3) output rows it is a kernel row of.
-fn rows4(a0: ptr<function, array<vec4<f32>, 8>>, a1: ptr<function, array<vec4<f32>, 8>>,
-         a2: ptr<function, array<vec4<f32>, 8>>, a3: ptr<function, array<vec4<f32>, 8>>,
-         r0: array<f32, 10>, r1: array<f32, 10>, r2: array<f32, 10>, r3: array<f32, 10>,
-         r4: array<f32, 10>, r5: array<f32, 10>, w: array<vec4<f32>, 9>) {
-    taps3(a0, r0, w[0], w[1], w[2]);
-    taps3(a0, r1, w[3], w[4], w[5]);
-    taps3(a0, r2, w[6], w[7], w[8]);
-    taps3(a1, r1, w[0], w[1], w[2]);
-    taps3(a1, r2, w[3], w[4], w[5]);
-    taps3(a1, r3, w[6], w[7], w[8]);
-    taps3(a2, r2, w[0], w[1], w[2]);
-    taps3(a2, r3, w[3], w[4], w[5]);
-    taps3(a2, r4, w[6], w[7], w[8]);
-    taps3(a3, r3, w[0], w[1], w[2]);
-    taps3(a3, r4, w[3], w[4], w[5]);
-    taps3(a3, r5, w[6], w[7], w[8]);
-}
-
-fn store_rows(g: u32, x0: u32, y0: u32, a0: array<vec4<f32>, 8>, a1: array<vec4<f32>, 8>,
-              a2: array<vec4<f32>, 8>, a3: array<vec4<f32>, 8>) {
-    store(g, x0, y0, a0);
-    if (y0 + 1u < p.h) {
-        store(g, x0, y0 + 1u, a1);
-    }
-    if (y0 + 2u < p.h) {
-        store(g, x0, y0 + 2u, a2);
-    }
-    if (y0 + 3u < p.h) {
-        store(g, x0, y0 + 3u, a3);
-    }
-}
-
-// 4 rows × 8 pixels × 8 output channels (two vec4 groups): per input channel, 6 input rows
-// (60 loads) and 18 weight vec4s feed 96 vec4 FMAs; the weights, most of a one-row tile's
-// loads, serve 4 rows. `conv3x3_c4`: one group, for the score head's 4- and 1-channel layers.
+// 8 pixels × 8 output channels (two vec4 groups); `conv3x3_c4`: one group, for the score
+// head's 4- and 1-channel layers.
 @compute @workgroup_size(8, 8, 1)
 fn conv3x3(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let y0 = gid.y * 4u;
-    if (gid.x >= p.tiles_x || y0 >= p.h) {
+    if (gid.x >= p.tiles_x || gid.y >= p.h) {
         return;
     }
     let x0 = gid.x * 8u;
+    let y = gid.y;
     let g0 = gid.z * 2u;
     let g1 = g0 + 1u;
-    var a0 = array<vec4<f32>, 8>();
-    var a1 = array<vec4<f32>, 8>();
-    var a2 = array<vec4<f32>, 8>();
-    var a3 = array<vec4<f32>, 8>();
-    var b0 = array<vec4<f32>, 8>();
-    var b1 = array<vec4<f32>, 8>();
-    var b2 = array<vec4<f32>, 8>();
-    var b3 = array<vec4<f32>, 8>();
-    let xi = i32(x0);
-    let yi = i32(y0);
+    let s = p.cout4;
+    var a = array<vec4<f32>, 8>();
+    var b = array<vec4<f32>, 8>();
     for (var ci = 0u; ci < p.cin; ci++) {
-        let r0 = row_at(ci, xi, yi - 1);
-        let r1 = row_at(ci, xi, yi);
-        let r2 = row_at(ci, xi, yi + 1);
-        let r3 = row_at(ci, xi, yi + 2);
-        let r4 = row_at(ci, xi, yi + 3);
-        let r5 = row_at(ci, xi, yi + 4);
-        rows4(&a0, &a1, &a2, &a3, r0, r1, r2, r3, r4, r5, taps9(ci, g0));
-        rows4(&b0, &b1, &b2, &b3, r0, r1, r2, r3, r4, r5, taps9(ci, g1));
+        for (var ky = 0u; ky < 3u; ky++) {
+            let yy = y + ky;
+            if (yy < 1u || yy > p.h) {
+                continue;
+            }
+            let r = row10(ci, i32(x0), yy - 1u);
+            let at = (ci * 9u + ky * 3u) * s;
+            taps3(&a, r, weight(at + g0, g0), weight(at + s + g0, g0), weight(at + 2u * s + g0, g0));
+            taps3(&b, r, weight(at + g1, g1), weight(at + s + g1, g1), weight(at + 2u * s + g1, g1));
+        }
     }
-    store_rows(g0, x0, y0, a0, a1, a2, a3);
-    store_rows(g1, x0, y0, b0, b1, b2, b3);
+    store(g0, x0, y, a);
+    store(g1, x0, y, b);
 }
 
 @compute @workgroup_size(8, 8, 1)
 fn conv3x3_c4(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let y0 = gid.y * 4u;
-    if (gid.x >= p.tiles_x || y0 >= p.h) {
+    if (gid.x >= p.tiles_x || gid.y >= p.h) {
         return;
     }
     let x0 = gid.x * 8u;
+    let y = gid.y;
     let g = gid.z;
-    var a0 = array<vec4<f32>, 8>();
-    var a1 = array<vec4<f32>, 8>();
-    var a2 = array<vec4<f32>, 8>();
-    var a3 = array<vec4<f32>, 8>();
-    let xi = i32(x0);
-    let yi = i32(y0);
+    let s = p.cout4;
+    var a = array<vec4<f32>, 8>();
     for (var ci = 0u; ci < p.cin; ci++) {
-        let r0 = row_at(ci, xi, yi - 1);
-        let r1 = row_at(ci, xi, yi);
-        let r2 = row_at(ci, xi, yi + 1);
-        let r3 = row_at(ci, xi, yi + 2);
-        let r4 = row_at(ci, xi, yi + 3);
-        let r5 = row_at(ci, xi, yi + 4);
-        rows4(&a0, &a1, &a2, &a3, r0, r1, r2, r3, r4, r5, taps9(ci, g));
+        for (var ky = 0u; ky < 3u; ky++) {
+            let yy = y + ky;
+            if (yy < 1u || yy > p.h) {
+                continue;
+            }
+            let r = row10(ci, i32(x0), yy - 1u);
+            let at = (ci * 9u + ky * 3u) * s;
+            taps3(&a, r, weight(at + g, g), weight(at + s + g, g), weight(at + 2u * s + g, g));
+        }
     }
-    store_rows(g, x0, y0, a0, a1, a2, a3);
+    store(g, x0, y, a);
 }
 
-// One row × 8 pixels × 8 output channels: per input channel, 8 loads and 2 weight vec4s
-// feed 16 vec4 FMAs. (4 rows, as the 3×3s have, measured slower: the deformable blocks'
-// columns are small planes, and a 4-row tile leaves most of their lanes idle.)
 @compute @workgroup_size(8, 8, 1)
 fn conv1x1(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (gid.x >= p.tiles_x || gid.y >= p.h) {

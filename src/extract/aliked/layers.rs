@@ -275,9 +275,7 @@ impl Layers {
             (9, false) => (&self.conv.conv3x3, 8),
             _ => (&self.conv.conv1x1, 8),
         };
-        // A 3×3 invocation owns 4 rows, a 1×1 one.
-        let rows = if c.taps == 9 { s.h.div_ceil(4) } else { s.h };
-        let groups = kernel.groups([params.tiles_x, rows, 1]);
+        let groups = kernel.groups([params.tiles_x, s.h, 1]);
         rec.dispatch(
             kernel,
             &params,
