@@ -36,6 +36,8 @@ struct Case {
 // matcher fixture).
 #[path = "../tests/common/mod.rs"]
 mod common;
+// The cost model's ALIKED half is the extractor bench's.
+#[allow(dead_code)]
 #[path = "support/cost.rs"]
 mod cost;
 
