@@ -25,6 +25,18 @@ fn key_of(v: f32) -> u32 {
     return select(~b, b | 0x80000000u, (b & 0x80000000u) == 0u);
 }
 
+// Makes a pixel of value v a candidate: its key (returned, for `keys`), appended to the
+// list and counted in the histogram.
+fn add_candidate(v: f32) -> u32 {
+    let key = key_of(v);
+    let slot = atomicAdd(&state[0], 1u);
+    if (slot < p.cand_cap) {
+        cand[slot] = key;
+    }
+    atomicAdd(&hist[key >> 24u], 1u);
+    return key;
+}
+
 @compute @workgroup_size(1, 1, 1)
 fn select_byte() {
     if (atomicLoad(&state[4]) == 1u) {

@@ -17,6 +17,8 @@
 
 pub mod aliked;
 pub mod disk;
+pub(crate) mod input;
+pub(crate) mod slot;
 pub(crate) mod topk;
 
 use std::future::Future;

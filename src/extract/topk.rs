@@ -8,6 +8,13 @@ use bytemuck::Pod;
 
 use crate::gpu::{read, write, Kernel, Recorder};
 
+/// Pixels per row segment of `count` / `emit` (`SEG` in the shader).
+pub const SEG: u32 = 64;
+/// `u32`s of the selection state.
+pub const STATE_LEN: usize = 8;
+/// Index of the kept count in the state.
+pub const STATE_COUNT: usize = 3;
+
 /// The shared entry points, as compiled in one detection shader.
 pub struct TopKKernels<'a> {
     /// `select_byte`.

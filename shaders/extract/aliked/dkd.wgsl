@@ -170,12 +170,7 @@ fn candidates(@builtin(global_invocation_id) gid: vec3<u32>) {
     let v = select(0.0, heat_at(x, y), inside && mask[y * p.w + x] != 0u);
     var key = 0u;
     if (v > th) {
-        key = key_of(v);
-        let slot = atomicAdd(&state[0], 1u);
-        if (slot < p.cand_cap) {
-            cand[slot] = key;
-        }
-        atomicAdd(&hist[key >> 24u], 1u);
+        key = add_candidate(v);
     }
     keys[y * p.w + x] = key;
 }

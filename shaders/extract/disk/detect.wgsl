@@ -70,12 +70,7 @@ fn nms(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
         if (strict) {
-            key = key_of(v);
-            let slot = atomicAdd(&state[0], 1u);
-            if (slot < p.cand_cap) {
-                cand[slot] = key;
-            }
-            atomicAdd(&hist[key >> 24u], 1u);
+            key = add_candidate(v);
         }
     }
     keys[y * p.w + x] = key;

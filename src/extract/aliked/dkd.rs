@@ -9,12 +9,8 @@ use crate::error::Result;
 use crate::extract::topk::{self, TopKBuffers, TopKKernels};
 use crate::gpu::{kernels, read, write, GpuContext, Recorder};
 
-/// Pixels per row segment of the shared compaction (`SEG` in `shared/topk.wgsl`).
-const SEG: u32 = 64;
-/// `u32`s of the selection state.
-pub const STATE_LEN: usize = 8;
-/// Index of the kept count in the state.
-pub const STATE_COUNT: usize = 3;
+use crate::extract::topk::SEG;
+pub use crate::extract::topk::{STATE_COUNT, STATE_LEN};
 
 /// Mirrors `Params` in `dkd.wgsl`.
 #[repr(C)]

@@ -15,15 +15,15 @@ pub mod weights;
 
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Mutex;
 
 use crate::error::{Error, Result};
 use crate::extract::disk::act::{Act as ImagePlanes, Geometry};
-use crate::extract::disk::preprocess::{resized_size, Preprocess, Resampling};
+use crate::extract::disk::preprocess::Preprocess;
+use crate::extract::input::{self, Input};
+use crate::extract::slot::{Scratch, Slot};
 use crate::extract::{ExtractFuture, ExtractOptions, Extractor, ExtractorKind};
 use crate::features::{GpuFeatures, ImageFeatures};
-use crate::gpu::{GpuContext, Profiler, Readback, Recorder, RecorderState};
+use crate::gpu::{GpuContext, Readback, Recorder, RecorderState};
 use crate::weights::pretrained::Pretrained;
 
 use dkd::{Detection, Dkd, DkdBuffers, MapLayout, STATE_COUNT};
@@ -162,10 +162,7 @@ struct Workspace {
 
 /// The buffers of one image size and detection rule.
 struct Buffers {
-    rgb: wgpu::Buffer,
-    planes: [wgpu::Buffer; 2],
-    taps: wgpu::Buffer,
-    resampling: Resampling,
+    input: Input,
     image: ImagePlanes,
     acts: Activations,
     dkd: DkdBuffers,
@@ -185,8 +182,21 @@ pub struct Aliked {
     network: Network,
     dkd: Dkd,
     sddh: Sddh,
-    workspace: Mutex<Option<Workspace>>,
-    profiling: AtomicBool,
+    workspace: Slot<Workspace>,
+}
+
+impl Scratch for Workspace {
+    fn binds(&mut self) -> &mut RecorderState {
+        &mut self.binds
+    }
+
+    fn binds_ref(&self) -> &RecorderState {
+        &self.binds
+    }
+
+    fn bytes(&self) -> u64 {
+        self.bufs.acts.bytes + self.bufs.input.bytes()
+    }
 }
 
 /// ALIKED's intermediate results of one image (tests and debugging): what the official
@@ -214,8 +224,7 @@ impl Aliked {
             network: Network::new(gpu, weights)?,
             dkd: Dkd::new(gpu)?,
             sddh: Sddh::new(gpu, &weights.sddh, weights.model.widths().m)?,
-            workspace: Mutex::new(None),
-            profiling: AtomicBool::new(false),
+            workspace: Slot::new("ALIKED"),
         };
         gpu.prepare_pipelines()?;
         Ok(aliked)
@@ -239,35 +248,19 @@ impl Aliked {
     /// Turns GPU timing per stage on or off (timestamp queries; each extraction then waits
     /// for its timings). Without TIMESTAMP_QUERY nothing is measured.
     pub fn set_profiling(&self, on: bool) {
-        self.profiling.store(on, Ordering::Relaxed);
-        if let Ok(mut ws) = self.workspace.lock() {
-            if let Some(ws) = ws.as_mut().filter(|_| !on) {
-                ws.binds.profiler = None;
-            }
-        }
+        self.workspace.set_profiling(on)
     }
 
     /// GPU milliseconds and pass counts per stage (`aliked.block1`, `aliked.dkd`, ...) since
     /// profiling was turned on for the current image size; empty when off.
     pub fn profile_ms(&self) -> BTreeMap<&'static str, (f64, u32)> {
-        self.workspace
-            .lock()
-            .ok()
-            .and_then(|ws| {
-                ws.as_ref()
-                    .and_then(|w| w.binds.profiler.as_ref().map(|p| p.totals_ms()))
-            })
-            .unwrap_or_default()
+        self.workspace.profile_ms()
     }
 
     /// Bytes of GPU memory the workspace (activations and scratch of the last image size)
     /// holds.
     pub fn workspace_bytes(&self) -> u64 {
-        self.workspace
-            .lock()
-            .ok()
-            .and_then(|ws| ws.as_ref().map(|w| w.bufs.acts.bytes))
-            .unwrap_or(0)
+        self.workspace.bytes()
     }
 
     /// Extracts keypoints from an image (grayscale is expanded to RGB, alpha dropped).
@@ -308,7 +301,7 @@ impl Aliked {
         let image_size = [width as f32, height as f32];
         let count_rb = Readback::new(gpu, "aliked.count", 4);
         {
-            let mut guard = self.lock_workspace()?;
+            let mut guard = self.workspace.lock()?;
             let ws = self.workspace_for(&mut guard, rgb, (width, height), dst, detection)?;
             let mut rec = Recorder::new(gpu, &mut ws.binds, "aliked");
             let ws = &ws.bufs;
@@ -374,7 +367,7 @@ impl Aliked {
     ) -> Result<Stages> {
         let (dst, detection) = self.check(rgb, width, height, config)?;
         let gpu = &self.gpu;
-        let mut guard = self.lock_workspace()?;
+        let mut guard = self.workspace.lock()?;
         let ws = self.workspace_for(&mut guard, rgb, (width, height), dst, detection)?;
         let mut rec = Recorder::new(gpu, &mut ws.binds, "aliked stages");
         let ws = &ws.bufs;
@@ -414,15 +407,8 @@ impl Aliked {
 
     fn record_network(&self, rec: &mut Recorder, ws: &Buffers) {
         rec.stage("aliked.preprocess");
-        self.preprocess.record(
-            rec,
-            &ws.resampling,
-            &ws.rgb,
-            &ws.planes,
-            &ws.taps,
-            &ws.image,
-        );
-        let dst = ws.resampling.dst;
+        ws.input.record(rec, &self.preprocess, &ws.image);
+        let dst = ws.input.resampling.dst;
         let (_, pad) = map_layout(ws.acts.size, dst);
         let padding = Padding {
             image: Size { w: dst.0, h: dst.1 },
@@ -441,16 +427,6 @@ impl Aliked {
         height: u32,
         config: &AlikedConfig,
     ) -> Result<((u32, u32), Detection)> {
-        if width == 0 || height == 0 {
-            return Err(Error::InvalidInput(format!("image is {width}×{height}")));
-        }
-        if rgb.len() as u64 != width as u64 * height as u64 * 3 {
-            return Err(Error::InvalidInput(format!(
-                "{width}×{height} RGB needs {} bytes, got {}",
-                width as u64 * height as u64 * 3,
-                rgb.len()
-            )));
-        }
         if config.detection_threshold.is_nan() || config.detection_threshold <= 0.0 {
             return Err(Error::InvalidInput(format!(
                 "ALIKED's detection_threshold must be positive (the official top-k mode is not offered), is {}",
@@ -460,17 +436,7 @@ impl Aliked {
         if config.nms_radius == 0 {
             return Err(Error::InvalidInput("nms_radius must be at least 1".into()));
         }
-        let dst = match config.resize {
-            Some(0) => return Err(Error::InvalidInput("resize must be positive".into())),
-            Some(side) => resized_size(width, height, side),
-            None => (width, height),
-        };
-        if dst.0 < MIN_SIDE || dst.1 < MIN_SIDE {
-            return Err(Error::InvalidInput(format!(
-                "the image is {}×{} after resizing ({width}×{height} before); ALIKED needs at least {MIN_SIDE}×{MIN_SIDE}",
-                dst.0, dst.1
-            )));
-        }
+        let dst = input::resized(rgb, width, height, config.resize, MIN_SIDE, "ALIKED")?;
         let limit = config.max_keypoints.unwrap_or(AlikedConfig::N_LIMIT_MAX);
         let detection = Detection {
             w: dst.0,
@@ -494,14 +460,6 @@ impl Aliked {
         Ok((dst, detection))
     }
 
-    /// The workspace slot; a panic in another thread while it held the lock is an error.
-    fn lock_workspace(&self) -> Result<std::sync::MutexGuard<'_, Option<Workspace>>> {
-        self.workspace.lock().map_err(|_| Error::Gpu {
-            context: "ALIKED workspace".into(),
-            source: "poisoned by a panic in another thread".into(),
-        })
-    }
-
     /// The workspace for this size and rule (made anew when either changes), with `rgb`
     /// uploaded.
     fn workspace_for<'w>(
@@ -520,24 +478,13 @@ impl Aliked {
         if slot.as_ref().map(|w| w.key) != Some(key) {
             *slot = None;
             let gpu = &self.gpu;
-            let resampling = Resampling::new(src, dst);
-            let plane = match resampling.is_identity() {
-                true => 4,
-                false => src.0 as u64 * src.1 as u64 * 4,
-            };
             let padded = Size {
                 w: dst.0.next_multiple_of(32),
                 h: dst.1.next_multiple_of(32),
             };
             let cap = detection.keypoint_capacity();
             let bufs = Buffers {
-                rgb: gpu.storage("aliked.rgb", (rgb.len() as u64).next_multiple_of(4))?,
-                planes: [
-                    gpu.storage("aliked.plane0", plane)?,
-                    gpu.storage("aliked.plane1", plane)?,
-                ],
-                taps: gpu.upload("aliked.taps", &resampling.taps())?,
-                resampling,
+                input: Input::new(gpu, "aliked", src, dst)?,
                 image: ImagePlanes::new(gpu, "aliked.image", Geometry::new(dst.0, dst.1), 3)?,
                 acts: Activations::new(gpu, &self.network, padded)?,
                 dkd: DkdBuffers::new(gpu, &detection)?,
@@ -554,12 +501,8 @@ impl Aliked {
             });
         }
         let ws = slot.as_mut().expect("workspace");
-        if self.profiling.load(Ordering::Relaxed) && ws.binds.profiler.is_none() {
-            ws.binds.profiler = Profiler::new(&self.gpu, 1024);
-        }
-        let mut bytes = rgb.to_vec();
-        bytes.resize(rgb.len().next_multiple_of(4), 0);
-        self.gpu.write(&ws.bufs.rgb, 0, &bytes);
+        self.workspace.profile(&self.gpu, ws);
+        ws.bufs.input.upload(&self.gpu, rgb);
         Ok(ws)
     }
 }

@@ -34,18 +34,17 @@ pub mod weights;
 
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Mutex;
 
 use crate::error::{Error, Result};
+use crate::extract::input::{self, Input};
+use crate::extract::slot::{Scratch, Slot};
 use crate::extract::{ExtractFuture, ExtractOptions, Extractor, ExtractorKind};
 use crate::features::{GpuFeatures, ImageFeatures};
-use crate::gpu::{GpuContext, Profiler, Readback, Recorder, RecorderState};
-use preprocess::resized_size;
+use crate::gpu::{GpuContext, Readback, Recorder, RecorderState};
 
 use conv::Sampled;
 use detect::{Detect, DetectBuffers, Outputs, Selection, STATE_COUNT};
-use preprocess::{Preprocess, Resampling};
+use preprocess::Preprocess;
 use unet::{Head, UnetActs, UnetKernels, UnetWeights};
 pub use weights::{DiskWeights, DESC_DIM};
 
@@ -98,10 +97,7 @@ struct SizeKey {
 
 struct Workspace {
     key: SizeKey,
-    rgb: wgpu::Buffer,
-    planes: [wgpu::Buffer; 2],
-    taps: wgpu::Buffer,
-    resampling: Resampling,
+    input: Input,
     acts: UnetActs,
     detect: Option<DetectSpace>,
     binds: RecorderState,
@@ -127,8 +123,21 @@ pub struct Disk {
     unet: UnetKernels,
     preprocess: Preprocess,
     detect: Detect,
-    workspace: Mutex<Option<Workspace>>,
-    profiling: AtomicBool,
+    workspace: Slot<Workspace>,
+}
+
+impl Scratch for Workspace {
+    fn binds(&mut self) -> &mut RecorderState {
+        &mut self.binds
+    }
+
+    fn binds_ref(&self) -> &RecorderState {
+        &self.binds
+    }
+
+    fn bytes(&self) -> u64 {
+        self.acts.bytes() + self.input.bytes()
+    }
 }
 
 impl Disk {
@@ -140,8 +149,7 @@ impl Disk {
             unet: UnetKernels::new(gpu)?,
             preprocess: Preprocess::new(gpu)?,
             detect: Detect::new(gpu)?,
-            workspace: Mutex::new(None),
-            profiling: AtomicBool::new(false),
+            workspace: Slot::new("DISK"),
         };
         // Compiled now, not inside the first extraction (lavapipe compiles at first dispatch).
         gpu.prepare_pipelines()?;
@@ -169,41 +177,19 @@ impl Disk {
     /// Turns GPU timing per stage on or off (timestamp queries; each extraction then waits
     /// for its timings). Without TIMESTAMP_QUERY nothing is measured.
     pub fn set_profiling(&self, on: bool) {
-        self.profiling.store(on, Ordering::Relaxed);
-        if let Ok(mut ws) = self.workspace.lock() {
-            if let Some(ws) = ws.as_mut() {
-                if !on {
-                    ws.binds.profiler = None;
-                }
-            }
-        }
+        self.workspace.set_profiling(on)
     }
 
     /// Bytes of GPU memory the workspace (activations and scratch of the last image size)
     /// holds.
     pub fn workspace_bytes(&self) -> u64 {
-        self.workspace
-            .lock()
-            .ok()
-            .and_then(|ws| {
-                ws.as_ref().map(|w| {
-                    w.acts.bytes() + w.rgb.size() + w.planes.iter().map(|p| p.size()).sum::<u64>()
-                })
-            })
-            .unwrap_or(0)
+        self.workspace.bytes()
     }
 
     /// GPU milliseconds and pass counts per stage (`disk.conv.up2`, `disk.detect`, ...) since
     /// profiling was turned on for the current image size; empty when off.
     pub fn profile_ms(&self) -> BTreeMap<&'static str, (f64, u32)> {
-        self.workspace
-            .lock()
-            .ok()
-            .and_then(|ws| {
-                ws.as_ref()
-                    .and_then(|w| w.binds.profiler.as_ref().map(|p| p.totals_ms()))
-            })
-            .unwrap_or_default()
+        self.workspace.profile_ms()
     }
 
     /// Extracts keypoints from an image (grayscale is expanded to RGB, alpha dropped).
@@ -308,7 +294,7 @@ impl Disk {
         let count_rb = Readback::new(gpu, "disk.count", 4);
         // The workspace is held while recording only: the results have buffers of their own.
         {
-            let mut guard = self.lock_workspace()?;
+            let mut guard = self.workspace.lock()?;
             let ws = self.workspace_for(&mut guard, rgb, (width, height), dst, head)?;
             if ws.detect.as_ref().map(|d| d.selection) != Some(sel) {
                 ws.detect = None;
@@ -336,14 +322,7 @@ impl Disk {
             ];
             let mut rec = Recorder::new(gpu, &mut ws.binds, "disk");
             rec.stage("disk.preprocess");
-            self.preprocess.record(
-                &mut rec,
-                &ws.resampling,
-                &ws.rgb,
-                &ws.planes,
-                &ws.taps,
-                &ws.acts.image,
-            );
+            ws.input.record(&mut rec, &self.preprocess, &ws.acts.image);
             ws.acts.record(&mut rec, &self.unet, &self.weights);
             rec.stage("disk.detect");
             self.detect
@@ -394,17 +373,10 @@ impl Disk {
         config: &DiskConfig,
     ) -> Result<DenseMap> {
         let dst = self.check(rgb, width, height, config)?;
-        let mut guard = self.lock_workspace()?;
+        let mut guard = self.workspace.lock()?;
         let ws = self.workspace_for(&mut guard, rgb, (width, height), dst, Head::Dense)?;
         let mut rec = Recorder::new(&self.gpu, &mut ws.binds, "disk dense");
-        self.preprocess.record(
-            &mut rec,
-            &ws.resampling,
-            &ws.rgb,
-            &ws.planes,
-            &ws.taps,
-            &ws.acts.image,
-        );
+        ws.input.record(&mut rec, &self.preprocess, &ws.acts.image);
         ws.acts.record(&mut rec, &self.unet, &self.weights);
         rec.submit()?;
         let full = ws.acts.out.download(&self.gpu)?;
@@ -431,27 +403,7 @@ impl Disk {
         height: u32,
         config: &DiskConfig,
     ) -> Result<(u32, u32)> {
-        if width == 0 || height == 0 {
-            return Err(Error::InvalidInput(format!("image is {width}×{height}")));
-        }
-        if rgb.len() as u64 != width as u64 * height as u64 * 3 {
-            return Err(Error::InvalidInput(format!(
-                "{width}×{height} RGB needs {} bytes, got {}",
-                width as u64 * height as u64 * 3,
-                rgb.len()
-            )));
-        }
-        let dst = match config.resize {
-            Some(0) => return Err(Error::InvalidInput("resize must be positive".into())),
-            Some(side) => resized_size(width, height, side),
-            None => (width, height),
-        };
-        if dst.0 < MIN_SIDE || dst.1 < MIN_SIDE {
-            return Err(Error::InvalidInput(format!(
-                "the image is {}×{} after resizing ({width}×{height} before); DISK needs at least {MIN_SIDE}×{MIN_SIDE}",
-                dst.0, dst.1
-            )));
-        }
+        let dst = input::resized(rgb, width, height, config.resize, MIN_SIDE, "DISK")?;
         let what = format!("a {}×{} image", dst.0, dst.1);
         let padded = (dst.0.next_multiple_of(16), dst.1.next_multiple_of(16));
         let sel = Selection {
@@ -471,14 +423,6 @@ impl Disk {
         Ok(dst)
     }
 
-    /// The workspace slot; a panic in another thread while it held the lock is an error.
-    fn lock_workspace(&self) -> Result<std::sync::MutexGuard<'_, Option<Workspace>>> {
-        self.workspace.lock().map_err(|_| Error::Gpu {
-            context: "DISK workspace".into(),
-            source: "poisoned by a panic in another thread".into(),
-        })
-    }
-
     /// The workspace for this size (made anew when the size changes), with `rgb` uploaded.
     fn workspace_for<'w>(
         &self,
@@ -492,34 +436,18 @@ impl Disk {
         if slot.as_ref().map(|w| w.key) != Some(key) {
             *slot = None;
             let gpu = &self.gpu;
-            let resampling = Resampling::new(src, dst);
-            let plane = if resampling.is_identity() {
-                4
-            } else {
-                src.0 as u64 * src.1 as u64 * 4
-            };
             let padded = (dst.0.next_multiple_of(16), dst.1.next_multiple_of(16));
             *slot = Some(Workspace {
                 key,
-                rgb: gpu.storage("disk.rgb", rgb.len() as u64)?,
-                planes: [
-                    gpu.storage("disk.plane0", plane)?,
-                    gpu.storage("disk.plane1", plane)?,
-                ],
-                taps: gpu.upload("disk.taps", &resampling.taps())?,
-                resampling,
+                input: Input::new(gpu, "disk", src, dst)?,
                 acts: UnetActs::new(gpu, padded.0, padded.1, head)?,
                 detect: None,
                 binds: RecorderState::default(),
             });
         }
         let ws = slot.as_mut().expect("workspace");
-        if self.profiling.load(Ordering::Relaxed) && ws.binds.profiler.is_none() {
-            ws.binds.profiler = Profiler::new(&self.gpu, 1024);
-        }
-        let mut bytes = rgb.to_vec();
-        bytes.resize(rgb.len().next_multiple_of(4), 0);
-        self.gpu.write(&ws.rgb, 0, &bytes);
+        self.workspace.profile(&self.gpu, ws);
+        ws.input.upload(&self.gpu, rgb);
         Ok(ws)
     }
 }
