@@ -52,13 +52,30 @@ fn n16_dense_stages_match_the_official_model() {
         .stages(rgb, *w, *h, &no_resize())
         .unwrap();
     assert_eq!(s.padded, (256, 192));
+    // The fixture keeps levels 1 and 2 every 8th and 4th pixel (tools/slim.py).
+    let (pw, ph) = (s.padded.0 as usize, s.padded.1 as usize);
+    let steps = [8usize, 4, 1, 1];
+    let scales = [1usize, 2, 8, 32];
     for i in 0..4 {
+        let (w, h, step) = (pw / scales[i], ph / scales[i], steps[i]);
+        let every = |full: &[f32]| -> Vec<f32> {
+            let c = full.len() / (w * h);
+            let mut out = Vec::new();
+            for ch in 0..c {
+                for y in (0..h).step_by(step) {
+                    for x in (0..w).step_by(step) {
+                        out.push(full[(ch * h + y) * w + x]);
+                    }
+                }
+            }
+            out
+        };
         let want = f.f32(&format!("n16.block{}", i + 1)).unwrap();
-        let d = rel_diff(&s.blocks[i], &want.data);
+        let d = rel_diff(&every(&s.blocks[i]), &want.data);
         eprintln!("block{}: rel diff {d:.2e}", i + 1);
         assert!(d < 2e-3, "block{}: {d}", i + 1);
         let want = f.f32(&format!("n16.x{}", i + 1)).unwrap();
-        let d = rel_diff(&s.levels[i], &want.data);
+        let d = rel_diff(&every(&s.levels[i]), &want.data);
         eprintln!("x{}: rel diff {d:.2e}", i + 1);
         assert!(d < 2e-3, "x{}: {d}", i + 1);
     }
@@ -81,7 +98,9 @@ fn compare(
 ) {
     let n = kpts.len() / 2;
     let dim = ours.descriptor_dim;
-    assert_eq!(desc.len(), n * dim, "{what}: descriptor width");
+    // The fixture keeps the descriptors of the first official keypoints only.
+    assert_eq!(desc.len() % dim, 0, "{what}: descriptor width");
+    let rows = desc.len() / dim;
     let mut close = 0;
     let mut worst_cos = 1f32;
     let mut worst_score = 0f32;
@@ -98,11 +117,13 @@ fn compare(
             continue;
         }
         close += 1;
-        let a = &ours.descriptors[j * dim..(j + 1) * dim];
-        let b = &desc[i * dim..(i + 1) * dim];
-        let cos: f32 = a.iter().zip(b).map(|(p, q)| p * q).sum();
-        worst_cos = worst_cos.min(cos);
         worst_score = worst_score.max((ours.scores[j] - scores[i]).abs());
+        if i < rows {
+            let a = &ours.descriptors[j * dim..(j + 1) * dim];
+            let b = &desc[i * dim..(i + 1) * dim];
+            let cos: f32 = a.iter().zip(b).map(|(p, q)| p * q).sum();
+            worst_cos = worst_cos.min(cos);
+        }
     }
     eprintln!(
         "{what}: {} ours, {n} official, {close} within 0.5 px, worst cosine {worst_cos:.5}, worst score diff {worst_score:.2e}",
@@ -155,12 +176,15 @@ fn n16_keeps_the_best_by_score_in_the_official_order() {
 }
 
 /// Image `i` of the bundled pair as the official model saw it (OpenCV's decode, stored
-/// losslessly in the n16 fixture: our JPEG decoder differs from OpenCV's by up to 4 levels
-/// in a quarter of the pixels, which moves some keypoints by more than 0.5 px).
+/// losslessly: DSC_0410 in DISK's fixture, DSC_0411 in ALIKED's; our JPEG decoder differs
+/// from OpenCV's by up to 4 levels in a quarter of the pixels, which moves some keypoints by
+/// more than 0.5 px).
 fn bundled(i: usize) -> image::DynamicImage {
-    static PAIR: OnceLock<TensorFile> = OnceLock::new();
-    let f = PAIR.get_or_init(|| fixture("aliked_dsc_n16"));
-    let png = f.u8(&format!("image{i}_png")).unwrap().1;
+    let (f, name) = match i {
+        0 => (fixture("disk_extract_dsc"), "image_png"),
+        _ => (fixture("aliked_dsc_n16"), "image1_png"),
+    };
+    let png = f.u8(name).unwrap().1;
     image::load_from_memory_with_format(&png, image::ImageFormat::Png).unwrap()
 }
 

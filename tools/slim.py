@@ -30,6 +30,8 @@ from stio import save  # noqa: E402
 
 ROWS = 16
 STEP = 4
+DESC_ROWS = 64
+DENSE_STEP = 8
 PER_LAYER = re.compile(r"^full\.(layer\d+\.(desc|match|conf)|input)\d$")
 DROPPED = re.compile(r"^(image[01]|full\.layer0\.(self0|self_msg0|cross_msg[01]))$")
 
@@ -64,9 +66,38 @@ def slim(name: str, tensors: dict, meta: dict) -> tuple[dict, dict]:
         t["image_png"] = _png(t.pop("image"))
         meta["image"] = meta.get("image", "") + "; stored as PNG bytes in image_png (lossless)"
     if name.startswith("aliked_dsc"):
-        for k in [k for k in ("image0", "image1") if k in t]:
-            t[f"{k}_png"] = _png(t.pop(k))
-            meta[k] = meta.get(k, "") + f"; OpenCV's decode stored as PNG bytes in {k}_png (lossless)"
+        # DSC_0410 as OpenCV decodes it is disk_extract_dsc's image_png already.
+        t.pop("image0", None)
+        if "image1" in t:
+            t["image1_png"] = _png(t.pop("image1"))
+            meta["image1"] = meta.get("image1", "") + "; OpenCV's decode stored as PNG bytes in image1_png (lossless)"
+        if "descriptors_rows" not in meta:
+            for k in ("desc0", "desc1"):
+                t[k] = np.ascontiguousarray(t[k][:DESC_ROWS]).astype(np.float16)
+            meta["descriptors_rows"] = (
+                f"desc0/desc1 keep the first {DESC_ROWS} rows, as float16 (the tests check their cosine)"
+            )
+    if name == "aliked_extract_small" and "dense_step" not in meta:
+        # Full-resolution and half-resolution stages every STEP-th pixel in x and y; only n16
+        # keeps its score map (the detection's input).
+        for k in ("n16.block1", "n16.x1"):
+            t[k] = np.ascontiguousarray(t[k][:, ::DENSE_STEP, ::DENSE_STEP])
+        for k in ("n16.block2", "n16.x2"):
+            t[k] = np.ascontiguousarray(t[k][:, ::STEP, ::STEP])
+        for k in [k for k in t if k.endswith(".descriptors")]:
+            t[k] = t[k].astype(np.float16)
+        for k in [k for k in t if k.endswith(".score_map") and not k.startswith("n16.")]:
+            del t[k]
+        for k in [k for k in t if k.endswith((".offsets", ".kpts_norm"))]:
+            del t[k]
+        for k in ("n16.block3", "n16.x3", "n32.block3", "n32.x3"):
+            t[k] = t[k].astype(np.float16)
+        meta["dense_step"] = f"{DENSE_STEP} (level 1), {STEP} (level 2)"
+        meta["dense"] = (
+            f"n16.block1, n16.x1: every {DENSE_STEP}th pixel in x and y of the padded domain; "
+            f"n16.block2, n16.x2: every {STEP}th; blocks 3 and x3 and every descriptors as float16; "
+            "score maps of n16 only; offsets and kpts_norm dropped"
+        )
     if name == "disk_extract_small" and "descriptors_map_step" not in meta:
         t["descriptors_map"] = np.ascontiguousarray(t["descriptors_map"][:, ::STEP, ::STEP])
         meta["descriptors_map_step"] = str(STEP)
