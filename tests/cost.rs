@@ -41,8 +41,8 @@ fn aliked_n16_at_640_by_480_is_a_few_gflop() {
         m: 16.0,
     };
     let (f, b) = total(&aliked(n16, 640.0, 480.0, 2048.0));
-    // The convolutions are ~3 GMAC (blocks 1 and 2 most of it); SDDH at 2048 keypoints
-    // ~1.5 GFLOP more.
+    // 8.26 GFLOP: the convolutions ~3 GMAC (blocks 1 and 2 most of it), SDDH at 2048
+    // keypoints ~1.5 GFLOP more (docs/BENCHMARKS.md); 1146 MiB moved.
     assert!((7.0e9..10.0e9).contains(&f), "{f}");
-    assert!(b > 0.2e9 && b < 1.0e9, "{b}");
+    assert!((1.0e9..1.4e9).contains(&b), "{b}");
 }
