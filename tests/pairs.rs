@@ -549,3 +549,62 @@ fn h5_alone_holds_what_the_full_run_holds() {
     assert!(h5_contents(&h5) == c);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The job with ALIKED: its feature files record the extractor and hold what the library's
+/// `Aliked` extracts from the same image; the database holds those keypoints (+ 0.5, COLMAP's
+/// pixel convention) and the matches of the ALIKED LightGlue.
+#[test]
+fn aliked_features_reach_the_database() {
+    use lightglue_wgpu::extract::ExtractOptions;
+    let (images, _, _) = baseline();
+    let dir = scratch("aliked");
+    let (pairs, db, feats) = (
+        dir.join("pairs.txt"),
+        dir.join("out.db"),
+        dir.join("features"),
+    );
+    std::fs::write(&pairs, "a.jpg b.png\n").unwrap();
+    let mut args = vec![
+        "--images",
+        s(images),
+        "--pairs",
+        s(&pairs),
+        "--database",
+        s(&db),
+        "--features",
+        s(&feats),
+        "--extractor",
+        "aliked-n16",
+    ];
+    args.extend(SMALL);
+    ok(&run(&args, &[]));
+    let c = contents(&db);
+    assert_eq!(c.images.len(), 2);
+    let m = &c.matches[&("a.jpg".to_string(), "b.png".to_string())];
+    assert!(m.len() > 10, "{} matches", m.len());
+    let aliked =
+        lightglue_wgpu::extract::pretrained(&common::gpu(), "aliked-n16".parse().unwrap()).unwrap();
+    let options = ExtractOptions {
+        max_keypoints: Some(256),
+        resize: None,
+        detection_threshold: None,
+    };
+    let f = TensorFile::open(feats.join("a.jpg.safetensors")).unwrap();
+    let recorded = lightglue_wgpu::features::recorded_extractor(&f).unwrap();
+    assert_eq!(recorded.map(|k| k.name()), Some("aliked-n16"));
+    let job = ImageFeatures::from_tensors(&f).unwrap();
+    let lib = aliked
+        .extract(&image::open(images.join("a.jpg")).unwrap(), &options)
+        .unwrap();
+    assert_eq!(job.keypoints, lib.keypoints);
+    assert_eq!(job.descriptors, lib.descriptors);
+    let kp = c.images["a.jpg"]
+        .2
+        .as_ref()
+        .expect("keypoints in the database");
+    assert_eq!(kp.len(), lib.len());
+    for (a, b) in kp.iter().zip(&lib.keypoints) {
+        assert!((a[0] - (b[0] + 0.5)).abs() < 1e-4 && (a[1] - (b[1] + 0.5)).abs() < 1e-4);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
