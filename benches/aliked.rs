@@ -104,39 +104,21 @@ fn main() {
     .unwrap();
 }
 
-/// GPU time per stage of one extraction, and the workspace's bytes (each extractor's own
-/// profiler).
+/// GPU time per stage of one extraction, and the workspace's bytes.
 fn profile(
     ex: &dyn Extractor,
     img: &image::DynamicImage,
     options: &ExtractOptions,
 ) -> (Vec<(String, f64, u32)>, u64) {
-    let gpu = ex.gpu().clone();
-    let rgb = img.to_rgb8();
-    let (w, h) = rgb.dimensions();
-    match ex.kind() {
-        ExtractorKind::Disk => {
-            let disk = lightglue_wgpu::Disk::depth(&gpu).unwrap();
-            let cfg = lightglue_wgpu::DiskConfig::from_options(options);
-            disk.extract(img, &cfg).unwrap();
-            disk.set_profiling(true);
-            disk.extract(img, &cfg).unwrap();
-            let p = disk.profile_ms();
-            let rows = p.iter().map(|(k, v)| (k.to_string(), v.0, v.1)).collect();
-            (rows, disk.workspace_bytes())
-        }
-        ExtractorKind::Aliked(m) => {
-            let a = lightglue_wgpu::Aliked::pretrained(&gpu, m).unwrap();
-            let cfg = lightglue_wgpu::AlikedConfig::from_options(options);
-            let _ = (w, h);
-            a.extract_with(img, &cfg).unwrap();
-            a.set_profiling(true);
-            a.extract_with(img, &cfg).unwrap();
-            let p = a.profile_ms();
-            let rows = p.iter().map(|(k, v)| (k.to_string(), v.0, v.1)).collect();
-            (rows, a.workspace_bytes())
-        }
-    }
+    ex.set_profiling(true);
+    ex.extract(img, options).unwrap();
+    let rows = ex
+        .profile_ms()
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.0, v.1))
+        .collect();
+    ex.set_profiling(false);
+    (rows, ex.workspace_bytes())
 }
 
 /// The cost model's estimate of each ALIKED model on the two GPU classes (from the shapes, not

@@ -108,7 +108,6 @@ fn gpu_deform(
 /// The official module on the GPU as the network runs it: the offset conv (3×3 with bias),
 /// the sampling with the clamp to ±max(h, w)/4, the 1×1 over the columns. Returns the raw
 /// offsets and the output.
-#[allow(clippy::too_many_arguments)]
 fn gpu_deformable_layer(
     x: &[f32],
     cin: usize,

@@ -21,6 +21,7 @@ pub(crate) mod input;
 pub(crate) mod slot;
 pub(crate) mod topk;
 
+use std::collections::BTreeMap;
 use std::future::Future;
 use std::path::Path;
 use std::pin::Pin;
@@ -160,6 +161,17 @@ pub trait Extractor: Send + Sync {
 
     /// The GPU context it runs on (the matcher's, for [`crate::Matcher::match_gpu_features`]).
     fn gpu(&self) -> &GpuContext;
+
+    /// Turns GPU timing per stage on or off (timestamp queries; each extraction then waits
+    /// for its timings). Without TIMESTAMP_QUERY nothing is measured.
+    fn set_profiling(&self, on: bool);
+
+    /// GPU milliseconds and pass counts per stage since profiling was turned on for the
+    /// current image size; empty when off.
+    fn profile_ms(&self) -> BTreeMap<&'static str, (f64, u32)>;
+
+    /// Bytes of GPU memory the workspace (buffers of the last image size) holds.
+    fn workspace_bytes(&self) -> u64;
 
     /// Extracts and leaves the features on the GPU; the future resolves once the keypoint
     /// count is known (the one value read back), without blocking the thread.

@@ -446,7 +446,6 @@ impl Aliked {
             max_k: limit.min(u32::MAX as usize) as u32,
         };
         let what = format!("a {}×{} image", dst.0, dst.1);
-        let padded = (dst.0.next_multiple_of(32), dst.1.next_multiple_of(32));
         self.gpu.check_loops(
             "aliked.network",
             &what,
@@ -456,7 +455,6 @@ impl Aliked {
             .check_loops("aliked.dkd", &what, detection.loop_iterations())?;
         self.gpu
             .check_loops("aliked.sddh", &what, self.sddh.loop_iterations())?;
-        let _ = padded;
         Ok((dst, detection))
     }
 
@@ -532,6 +530,18 @@ impl Extractor for Aliked {
 
     fn gpu(&self) -> &GpuContext {
         &self.gpu
+    }
+
+    fn set_profiling(&self, on: bool) {
+        self.workspace.set_profiling(on)
+    }
+
+    fn profile_ms(&self) -> BTreeMap<&'static str, (f64, u32)> {
+        self.workspace.profile_ms()
+    }
+
+    fn workspace_bytes(&self) -> u64 {
+        self.workspace.bytes()
     }
 
     // Blocking without the async path's helper thread.

@@ -350,11 +350,6 @@ impl Activations {
         }
     }
 
-    /// Reads a `[channels][h][w]` buffer back (tests and debugging).
-    pub fn download(gpu: &GpuContext, buffer: &wgpu::Buffer, floats: usize) -> Result<Vec<f32>> {
-        gpu.read::<f32>(buffer, 0, floats)
-    }
-
     /// Block `i`'s output (tests).
     pub fn block(&self, i: usize) -> &wgpu::Buffer {
         &self.out[i]

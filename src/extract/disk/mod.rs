@@ -476,6 +476,18 @@ impl Extractor for Disk {
         &self.gpu
     }
 
+    fn set_profiling(&self, on: bool) {
+        self.workspace.set_profiling(on)
+    }
+
+    fn profile_ms(&self) -> BTreeMap<&'static str, (f64, u32)> {
+        self.workspace.profile_ms()
+    }
+
+    fn workspace_bytes(&self) -> u64 {
+        self.workspace.bytes()
+    }
+
     // Blocking without the async path's helper thread.
     fn extract_gpu_rgb8(
         &self,
