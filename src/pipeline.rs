@@ -452,6 +452,16 @@ impl Pipeline {
     pub fn match_features(&self, a: &ImageFeatures, b: &ImageFeatures) -> Result<Matches> {
         self.matcher.match_features(&a.features(), &b.features())
     }
+
+    /// Matches pairs of images' features as one batch ([`Matcher::match_batch`]): each pair's
+    /// result, or its own error.
+    pub fn match_batch(&self, pairs: &[(&ImageFeatures, &ImageFeatures)]) -> Vec<Result<Matches>> {
+        let views: Vec<_> = pairs
+            .iter()
+            .map(|(a, b)| (a.features(), b.features()))
+            .collect();
+        self.matcher.match_batch(&views)
+    }
 }
 
 #[cfg(test)]

@@ -18,10 +18,11 @@ use std::sync::OnceLock;
 use common::{gpu, random};
 use lightglue_wgpu::cpu;
 use lightglue_wgpu::gpu::{Recorder, RecorderState};
-use lightglue_wgpu::matcher::kernels::compact::{Compact, CompactBuffers};
+use lightglue_wgpu::matcher::kernels::compact::{Compact, CompactBuffers, Points};
 use lightglue_wgpu::matcher::kernels::confidence::{self, Confidence, ConfidenceBuffers};
 use lightglue_wgpu::matcher::kernels::filter::{Filter, FilterSide};
 use lightglue_wgpu::matcher::kernels::mlp::LayerNormGelu;
+use lightglue_wgpu::matcher::kernels::pairs::{Pair, Pairs};
 use lightglue_wgpu::matcher::kernels::per_point::assignment::{
     self, Assignment, AssignmentBuffers,
 };
@@ -100,6 +101,20 @@ fn read_u32(g: &GpuContext, b: &wgpu::Buffer, n: usize) -> Vec<u32> {
 /// A buffer of `n` floats, all [`SENTINEL`].
 fn sentinel(g: &GpuContext, label: &str, n: usize) -> wgpu::Buffer {
     g.upload(label, &vec![SENTINEL; n.max(1)]).unwrap()
+}
+
+/// The pair table of one pair of `n` points per image, as the matcher writes it for a pair
+/// alone.
+struct OnePair(wgpu::Buffer, [u32; 2]);
+
+impl OnePair {
+    fn new(g: &GpuContext, n: [u32; 2]) -> Self {
+        Self(g.upload("pairs", &[Pair::sized(n)]).unwrap(), n)
+    }
+
+    fn table(&self) -> Pairs<'_> {
+        Pairs::sized(&self.0, 1, self.1)
+    }
 }
 
 /// `|got − want| <= atol + rtol·|want|` everywhere; reports the worst element.
@@ -186,6 +201,7 @@ fn rotary_encode_matches_reference() {
                     wr: &wb,
                     enc: &enc,
                     pos_dims: pos_dims as u32,
+                    first: 0,
                 },
                 n as u32,
                 size,
@@ -694,18 +710,19 @@ fn filter_matches_reference_with_index_maps() {
         let mb = g.upload("max0", &max0).unwrap();
         let out0 = (sentinel(&g, "matches0", o0), sentinel(&g, "scores0", o0));
         let out1 = (sentinel(&g, "matches1", o1), sentinel(&g, "scores1", o1));
+        let pairs = OnePair::new(&g, [n0 as u32, n1 as u32]);
         record(&g, "filter", |rec| {
             k.filter.init(rec, o0 as u32, &out0.0, &out0.1);
             k.filter.init(rec, o1 as u32, &out1.0, &out1.1);
             let s0 = FilterSide {
-                n: n0 as u32,
+                pairs: pairs.table(),
                 arg_self: &a0,
                 arg_other: &a1,
                 ind: (&i0b, &i1b),
                 out: (&out0.0, &out0.1),
             };
             let s1 = FilterSide {
-                n: n1 as u32,
+                pairs: pairs.table(),
                 arg_self: &a1,
                 arg_other: &a0,
                 ind: (&i1b, &i0b),
@@ -928,7 +945,8 @@ fn compact_init_matches_reference() {
         let ind = sentinel(&g, "ind", n);
         let prune = sentinel(&g, "prune", n);
         record(&g, "init", |rec| {
-            k.compact.init(rec, n as u32, &ind, &prune, start)
+            k.compact
+                .init(rec, Points::alone(n as u32), &ind, &prune, start)
         });
         let (want_ind, want_prune) = cpu::compact::init(n, start);
         if n == 0 {

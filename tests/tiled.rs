@@ -13,6 +13,7 @@ use lightglue_wgpu::cpu;
 use lightglue_wgpu::gpu::{GpuContext, GpuCounts, Recorder, RecorderState, Source};
 use lightglue_wgpu::matcher::kernels::linear::Linear;
 use lightglue_wgpu::matcher::kernels::mlp::LayerNormGeluRows;
+use lightglue_wgpu::matcher::kernels::pairs::{Pair, Pairs};
 use lightglue_wgpu::matcher::kernels::tiled::assignment::{
     TiledAssignment, TiledAssignmentBuffers,
 };
@@ -444,9 +445,11 @@ fn attention_against_references(g: &GpuContext, k: &TiledAttention, act: Act) {
         };
         let counts = live(g, *n);
         let rows = counts.slot(0, [n[0] as u32, n[1] as u32]);
+        let alone = g.upload("pairs", &[Pair::ALONE]).unwrap();
+        let pairs = Pairs::alone(&alone, rows.most);
         let out_rows = (&out, (cap * 256) as u32);
         submit(g, |rec| {
-            k.record(rec, &heads(0, 256, 512), false, out_rows, &rows)
+            k.record(rec, &heads(0, 256, 512), false, out_rows, (&rows, &pairs))
         });
         let got = read(g);
         for i in 0..2 {
@@ -459,7 +462,7 @@ fn attention_against_references(g: &GpuContext, k: &TiledAttention, act: Act) {
             check(&got[i], &want, format!("{n:?} image {i}: self-attention"));
         }
         submit(g, |rec| {
-            k.record(rec, &heads(0, 0, 256), true, out_rows, &rows)
+            k.record(rec, &heads(0, 0, 256), true, out_rows, (&rows, &pairs))
         });
         let got = read(g);
         for i in 0..2 {
@@ -510,7 +513,9 @@ fn assignment_statistics_from_partials() {
             lse: [&lse[0], &lse[1]],
             best: [(&best[0], &arg[0]), (&best[1], &arg[1])],
         };
-        submit(&g, |rec| k.record(rec, &b, n[0] as u32, n[1] as u32));
+        let size = [n[0] as u32, n[1] as u32];
+        let table = g.upload("pairs", &[Pair::sized(size)]).unwrap();
+        submit(&g, |rec| k.record(rec, &b, &Pairs::sized(&table, 1, size)));
         let sim = cpu::linear::linear(&m[0], &m[1], None, 256, n[1]);
         let simt = cpu::linear::linear(&m[1], &m[0], None, 256, n[0]);
         let row_lse = cpu::assignment::row_lse(&sim, n[0], n[1]);

@@ -27,35 +27,39 @@ struct Params {
 @group(0) @binding(5) var<storage, read_write> conf: array<f32>;     // [n]
 @group(0) @binding(6) var<storage, read_write> matchability: array<f32>; // [n]
 @group(0) @binding(7) var<storage, read_write> keep: array<u32>;     // [n]
-// What the host reads back each layer: per image, its unconfident and kept points. Mirrored
-// by `LayerCounts` in src/kernels/confidence.rs.
+// What the host reads back each layer: per pair and image (entry 2 · pair + image), its
+// unconfident and kept points. Mirrored by `ImageCounts` in src/matcher/kernels/confidence.rs.
 struct ImageCounts {
     unconfident: atomic<u32>,
     kept: atomic<u32>,
 }
 
-@group(0) @binding(8) var<storage, read_write> counts: array<ImageCounts, 2>;
+@group(0) @binding(8) var<storage, read_write> counts: array<ImageCounts>;
 @group(0) @binding(9) var<storage, read> live: array<vec4<u32>>;   // main_live
+@group(0) @binding(10) var<storage, read> pairs: array<Pair>;      // main_live
 
 #import shared/math
+#import shared/pairs
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (gid.x < p.n) {
-        classify(gid.x);
+        classify(gid.x, p.image);
     }
 }
 
 // The tiled kernels' variant: the live points are counted on the GPU (src/gpu/counts.rs), so
-// a layer is recorded before the host knows how many the pruning kept.
+// a layer is recorded before the host knows how many the pruning kept. Workgroup z is the
+// pair of a batch, whose counts are entry 2 · pair + image.
 @compute @workgroup_size(64)
 fn main_live(@builtin(global_invocation_id) gid: vec3<u32>) {
-    if (gid.x < live[p.slot][p.image]) {
-        classify(gid.x);
+    let pair = pairs[gid.z];
+    if (gid.x < pair_points(pair, p.image, live[p.slot][p.image])) {
+        classify(pair.start[p.image] + gid.x, 2u * gid.z + p.image);
     }
 }
 
-fn classify(i: u32) {
+fn classify(i: u32, entry: u32) {
     var a = vec4<f32>(0.0);
     var b = vec4<f32>(0.0);
     for (var d = 0u; d < 64u; d++) {
@@ -74,9 +78,9 @@ fn classify(i: u32) {
     }
     keep[i] = u32(k);
     if (c < p.lambda) {
-        atomicAdd(&counts[p.image].unconfident, 1u);
+        atomicAdd(&counts[entry].unconfident, 1u);
     }
     if (k) {
-        atomicAdd(&counts[p.image].kept, 1u);
+        atomicAdd(&counts[entry].kept, 1u);
     }
 }

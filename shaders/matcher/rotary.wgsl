@@ -14,6 +14,10 @@ struct Params {
     pos_dims: u32,   // 2 (x, y) or 4 (x, y, scale, orientation)
     width: f32,
     height: f32,
+    first: u32,      // encode: row of the first point (a pair of a batch)
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -32,10 +36,10 @@ const HEAD_DIM: u32 = 64u;
 
 @compute @workgroup_size(64)
 fn encode(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
-    if (i >= p.n) {
+    if (gid.x >= p.n) {
         return;
     }
+    let i = p.first + gid.x;
     let scale = max(p.width, p.height) / 2.0;
     var kp: array<f32, 4>;
     for (var c = 0u; c < p.pos_dims; c++) {

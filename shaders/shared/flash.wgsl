@@ -13,8 +13,8 @@
 // probabilities. Each keeps its share of the running sum; the shares are added at the end.
 //
 // The including shader (tiled/attention.wgsl, tiled/attention_subgroups.wgsl) imports
-// shared/constants before this file, defines the entry point, which calls `attend`, and the
-// two reductions over the 8 invocations of a query (me / 8):
+// shared/constants and shared/pairs before this file, defines the entry point, which calls
+// `attend`, and the two reductions over the 8 invocations of a query (me / 8):
 //   fn row_max(me: u32, v: f32) -> f32   // called from uniform control flow, once per tile
 //   fn row_sum(me: u32, v: f32) -> f32   // once, after the tiles
 // Between two calls the body passes a workgroup barrier, so a workgroup-memory version
@@ -22,8 +22,9 @@
 //
 // proj: both images' projections, image 1 `image4` vec4 after image 0, rows `stride4` apart,
 // q / k / v at vec4 columns q_col4 / k_col4 / v_col4 (+ 16·head). out: [2, ·, 256] likewise.
-// Workgroup (x, y, z) = (block of 32 queries, head, query image). The images' points are slot
-// `slot` of `live` (src/gpu/counts.rs), which the pruning updates on the GPU.
+// Workgroup (x, y, z) = (block of 32 queries, head, 2 · pair + query image): the keys are those
+// of the same pair (shared/pairs.wgsl), so one dispatch serves a whole batch. The images'
+// points are slot `slot` of `live` (src/gpu/counts.rs), which the pruning updates on the GPU.
 
 // Projections and output: f32, or f16 in the F16=1 variant (src/gpu/compose.rs). Staging
 // widens K and V to f32, so scores, the online softmax and the sums stay f32.
@@ -48,6 +49,7 @@ struct Params {
 @group(0) @binding(1) var<storage, read> proj: array<act4>;
 @group(0) @binding(2) var<storage, read_write> out: array<act4>;
 @group(0) @binding(3) var<storage, read> live: array<vec4<u32>>;
+@group(0) @binding(4) var<storage, read> pairs: array<Pair>;
 
 fn load_proj(at: u32) -> vec4<f32> {
     return vec4<f32>(proj[at]);
@@ -66,11 +68,14 @@ const OWN: u32 = BK / LANES;  // keys of a tile whose score and exp an invocatio
 // Invocation `me` (0..255) of the workgroup at `wg`: query me / 8 of the block, lane me % 8.
 // `lid` only spreads the staging loads.
 fn attend(lid: u32, wg: vec3<u32>, me: u32) {
-    let img = wg.z;
+    let img = wg.z % 2u;
+    let pair = pairs[wg.z / 2u];
     let h = wg.y;
     let kimg = select(img, 1u - img, p.cross == 1u);
-    let nq = live[p.slot][img];
-    let nk = live[p.slot][kimg];
+    let nq = pair_points(pair, img, live[p.slot][img]);
+    let nk = pair_points(pair, kimg, live[p.slot][kimg]);
+    let qs = pair.start[img];
+    let ks = pair.start[kimg];
     let q0 = wg.x * QUERIES;
     // Uniform per workgroup: blocks past this image's queries have nothing to do.
     if (q0 >= nq) {
@@ -80,12 +85,12 @@ fn attend(lid: u32, wg: vec3<u32>, me: u32) {
     let lane = me % LANES;
     let qrow = min(q0 + qi, nq - 1u);
     var qr: array<vec4<f32>, D4>;
-    let qbase = img * p.image4 + qrow * p.stride4 + p.q_col4 + h * D4;
+    let qbase = img * p.image4 + (qs + qrow) * p.stride4 + p.q_col4 + h * D4;
     for (var d = 0u; d < D4; d++) {
         qr[d] = load_proj(qbase + d) * p.scale;
     }
-    let kbase = kimg * p.image4 + p.k_col4 + h * D4;
-    let vbase = kimg * p.image4 + p.v_col4 + h * D4;
+    let kbase = kimg * p.image4 + ks * p.stride4 + p.k_col4 + h * D4;
+    let vbase = kimg * p.image4 + ks * p.stride4 + p.v_col4 + h * D4;
     var acc0 = vec4<f32>(0.0);
     var acc1 = vec4<f32>(0.0);
     var m = NEG;
@@ -135,7 +140,7 @@ fn attend(lid: u32, wg: vec3<u32>, me: u32) {
     let total = row_sum(me, l);
     if (q0 + qi < nq) {
         let inv = 1.0 / total;
-        let o = img * p.out_image4 + (q0 + qi) * ROW4 + h * D4 + 2u * lane;
+        let o = img * p.out_image4 + (qs + q0 + qi) * ROW4 + h * D4 + 2u * lane;
         out[o] = act4(acc0 * inv);
         out[o + 1u] = act4(acc1 * inv);
     }

@@ -100,8 +100,10 @@ impl ImageBuffers {
 /// The buffers a forward pass records into.
 pub(crate) struct Buffers<S> {
     pub img: [ImageBuffers; 2],
-    /// The confidence kernel's (unconfident, kept) counts of both images.
+    /// The confidence kernel's (unconfident, kept) counts of both images of each pair.
     pub counts: wgpu::Buffer,
+    /// The tables of pairs.
+    pub tables: crate::matcher::workspace::PairTables,
     /// The kernel set's own buffers.
     pub scratch: S,
 }

@@ -38,6 +38,11 @@ pub struct MatcherConfig {
     /// limit). The default, 64 MiB, holds a 2048 × 2048 pair in one chunk; it is capped by the
     /// device's binding limit.
     pub similarity_chunk_bytes: u64,
+    /// Largest single GPU buffer a batch ([`crate::Matcher::match_batch`]) may use: a batch
+    /// that needs more is split into batches that fit, as is one above the device's binding
+    /// limit, which caps this. The default, 256 MiB, holds 40 pairs of 1024 points (the
+    /// tiled kernels at f32: their projections take 6 KiB per row of a side).
+    pub batch_buffer_bytes: u64,
     /// Which kernels run the model: tiled ones for GPUs or the ones tuned for software Vulkan.
     /// Fixed when the [`crate::Matcher`] is built (a per-call value is ignored).
     pub kernels: KernelChoice,
@@ -147,6 +152,7 @@ impl Default for MatcherConfig {
             filter_threshold: 0.1,
             prune_min_points: 0,
             similarity_chunk_bytes: 64 << 20,
+            batch_buffer_bytes: 256 << 20,
             kernels: KernelChoice::Auto,
             precision: Precision::F32,
         }

@@ -11,12 +11,13 @@ use crate::matcher::buffers::Buffers;
 use crate::matcher::config::MatcherConfig;
 use crate::matcher::decisions::{confidence_threshold, keep_threshold, should_exit, should_prune};
 use crate::matcher::engine::{Engine, Head, Recount};
-use crate::matcher::kernels::confidence::{
-    ConfidenceBuffers, ImageCounts, LayerCounts, Thresholds,
-};
+use crate::matcher::kernels::compact::Points;
+use crate::matcher::kernels::confidence::{ConfidenceBuffers, ImageCounts, Thresholds};
+use crate::matcher::kernels::pairs::{Pair, Pairs};
 use crate::matcher::matches::{LayerTrace, Matches, Trace};
 use crate::matcher::model::Model;
 use crate::matcher::run::{EncodedQuery, Run, Wait};
+use crate::matcher::units::EncodedImage;
 use crate::matcher::workspace::Workspace;
 use crate::weights::DIM;
 
@@ -200,8 +201,9 @@ impl<E: Engine> Model<E> {
         let mut rec = Recorder::new(&self.gpu, &mut ws.binds, "layer");
         let b = &mut ws.bufs;
         self.record_moves(&mut rec, b, moves);
+        let alone = Pairs::alone(&b.tables.alone, n);
         self.engine
-            .record_layer(&mut rec, layer, &b.img, &b.scratch, n);
+            .record_layer(&mut rec, layer, (&b.img, &b.scratch), n, &alone);
         let decide = self.heads[layer]
             .confidence
             .as_ref()
@@ -209,7 +211,7 @@ impl<E: Engine> Model<E> {
             .filter(|_| layer + 1 < plan.cfg.n_layers && plan.counts);
         if let Some(weights) = decide {
             self.record_counts(plan.cfg, weights, &mut rec, b, layer, n);
-            let bytes = std::mem::size_of::<LayerCounts>() as u64;
+            let bytes = Workspace::<E::Scratch>::counts_bytes(1);
             rec.copy(&b.counts, 0, ws.counts_rb[layer % 2].staging(), 0, bytes);
         }
         Ok(Recorded {
@@ -289,7 +291,9 @@ impl<E: Engine> Model<E> {
                 out: (&img.conf, &img.matchability, &img.keep),
                 counts: &b.counts,
             };
-            self.engine.record_confidence(rec, &b.scratch, &t, &bufs, n);
+            let alone = Pairs::alone(&b.tables.alone, n);
+            self.engine
+                .record_confidence(rec, &b.scratch, (&t, &bufs), n, &alone);
         }
     }
 
@@ -314,14 +318,19 @@ impl<E: Engine> Model<E> {
         for (i, img) in b.img.iter().enumerate() {
             let (x, enc, ind) = img.live();
             let compact = &self.shared.compact;
-            compact.init(&mut rec, n[i], ind, &img.prune, prune_start);
+            compact.init(&mut rec, Points::alone(n[i]), ind, &img.prune, prune_start);
             if let (0, Some(q)) = (i, query) {
                 rec.copy(&q.x, 0, x, 0, q.x.size());
                 rec.copy(&q.enc, 0, enc, 0, q.enc.size());
                 continue;
             }
+            let image = EncodedImage {
+                first: 0,
+                n: n[i],
+                size: sizes[i],
+            };
             self.inputs
-                .record(&self.shared, &mut rec, img, n[i], sizes[i]);
+                .record(&self.shared, &mut rec, (img, n[i]), &[image]);
         }
         self.engine
             .recount(&mut rec, &mut b.scratch, Recount::Inputs(n));
@@ -347,9 +356,11 @@ impl<E: Engine> Model<E> {
                 .init(&mut rec, counts[i], &img.matches, &img.scores);
         }
         if let Some(n) = exit.live {
-            self.record_head(&mut rec, b, exit.stop - 1, n, None);
+            self.gpu.write(&b.tables.head, 0, &[Pair::sized(n)]);
+            let pair = Pairs::sized(&b.tables.head, 1, n);
+            self.record_head(&mut rec, b, exit.stop - 1, (n, pair), None);
             self.shared
-                .record_filter(&mut rec, &b.img, n, cfg.filter_threshold);
+                .record_filter(&mut rec, &b.img, &pair, cfg.filter_threshold);
         }
         let (m, n) = (counts[0] as u64, counts[1] as u64);
         let staging = ws.out_rb.staging();
@@ -365,15 +376,16 @@ impl<E: Engine> Model<E> {
         Ok(results(cfg, raw, [m as usize, n as usize], exit))
     }
 
-    /// `layer`'s assignment head over `n` live points: the matchability, then the engine's
-    /// similarity statistics (and the full log-assignment into `log_assignment`).
-    fn record_head(
+    /// `layer`'s assignment head over `n` live rows per side, for the pairs of `pairs`: the
+    /// matchability, then the engine's similarity statistics (and the full log-assignment
+    /// into `log_assignment`).
+    pub(crate) fn record_head<'a>(
         &self,
         rec: &mut Recorder,
-        b: &Buffers<E::Scratch>,
+        b: &'a Buffers<E::Scratch>,
         layer: usize,
-        n: [u32; 2],
-        log_assignment: Option<&wgpu::Buffer>,
+        (n, pairs): ([u32; 2], Pairs<'a>),
+        log_assignment: Option<&'a wgpu::Buffer>,
     ) {
         self.heads[layer].record_matchability(&self.shared, rec, &b.img, n);
         let head = Head {
@@ -381,6 +393,7 @@ impl<E: Engine> Model<E> {
             img: &b.img,
             scratch: &b.scratch,
             n,
+            pairs,
             log_assignment,
         };
         self.engine.record_head(rec, head);
@@ -431,7 +444,8 @@ impl<E: Engine> Model<E> {
         let (rows, cols) = (n[0] as u64 + 1, n[1] as u64 + 1);
         let out = self.gpu.storage("log_assignment", rows * cols * 4)?;
         let mut rec = Recorder::new(&self.gpu, &mut ws.binds, "log_assignment");
-        self.record_head(&mut rec, &ws.bufs, m.stop_layer - 1, n, Some(&out));
+        let pair = Pairs::sized(&ws.bufs.tables.head, 1, n);
+        self.record_head(&mut rec, &ws.bufs, m.stop_layer - 1, (n, pair), Some(&out));
         rec.submit()?;
         *slot = self.gpu.read(&out, 0, (rows * cols) as usize)?;
         Ok(m)

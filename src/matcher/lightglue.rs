@@ -3,6 +3,7 @@
 use crate::error::{Error, Result};
 use crate::features::{Features, GpuFeatures};
 use crate::gpu::GpuContext;
+use crate::matcher::batch::{BatchInput, BatchStats};
 use crate::matcher::config::{KernelChoice, MatcherConfig, Precision};
 use crate::matcher::engine::{per_point::PerPoint, tiled::Tiled, Engine};
 use crate::matcher::matches::{Matches, Trace};
@@ -124,15 +125,69 @@ impl Matcher {
     }
 
     /// Matches one query against many candidates (localisation against retrieved images),
-    /// blocking: the query's input projection and positional encodings are computed once and
-    /// one workspace serves every candidate. Each result is what [`Matcher::match_features`]
-    /// gives for (query, candidate).
+    /// blocking: on the tiled kernels as one batch ([`Matcher::match_batch`]); on the
+    /// per-point ones the query's input projection and positional encodings are computed once
+    /// and one workspace serves every candidate. Each result is what
+    /// [`Matcher::match_features`] gives for (query, candidate).
     pub fn match_one_to_many(
         &self,
         query: &Features,
         candidates: &[Features],
     ) -> Result<Vec<Matches>> {
         with_model!(self, m => m.match_one_to_many(query, candidates))
+    }
+
+    /// Matches a batch of pairs at once, blocking: each pair keeps its own early exit and
+    /// pruning, and gets what [`Matcher::match_features`] gives for it alone (the same
+    /// matches, stop layer and pruning). Pairs may all differ in size. A pair the matcher
+    /// cannot take gets its own error; the others are matched. The batch is split where its
+    /// buffers would pass the device's binding limit or
+    /// [`MatcherConfig::batch_buffer_bytes`].
+    ///
+    /// On the tiled kernels every dispatch of a layer serves all live pairs; the per-point
+    /// kernels (CPU adapters, which one pair already fills) run the pairs one after another.
+    pub fn match_batch(&self, pairs: &[(Features, Features)]) -> Vec<Result<Matches>> {
+        self.match_batch_profiled(pairs).0
+    }
+
+    /// [`Matcher::match_batch`], and what it measured.
+    pub fn match_batch_profiled(
+        &self,
+        pairs: &[(Features, Features)],
+    ) -> (Vec<Result<Matches>>, BatchStats) {
+        let mut stats = BatchStats::default();
+        let src = BatchInput::Host(pairs);
+        let out = with_model!(self, m => pollster::block_on(
+            m.match_batch(src, &self.config, Wait::Block, &mut stats)
+        ));
+        (out, stats)
+    }
+
+    /// [`Matcher::match_batch`] without blocking the thread, as
+    /// [`Matcher::match_features_async`].
+    pub async fn match_batch_async(
+        &self,
+        pairs: &[(Features<'_>, Features<'_>)],
+    ) -> Vec<Result<Matches>> {
+        let mut stats = BatchStats::default();
+        let src = BatchInput::Host(pairs);
+        with_model!(self, m => m.match_batch(src, &self.config, Wait::Async, &mut stats).await)
+    }
+
+    /// [`Matcher::match_batch`] over features already in GPU buffers on this device (as
+    /// [`Matcher::match_gpu_features`]), blocking.
+    pub fn match_batch_gpu(&self, pairs: &[(GpuFeatures, GpuFeatures)]) -> Vec<Result<Matches>> {
+        let mut stats = BatchStats::default();
+        let src = BatchInput::Gpu(pairs);
+        with_model!(self, m => pollster::block_on(
+            m.match_batch(src, &self.config, Wait::Block, &mut stats)
+        ))
+    }
+
+    /// Bytes of the largest single GPU buffer that [`Matcher::match_batch`] over pairs of
+    /// these `(m, n)` points uses, once split to fit; known before it runs.
+    pub fn largest_batch_buffer_bytes(&self, sizes: &[(usize, usize)]) -> Result<u64> {
+        with_model!(self, m => m.largest_batch_buffer(sizes))
     }
 
     /// Matches and reports where the time went; with `gpu_timestamps`, also the GPU time per

@@ -6,12 +6,13 @@ use std::sync::Mutex;
 use crate::error::{Error, Result};
 use crate::features::{Features, GpuFeatures};
 use crate::gpu::{GpuContext, Profiler, Recorder};
+use crate::matcher::batch::{BatchInput, BatchStats};
 use crate::matcher::config::MatcherConfig;
 use crate::matcher::engine::Engine;
 use crate::matcher::matches::Matches;
 use crate::matcher::run::{EncodedQuery, Run, Wait};
 use crate::matcher::units::{InputEncoding, LayerHead, Shared};
-use crate::matcher::workspace::Workspace;
+use crate::matcher::workspace::{Shape, Workspace};
 use crate::weights::{Variant, Weights};
 
 /// Workspaces kept for reuse (one per recent size class).
@@ -68,15 +69,19 @@ impl<E: Engine> Model<E> {
 
     /// A pooled workspace of the size class of `m` and `n` points, or a new one.
     pub fn take_workspace(&self, m: usize, n: usize) -> Result<Workspace<E::Scratch>> {
-        let class = Workspace::<E::Scratch>::class_for(m, n);
+        self.take_shape(Shape::alone(m, n))
+    }
+
+    /// A pooled workspace of `shape`, or a new one.
+    pub fn take_shape(&self, shape: Shape) -> Result<Workspace<E::Scratch>> {
         let mut pool = self.pool.lock().expect("workspace pool poisoned");
-        if let Some(i) = pool.iter().position(|w| w.cap == class) {
+        if let Some(i) = pool.iter().position(|w| w.shape == shape) {
             return Ok(pool.swap_remove(i));
         }
         drop(pool);
         let dims = (self.variant.input_dim, self.variant.pos_dims);
         let budget = self.config.similarity_chunk_bytes;
-        Workspace::new(&self.gpu, &self.engine, class, dims, budget)
+        Workspace::new(&self.gpu, &self.engine, shape, dims, budget)
     }
 
     pub fn give_back(&self, ws: Workspace<E::Scratch>) {
@@ -149,29 +154,8 @@ impl<E: Engine> Model<E> {
     ) -> Result<Matches> {
         let pd = self.variant.pos_dims as u64;
         let dim = self.variant.input_dim as u64;
-        for (name, f) in [("image0", f0), ("image1", f1)] {
-            if f.descriptor_dim != dim as usize {
-                return Err(Error::InvalidInput(format!(
-                    "{name}: {}-D descriptors for a model of {dim}-D descriptors",
-                    f.descriptor_dim
-                )));
-            }
-            let need = (f.count as u64 * pd * 4, f.count as u64 * dim * 4);
-            if f.keypoints.size() < need.0 || f.descriptors.size() < need.1 {
-                return Err(Error::InvalidInput(format!(
-                    "{name}: {} points need {} keypoint and {} descriptor bytes; buffers hold {} and {}",
-                    f.count,
-                    need.0,
-                    need.1,
-                    f.keypoints.size(),
-                    f.descriptors.size()
-                )));
-            }
-            let [w, h] = f.image_size;
-            if !(w > 0.0 && h > 0.0 && w.is_finite() && h.is_finite()) {
-                return Err(Error::InvalidInput(format!("{name}: image size {w} × {h}")));
-            }
-        }
+        self.check_gpu_features("image0", f0)?;
+        self.check_gpu_features("image1", f1)?;
         let (m, n) = (f0.count, f1.count);
         self.check_size(m, n)?;
         if m == 0 || n == 0 {
@@ -193,7 +177,36 @@ impl<E: Engine> Model<E> {
         out
     }
 
-    /// One query against many candidates: the query encoded once, one workspace for all.
+    /// Whether GPU-resident features fit this model: their width, buffers and image size.
+    pub fn check_gpu_features(&self, name: &str, f: &GpuFeatures) -> Result<()> {
+        let pd = self.variant.pos_dims as u64;
+        let dim = self.variant.input_dim as u64;
+        if f.descriptor_dim != dim as usize {
+            return Err(Error::InvalidInput(format!(
+                "{name}: {}-D descriptors for a model of {dim}-D descriptors",
+                f.descriptor_dim
+            )));
+        }
+        let need = (f.count as u64 * pd * 4, f.count as u64 * dim * 4);
+        if f.keypoints.size() < need.0 || f.descriptors.size() < need.1 {
+            return Err(Error::InvalidInput(format!(
+                "{name}: {} points need {} keypoint and {} descriptor bytes; buffers hold {} and {}",
+                f.count,
+                need.0,
+                need.1,
+                f.keypoints.size(),
+                f.descriptors.size()
+            )));
+        }
+        let [w, h] = f.image_size;
+        if !(w > 0.0 && h > 0.0 && w.is_finite() && h.is_finite()) {
+            return Err(Error::InvalidInput(format!("{name}: image size {w} × {h}")));
+        }
+        Ok(())
+    }
+
+    /// One query against many candidates: one batch on a set that batches, else the query
+    /// encoded once and one workspace for all.
     pub fn match_one_to_many(
         &self,
         query: &Features,
@@ -212,6 +225,15 @@ impl<E: Engine> Model<E> {
                 .iter()
                 .map(|c| Matches::empty(m, c.len()))
                 .collect());
+        }
+        if self.engine.batches() {
+            // One batch: every dispatch serves all candidates.
+            let pairs: Vec<_> = candidates.iter().map(|c| (*query, *c)).collect();
+            let mut stats = BatchStats::default();
+            let src = BatchInput::Host(&pairs);
+            let wait = Wait::Block;
+            let out = pollster::block_on(self.match_batch(src, &self.config, wait, &mut stats));
+            return out.into_iter().collect();
         }
         let mut ws = self.take_workspace(m, most)?;
         let out = self.one_to_many(&mut ws, query, candidates);

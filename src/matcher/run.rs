@@ -4,6 +4,7 @@ use crate::matcher::config::MatcherConfig;
 use crate::matcher::matches::Trace;
 
 /// How the host waits for the per-layer counts.
+#[derive(Clone, Copy)]
 pub(crate) enum Wait {
     Block,
     Async,

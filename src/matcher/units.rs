@@ -13,6 +13,7 @@ use crate::matcher::kernels::compact::{Compact, CompactBuffers};
 use crate::matcher::kernels::confidence::pack_weights;
 use crate::matcher::kernels::filter::{Filter, FilterSide};
 use crate::matcher::kernels::linear::{Linear, LinearKernel};
+use crate::matcher::kernels::pairs::Pairs;
 use crate::matcher::kernels::rotary::{Encode, Rotary};
 use crate::matcher::kernels::MatView;
 use crate::tensors::Tensor;
@@ -88,19 +89,44 @@ impl Shared {
         img.flip();
     }
 
-    /// Mutual check and threshold, scattered to original indices (after the head).
+    /// Moves both sides of a batch (`rows` rows each) to the rows of the next layer, each pair
+    /// as `pairs` says (pruned, whole, or dropped); then the spare sets are live.
+    pub fn record_moves(
+        &self,
+        rec: &mut Recorder,
+        img: &mut [ImageBuffers; 2],
+        rows: [u32; 2],
+        pairs: &Pairs,
+    ) {
+        rec.stage("compaction");
+        for (i, img) in img.iter_mut().enumerate() {
+            let b = CompactBuffers {
+                keep: &img.keep,
+                pos: &img.pos,
+                from: img.live(),
+                to: img.spare(),
+                prune: &img.prune,
+            };
+            self.compact
+                .record_pairs(rec, (rows[i], i as u32), pairs, &b);
+            img.flip();
+        }
+    }
+
+    /// Mutual check and threshold in each pair of `pairs`, scattered to original indices
+    /// (after the head).
     pub fn record_filter(
         &self,
         rec: &mut Recorder,
         img: &[ImageBuffers; 2],
-        n: [u32; 2],
+        pairs: &Pairs,
         threshold: f32,
     ) {
         let [a, b] = img;
         for side in 0..2 {
             let (me, other) = if side == 0 { (a, b) } else { (b, a) };
             let s = FilterSide {
-                n: n[side],
+                pairs: *pairs,
                 arg_self: &me.arg,
                 arg_other: &other.arg,
                 ind: (me.live().2, other.live().2),
@@ -131,33 +157,47 @@ impl InputEncoding {
         })
     }
 
-    /// Records image `img`'s states and encodings from its `n` keypoints and descriptors in
-    /// an image of `size` pixels.
+    /// Records one side's states and encodings from the keypoints and descriptors of its
+    /// `rows` rows: `images` are where each image starts, its points and its size in pixels
+    /// (one image alone: row 0 and `rows` points).
     pub fn record(
         &self,
         k: &Shared,
         rec: &mut Recorder,
-        img: &ImageBuffers,
-        n: u32,
-        size: [f32; 2],
+        (img, rows): (&ImageBuffers, u32),
+        images: &[EncodedImage],
     ) {
         let (x, enc, _) = img.live();
         match &self.input_proj {
             Some(p) => {
                 let d = self.variant.input_dim as u32;
                 let (desc, x) = (MatView::full(&img.desc, d), MatView::full(x, D));
-                p.record(&k.linear, rec, desc, x, n, false)
+                p.record(&k.linear, rec, desc, x, rows, false)
             }
-            None => rec.copy(&img.desc, 0, x, 0, n as u64 * DIM as u64 * 4),
+            None => rec.copy(&img.desc, 0, x, 0, rows as u64 * DIM as u64 * 4),
         }
-        let p = Encode {
-            kpts: &img.kpts,
-            wr: &self.posenc,
-            enc,
-            pos_dims: self.variant.pos_dims as u32,
-        };
-        k.rotary.encode(rec, &p, n, size);
+        for e in images {
+            let p = Encode {
+                kpts: &img.kpts,
+                wr: &self.posenc,
+                enc,
+                pos_dims: self.variant.pos_dims as u32,
+                first: e.first,
+            };
+            k.rotary.encode(rec, &p, e.n, e.size);
+        }
     }
+}
+
+/// An image of a side whose keypoints [`InputEncoding::record`] encodes.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct EncodedImage {
+    /// Its first row.
+    pub first: u32,
+    /// Its points.
+    pub n: u32,
+    /// Its size in pixels (W, H).
+    pub size: [f32; 2],
 }
 
 /// One layer's token confidence classifier (eq. 9) and the matchability of its assignment

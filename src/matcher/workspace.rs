@@ -5,11 +5,58 @@ use crate::error::Result;
 use crate::gpu::{size_class, GpuContext, Readback, RecorderState};
 use crate::matcher::buffers::{Buffers, ImageBuffers};
 use crate::matcher::engine::{Engine, Scratch};
-use crate::matcher::kernels::confidence::LayerCounts;
+use crate::matcher::kernels::confidence::ImageCounts;
+use crate::matcher::kernels::pairs::{Pair, PAIR_ALIGN};
 
-/// Everything one forward pass needs for inputs up to `cap` points per image.
-pub(crate) struct Workspace<S> {
+/// What a workspace holds: `cap` rows per side, pairs of at most `most` points per image, and
+/// up to `pairs` pairs. One pair alone has `cap == most`, both its size class.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Shape {
     pub cap: [u32; 2],
+    pub most: [u32; 2],
+    pub pairs: u32,
+}
+
+impl Shape {
+    /// The size class that holds one pair of `m` and `n` points.
+    pub fn alone(m: usize, n: usize) -> Self {
+        let cap = [size_class(m as u64) as u32, size_class(n as u64) as u32];
+        Self {
+            cap,
+            most: cap,
+            pairs: 1,
+        }
+    }
+
+    /// The size class of a batch whose sides take `rows` rows, of pairs of at most `most`
+    /// points, `pairs` of them.
+    pub fn batch(rows: [u32; 2], most: [u32; 2], pairs: u32) -> Self {
+        let class = |v: u32| size_class(v as u64) as u32;
+        let cap = rows.map(|r| class(r).next_multiple_of(PAIR_ALIGN));
+        Self {
+            cap,
+            most: most.map(class),
+            pairs: class(pairs),
+        }
+    }
+}
+
+/// The tables of pairs that a submission reads (shared/pairs.wgsl): written by the host before
+/// it, each kind once per submission.
+pub(crate) struct PairTables {
+    /// One [`Pair::ALONE`]: a pair alone, sized by the live counts.
+    pub alone: wgpu::Buffer,
+    /// The pairs of the layer recorded.
+    pub layer: wgpu::Buffer,
+    /// The pairs whose assignment head runs (those that stop).
+    pub head: wgpu::Buffer,
+    /// The pairs as the compaction before the layer moves them.
+    pub moves: wgpu::Buffer,
+}
+
+/// Everything one forward pass needs for inputs of one [`Shape`].
+pub(crate) struct Workspace<S> {
+    pub shape: Shape,
     pub bufs: Buffers<S>,
     /// The recorders' bind groups, kept across calls.
     pub binds: RecorderState,
@@ -22,34 +69,40 @@ pub(crate) struct Workspace<S> {
 }
 
 impl<S: Scratch> Workspace<S> {
-    /// The size class that holds `m` and `n` points.
-    pub fn class_for(m: usize, n: usize) -> [u32; 2] {
-        [size_class(m as u64) as u32, size_class(n as u64) as u32]
-    }
-
-    /// The buffers of size class `cap` for `engine`, for descriptors `input_dim` wide and
-    /// `pos_dims` positional inputs per keypoint.
+    /// The buffers of `shape` for `engine`, for descriptors `input_dim` wide and `pos_dims`
+    /// positional inputs per keypoint.
     pub fn new<E: Engine<Scratch = S>>(
         gpu: &GpuContext,
         engine: &E,
-        cap: [u32; 2],
+        shape: Shape,
         (input_dim, pos_dims): (usize, usize),
         sim_budget: u64,
     ) -> Result<Self> {
         let dims = (input_dim as u64, pos_dims as u64);
+        let cap = shape.cap;
         let img = [
             ImageBuffers::new(gpu, 0, cap[0] as u64, dims)?,
             ImageBuffers::new(gpu, 1, cap[1] as u64, dims)?,
         ];
-        let counts_bytes = std::mem::size_of::<LayerCounts>() as u64;
+        let counts_bytes = Self::counts_bytes(shape.pairs);
         // matches (i32) + scores (f32) + prune (u32) per original point of both images.
         let out_bytes = 3 * 4 * (cap[0] as u64 + cap[1] as u64);
+        let table = |name: &str| {
+            let bytes = shape.pairs as u64 * std::mem::size_of::<Pair>() as u64;
+            gpu.storage(&format!("pairs.{name}"), bytes)
+        };
         let mut ws = Self {
-            cap,
+            shape,
             bufs: Buffers {
                 img,
                 counts: gpu.storage("counts", counts_bytes)?,
-                scratch: engine.scratch(gpu, cap, sim_budget)?,
+                tables: PairTables {
+                    alone: gpu.upload("pairs.alone", &[Pair::ALONE])?,
+                    layer: table("layer")?,
+                    head: table("head")?,
+                    moves: table("moves")?,
+                },
+                scratch: engine.scratch(gpu, &shape, sim_budget)?,
             },
             binds: RecorderState::default(),
             counts_rb: [0, 1].map(|i| Readback::new(gpu, &format!("counts.{i}"), counts_bytes)),
@@ -63,6 +116,24 @@ impl<S: Scratch> Workspace<S> {
         Ok(ws)
     }
 
+    /// Bytes of the counts of `pairs` pairs (both images of each).
+    pub fn counts_bytes(pairs: u32) -> u64 {
+        2 * pairs as u64 * std::mem::size_of::<ImageCounts>() as u64
+    }
+
+    /// Bytes of the largest buffer a workspace of `shape` would hold, without making it.
+    pub fn largest_for<E: Engine<Scratch = S>>(
+        engine: &E,
+        shape: &Shape,
+        (input_dim, _): (usize, usize),
+        sim_budget: u64,
+    ) -> u64 {
+        let rows = shape.cap[0].max(shape.cap[1]) as u64;
+        // ImageBuffers' widest: the states (256) or the descriptors.
+        let image = rows * 4 * (crate::weights::DIM.max(input_dim)) as u64;
+        image.max(engine.largest_scratch(shape, sim_budget))
+    }
+
     /// Bytes of the largest buffer held.
     pub fn largest_buffer(&self) -> u64 {
         self.buffers().iter().map(|b| b.size()).max().unwrap_or(0)
@@ -73,6 +144,8 @@ impl<S: Scratch> Workspace<S> {
         let b = &self.bufs;
         let mut v = b.scratch.buffers();
         v.push(&b.counts);
+        let t = &b.tables;
+        v.extend([&t.alone, &t.layer, &t.head, &t.moves]);
         for i in &b.img {
             v.extend(i.buffers());
         }

@@ -9,16 +9,18 @@
 //   best_reduce:  max0/arg0, max1/arg1 from the partials (ties keep the lowest index, as
 //                 torch's argmax on CPU).
 // mproj holds m of image 0 then, `image4` vec4 later, m of image 1: [·, 256] each.
+// Workgroup z is a pair of `pairs` (shared/pairs.wgsl): its rows are image 0's points from
+// start.x, its columns image 1's from start.y, and the argmaxes are rows of the other side.
 
 struct Params {
-    m: u32,          // points of image 0 (rows)
-    n: u32,          // points of image 1 (columns)
-    image4: u32,     // offset of image 1's rows in mproj, in vec4
-    row_blocks: u32, // ⌈m / 64⌉: partials per column
-    col_blocks: u32, // ⌈n / 64⌉: partials per row
     _pad0: u32,
     _pad1: u32,
+    image4: u32,     // offset of image 1's rows in mproj, in vec4
+    row_blocks: u32, // partials per column: ⌈m / 64⌉ of the batch's largest m
+    col_blocks: u32, // partials per row: ⌈n / 64⌉ of the largest n
     _pad2: u32,
+    _pad3: u32,
+    _pad4: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: Params;
@@ -34,17 +36,31 @@ struct Params {
 @group(0) @binding(9) var<storage, read_write> arg0: array<u32>;
 @group(0) @binding(10) var<storage, read_write> max1: array<f32>;
 @group(0) @binding(11) var<storage, read_write> arg1: array<u32>;
+@group(0) @binding(12) var<storage, read> pairs: array<Pair>;
 
 #import shared/constants
 #import shared/math
+#import shared/pairs
 #import shared/tiles
 
+// The first row and column of this workgroup's pair.
+var<private> row_base: u32;
+var<private> col_base: u32;
+
 fn load_a(img: u32, row: u32, k4: u32) -> vec4<f32> {
-    return mproj[row * ROW4 + k4];
+    return mproj[(row_base + row) * ROW4 + k4];
 }
 
 fn load_w(col: u32, k4: u32) -> vec4<f32> {
-    return mproj[p.image4 + col * ROW4 + k4];
+    return mproj[p.image4 + (col_base + col) * ROW4 + k4];
+}
+
+// This workgroup's pair, its bases set; false when the block at `wg` is past its points.
+fn enter(wg: vec3<u32>) -> bool {
+    let pair = pairs[wg.z];
+    row_base = pair.start.x;
+    col_base = pair.start.y;
+    return wg.y * TILE < pair.n.x && wg.x * TILE < pair.n.y;
 }
 
 // One invocation's partial of each of its 4 rows or 4 columns of a block, gathered here
@@ -128,6 +144,7 @@ fn combine(line: u32, lse: bool) -> vec2<u32> {
 // line's combination in row_part / col_part. `rows[r]`: its row 4·ty + r; `cols[c]`: its
 // column 4·tx + c. Call from uniform control flow.
 fn store_partials(lid: u32, wg: vec3<u32>, rows: array<vec2<u32>, 4>, cols: array<vec2<u32>, 4>, lse: bool) {
+    let size = pairs[wg.z].n;
     let tx = lid % 16u;
     let ty = lid / 16u;
     let row0 = wg.y * TILE;
@@ -136,26 +153,31 @@ fn store_partials(lid: u32, wg: vec3<u32>, rows: array<vec2<u32>, 4>, cols: arra
         part[(4u * ty + r) * 16u + tx] = rows[r];
     }
     workgroupBarrier();
-    if (lid < TILE && row0 + lid < p.m) {
-        row_part[(row0 + lid) * p.col_blocks + wg.x] = combine(lid, lse);
+    if (lid < TILE && row0 + lid < size.x) {
+        row_part[(row_base + row0 + lid) * p.col_blocks + wg.x] = combine(lid, lse);
     }
     workgroupBarrier();
     for (var c = 0u; c < 4u; c++) {
         part[(4u * tx + c) * 16u + ty] = cols[c];
     }
     workgroupBarrier();
-    if (lid < TILE && col0 + lid < p.n) {
-        col_part[(col0 + lid) * p.row_blocks + wg.y] = combine(lid, lse);
+    if (lid < TILE && col0 + lid < size.y) {
+        col_part[(col_base + col0 + lid) * p.row_blocks + wg.y] = combine(lid, lse);
     }
 }
 
 @compute @workgroup_size(256)
 fn lse_partials(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wg: vec3<u32>) {
+    // Uniform per workgroup: blocks past the pair's points have nothing to do.
+    if (!enter(wg)) {
+        return;
+    }
+    let size = pairs[wg.z].n;
     let row0 = wg.y * TILE + 4u * (lid / 16u);
     let col0 = wg.x * TILE + 4u * (lid % 16u);
-    let s = tile_product(lid, 0u, wg.y * TILE, wg.x * TILE, p.m, p.n, ROW4);
-    let cv = vec4<u32>(col0) + vec4<u32>(0u, 1u, 2u, 3u) < vec4<u32>(p.n);
-    let rv = vec4<u32>(row0) + vec4<u32>(0u, 1u, 2u, 3u) < vec4<u32>(p.m);
+    let s = tile_product(lid, 0u, wg.y * TILE, wg.x * TILE, size.x, size.y, ROW4);
+    let cv = vec4<u32>(col0) + vec4<u32>(0u, 1u, 2u, 3u) < vec4<u32>(size.y);
+    let rv = vec4<u32>(row0) + vec4<u32>(0u, 1u, 2u, 3u) < vec4<u32>(size.x);
     var rows: array<vec2<u32>, 4>;
     var cols: array<vec2<u32>, 4>;
     for (var k = 0u; k < 4u; k++) {
@@ -165,24 +187,24 @@ fn lse_partials(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id
     store_partials(lid, wg, rows, cols, true);
 }
 
-// Invocation (x, side): row x of image 0 (side 0) or column x (side 1).
+// Invocation (x, side, pair): row x of the pair's image 0 (side 0) or its column x (side 1).
 @compute @workgroup_size(64)
 fn lse_reduce(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
+    let pair = pairs[gid.z];
+    let side = gid.y;
+    if (gid.x >= pair.n[side]) {
+        return;
+    }
+    let i = pair.start[side] + gid.x;
+    let blocks = (pair.n[1u - side] + TILE - 1u) / TILE;
     var acc = EMPTY_LSE;
-    if (gid.y == 0u) {
-        if (i >= p.m) {
-            return;
-        }
-        for (var t = 0u; t < p.col_blocks; t++) {
+    if (side == 0u) {
+        for (var t = 0u; t < blocks; t++) {
             acc = lse_combine(acc, to_floats(row_part[i * p.col_blocks + t]));
         }
         row_lse[i] = acc.x + log(acc.y);
     } else {
-        if (i >= p.n) {
-            return;
-        }
-        for (var t = 0u; t < p.row_blocks; t++) {
+        for (var t = 0u; t < blocks; t++) {
             acc = lse_combine(acc, to_floats(col_part[i * p.row_blocks + t]));
         }
         col_lse[i] = acc.x + log(acc.y);
@@ -191,19 +213,23 @@ fn lse_reduce(@builtin(global_invocation_id) gid: vec3<u32>) {
 
 @compute @workgroup_size(256)
 fn best_partials(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wg: vec3<u32>) {
+    if (!enter(wg)) {
+        return;
+    }
+    let size = pairs[wg.z].n;
     let row0 = wg.y * TILE + 4u * (lid / 16u);
     let col0 = wg.x * TILE + 4u * (lid % 16u);
-    let s = tile_product(lid, 0u, wg.y * TILE, wg.x * TILE, p.m, p.n, ROW4);
+    let s = tile_product(lid, 0u, wg.y * TILE, wg.x * TILE, size.x, size.y, ROW4);
     // P of this invocation's 4 × 4, NEG outside the matrix; summed in the official order:
     // (log_softmax rows + log_softmax cols) + (logσ z0 + logσ z1).
     var sc: array<vec4<f32>, 4>;
     for (var r = 0u; r < 4u; r++) {
-        let i = min(row0 + r, p.m - 1u);
+        let i = row_base + min(row0 + r, size.x - 1u);
         for (var c = 0u; c < 4u; c++) {
-            let j = min(col0 + c, p.n - 1u);
+            let j = col_base + min(col0 + c, size.y - 1u);
             let v = s[r][c];
             sc[r][c] = ((v - row_lse[i]) + (v - col_lse[j])) + (log_sigmoid(z0[i]) + log_sigmoid(z1[j]));
-            if (row0 + r >= p.m || col0 + c >= p.n) {
+            if (row0 + r >= size.x || col0 + c >= size.y) {
                 sc[r][c] = NEG;
             }
         }
@@ -211,30 +237,30 @@ fn best_partials(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_i
     var rows: array<vec2<u32>, 4>;
     var cols: array<vec2<u32>, 4>;
     for (var k = 0u; k < 4u; k++) {
-        rows[k] = best4(sc[k], col0);
-        cols[k] = best4(column(sc, k), row0);
+        rows[k] = best4(sc[k], col_base + col0);
+        cols[k] = best4(column(sc, k), row_base + row0);
     }
     store_partials(lid, wg, rows, cols, false);
 }
 
 @compute @workgroup_size(64)
 fn best_reduce(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = gid.x;
+    let pair = pairs[gid.z];
+    let side = gid.y;
+    if (gid.x >= pair.n[side]) {
+        return;
+    }
+    let i = pair.start[side] + gid.x;
+    let blocks = (pair.n[1u - side] + TILE - 1u) / TILE;
     var acc = vec2<u32>(bitcast<u32>(NEG), 0u);
-    if (gid.y == 0u) {
-        if (i >= p.m) {
-            return;
-        }
-        for (var t = 0u; t < p.col_blocks; t++) {
+    if (side == 0u) {
+        for (var t = 0u; t < blocks; t++) {
             acc = best_combine(acc, row_part[i * p.col_blocks + t]);
         }
         max0[i] = bitcast<f32>(acc.x);
         arg0[i] = acc.y;
     } else {
-        if (i >= p.n) {
-            return;
-        }
-        for (var t = 0u; t < p.row_blocks; t++) {
+        for (var t = 0u; t < blocks; t++) {
             acc = best_combine(acc, col_part[i * p.row_blocks + t]);
         }
         max1[i] = bitcast<f32>(acc.x);

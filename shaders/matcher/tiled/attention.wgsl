@@ -2,6 +2,7 @@
 // in workgroup memory: it runs on any device, whatever its subgroups.
 
 #import shared/constants
+#import shared/pairs
 #import shared/flash
 
 // Each invocation's partial max or sum, read by the 8 invocations of its query.

@@ -8,6 +8,7 @@
 // and however the device lays subgroups over the workgroup, and XOR 1, 2 and 4 stay among them.
 
 #import shared/constants
+#import shared/pairs
 #import shared/flash
 
 fn row_max(me: u32, v: f32) -> f32 {

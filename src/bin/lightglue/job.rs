@@ -1,10 +1,11 @@
 //! The threads of a `pairs` job: one extracting the images in the order the pairs first
-//! need them, `--workers` matching pairs, and this thread writing the outputs, the only one
-//! that touches them.
+//! need them, `--workers` matching `--batch` pairs at a time (one batch on the GPU, each pair
+//! with its own exit and pruning), and this thread writing the outputs, the only one that
+//! touches them.
 //!
 //! Each image is extracted once and forgotten after its last pair; extraction runs at most
-//! [`WINDOW`] pairs ahead of the oldest unfinished one, so memory stays bounded on long
-//! lists. Writes are committed every [`BATCH_PAIRS`] pairs or [`BATCH_SECS`] seconds, so a
+//! [`WINDOW`] pairs (or the pairs all workers' batches hold) ahead of the oldest unfinished
+//! one, so memory stays bounded on long lists. Writes are committed every [`BATCH_PAIRS`] pairs or [`BATCH_SECS`] seconds, so a
 //! job killed at any moment leaves the outputs as of their last commit.
 
 use std::collections::HashMap;
@@ -46,8 +47,10 @@ pub struct Job<'a> {
     pub images: &'a Path,
     /// The pairs to match, none of them done yet.
     pub pairs: &'a [(String, String)],
-    /// Pairs matched at once.
+    /// Threads matching batches.
     pub workers: usize,
+    /// Pairs a worker matches as one batch.
+    pub batch: usize,
     /// Where each pair's report (JSON) goes, when asked.
     pub json: Option<&'a Path>,
     /// What the reports say of the device and the settings.
@@ -181,10 +184,12 @@ impl Job<'_> {
     /// The extractor: images in first-need order, at most [`WINDOW`] pairs ahead.
     fn extract(&self, order: &[(String, usize)], shared: &Shared, tx: &mpsc::Sender<Msg>) {
         let (shelf, moved) = (&shared.shelf, &shared.frontier_moved);
+        // Every worker's batch must be extractable, or the oldest pair never finishes.
+        let window = WINDOW.max(self.workers * self.batch);
         for (name, first) in order {
             {
                 let mut g = moved.0.lock().unwrap_or_else(|p| p.into_inner());
-                while *first >= shared.frontier.load(Ordering::Acquire) + WINDOW
+                while *first >= shared.frontier.load(Ordering::Acquire) + window
                     && !shelf.stop.load(Ordering::Acquire)
                 {
                     g = moved.1.wait(g).unwrap_or_else(|p| p.into_inner());
@@ -227,34 +232,58 @@ impl Job<'_> {
         Ok((self.store.insert(name, f)?, cam))
     }
 
-    /// A worker: takes the next pair until none is left.
+    /// A worker: takes the next batch of pairs until none is left.
     fn match_pairs(&self, shared: &Shared, tx: &mpsc::Sender<Msg>) {
         loop {
-            let index = shared.next_pair.fetch_add(1, Ordering::AcqRel);
-            let Some((a, b)) = self.pairs.get(index) else {
+            let first = shared.next_pair.fetch_add(self.batch, Ordering::AcqRel);
+            if first >= self.pairs.len() {
                 return;
-            };
-            let result = self.match_pair(&shared.shelf, a, b);
-            if tx.send(Msg::Pair { index, result }).is_err() {
-                return;
+            }
+            let last = (first + self.batch).min(self.pairs.len());
+            for (index, result) in (first..last).zip(self.match_batch(&shared.shelf, first..last)) {
+                if tx.send(Msg::Pair { index, result }).is_err() {
+                    return;
+                }
             }
         }
     }
 
-    /// One pair's matches, once both images are ready; its report written when asked.
-    fn match_pair(&self, shelf: &Shelf, a: &str, b: &str) -> anyhow::Result<Matches> {
+    /// The matches of the pairs `range`, once their images are ready (a pair with an
+    /// unusable image fails alone); each report written when asked.
+    fn match_batch(
+        &self,
+        shelf: &Shelf,
+        range: std::ops::Range<usize>,
+    ) -> Vec<anyhow::Result<Matches>> {
         let unusable = |n: &str, e: Arc<anyhow::Error>| anyhow!("image {n} unusable: {e:#}");
-        let fa = shelf.wait(a).map_err(|e| unusable(a, e))?;
-        let fb = shelf.wait(b).map_err(|e| unusable(b, e))?;
+        let ready = |n: &str| shelf.wait(n).map_err(|e| unusable(n, e));
+        let inputs: Vec<anyhow::Result<[Arc<ImageFeatures>; 2]>> = self.pairs[range.clone()]
+            .iter()
+            .map(|(a, b)| Ok([ready(a)?, ready(b)?]))
+            .collect();
+        let runnable: Vec<(&ImageFeatures, &ImageFeatures)> = inputs
+            .iter()
+            .filter_map(|r| r.as_ref().ok())
+            .map(|[a, b]| (&**a, &**b))
+            .collect();
         let t = Instant::now();
-        let m = self.pipeline.match_features(&fa, &fb)?;
-        let ms = t.elapsed().as_secs_f64() * 1e3;
-        if let Some(dir) = self.json {
-            let r = self.pair_report(&m, [(a, &fa), (b, &fb)], ms);
-            let text = serde_json::to_string(&r)?;
-            crate::output::write(&dir.join(json_name(a, b)), text.as_bytes())?;
-        }
-        Ok(m)
+        let mut matched = self.pipeline.match_batch(&runnable).into_iter();
+        // The batch's time, shared out over its pairs.
+        let ms = t.elapsed().as_secs_f64() * 1e3 / runnable.len().max(1) as f64;
+        inputs
+            .into_iter()
+            .zip(&self.pairs[range])
+            .map(|(input, (a, b))| {
+                let [fa, fb] = input?;
+                let m = matched.next().expect("one result per runnable pair")?;
+                if let Some(dir) = self.json {
+                    let r = self.pair_report(&m, [(a, &fa), (b, &fb)], ms);
+                    let text = serde_json::to_string(&r)?;
+                    crate::output::write(&dir.join(json_name(a, b)), text.as_bytes())?;
+                }
+                Ok(m)
+            })
+            .collect()
     }
 
     /// A pair's report, with both images' keypoints.

@@ -26,9 +26,11 @@
 //!   from a Slurm array's or Kubernetes Indexed Job's environment, docs/JOBS.md); image ids are
 //!   the ranks of the names in the whole list's images, so shards agree and `merge` joins
 //!   them (matching images by name, renumbering where ids collide).
-//! - Several pairs in flight (`--workers`, each with its own matcher workspace), and one
-//!   thread extracting the next images while the pairs before them are matched; each image
-//!   is extracted once (and kept in `--features DIR` across runs when given).
+//! - Several pairs in flight (`--workers`, each with its own matcher workspace), each worker
+//!   matching `--batch` pairs as one batch on the GPU (the tiled kernels: every dispatch
+//!   serves all of them, each pair keeping its own exit and pruning), and one thread
+//!   extracting the next images while the pairs before them are matched; each image is
+//!   extracted once (and kept in `--features DIR` across runs when given).
 //! - Bad input (a malformed line, a pair naming a missing or unreadable image, a self pair, a
 //!   duplicate pair) gets one message each; the rest of the job goes on. Exit status: 0 when
 //! - Test hook: `LIGHTGLUE_WGPU_ABORT_AFTER_PAIRS=K` aborts the process right after the K-th
@@ -44,7 +46,7 @@ use anyhow::{bail, Context};
 use lightglue_wgpu::io::hloc::Precision;
 use lightglue_wgpu::io::report::DeviceReport;
 use lightglue_wgpu::pipeline::{FeatureStore, Pipeline, PipelineConfig};
-use lightglue_wgpu::GpuContext;
+use lightglue_wgpu::{GpuContext, KernelChoice};
 
 use crate::job::{Job, ReportBase, Tally};
 use crate::job_outputs::Outputs;
@@ -56,6 +58,9 @@ use crate::Outcome;
 
 /// What starts the job's messages on standard error.
 pub const PREFIX: &str = "lightglue pairs";
+
+/// The largest `--batch`.
+const MOST_BATCH: usize = 256;
 
 /// Match image pairs with DISK or ALIKED + LightGlue into a COLMAP database and/or hloc's h5
 /// files.
@@ -99,9 +104,14 @@ pub struct Args {
     /// Indexed Job's (`JOB_COMPLETION_INDEX`).
     #[arg(long, value_name = "i/n|auto[/n]")]
     pub shard: Option<ShardSpec>,
-    /// Pairs matched at once.
+    /// Threads matching pairs at once, each with its own matcher workspace.
     #[arg(long, default_value_t = 2)]
     pub workers: usize,
+    /// Pairs a worker matches as one batch on the GPU (each keeps its own early exit and
+    /// pruning; results are those of one pair at a time). Default: 16 on the tiled (GPU)
+    /// kernels, 1 on the per-point ones (a CPU adapter, which one pair fills).
+    #[arg(long, value_name = "B")]
+    pub batch: Option<usize>,
     #[command(flatten)]
     pub model: ModelArgs,
 }
@@ -130,6 +140,11 @@ pub fn run(args: &Args, quiet: bool) -> anyhow::Result<Outcome> {
     }
     if args.workers == 0 {
         bail!("--workers must be at least 1");
+    }
+    if let Some(b) = args.batch {
+        if !(1..=MOST_BATCH).contains(&b) {
+            bail!("--batch must be between 1 and {MOST_BATCH}");
+        }
     }
     let (all_pairs, rejected) = pair_list::build_pairs(args, images)?;
     #[cfg(feature = "hdf5")]
@@ -218,12 +233,17 @@ pub fn run(args: &Args, quiet: bool) -> anyhow::Result<Outcome> {
     progress::show_compilation(&gpu, quiet);
     let (extractor_file, matcher_file) = args.model.weights_files()?;
     let pipeline = Pipeline::from_files(&gpu, extractor_file, matcher_file, config.clone())?;
+    let batch = args.batch.unwrap_or(match pipeline.matcher().kernels() {
+        KernelChoice::Tiled => 16,
+        _ => 1,
+    });
     let job = Job {
         pipeline: &pipeline,
         store: &store,
         images,
         pairs: &remaining,
         workers: args.workers,
+        batch,
         json: args.json.as_deref(),
         report: ReportBase {
             device: DeviceReport::of(&gpu),
@@ -238,7 +258,7 @@ pub fn run(args: &Args, quiet: bool) -> anyhow::Result<Outcome> {
     let Tally { matched, failed } = tally?;
     let secs = t_run.elapsed().as_secs_f64();
     println!(
-        "{matched} pairs matched, {failed} failed, {rejected} input lines rejected, {skipped} already there; {:.1} s, {:.3} pairs/s with {} workers on {} ({})",
+        "{matched} pairs matched, {failed} failed, {rejected} input lines rejected, {skipped} already there; {:.1} s, {:.3} pairs/s with {} workers, batches of {batch} on {} ({})",
         secs,
         matched as f64 / secs.max(1e-9),
         args.workers,

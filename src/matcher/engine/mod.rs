@@ -14,6 +14,8 @@ use crate::gpu::{size_class, GpuContext, Recorder};
 use crate::matcher::buffers::ImageBuffers;
 use crate::matcher::config::{KernelChoice, Precision};
 use crate::matcher::kernels::confidence::{ConfidenceBuffers, Thresholds};
+use crate::matcher::kernels::pairs::Pairs;
+use crate::matcher::workspace::Shape;
 use crate::weights::Weights;
 
 /// One kernel set.
@@ -34,9 +36,16 @@ pub(crate) trait Engine: Send + Sync + Sized {
     /// then take the live points from counts on the GPU, never from the host.
     fn records_ahead(&self) -> bool;
 
-    /// The scratch of a workspace for `cap` points per image; similarity blocks of at most
-    /// `sim_budget` bytes where the set forms them.
-    fn scratch(&self, gpu: &GpuContext, cap: [u32; 2], sim_budget: u64) -> Result<Self::Scratch>;
+    /// Whether a batch of pairs runs as one: every dispatch of a layer over all its pairs
+    /// (else the pairs of a batch run one after another).
+    fn batches(&self) -> bool;
+
+    /// The scratch of a workspace of `shape`; similarity blocks of at most `sim_budget`
+    /// bytes where the set forms them.
+    fn scratch(&self, gpu: &GpuContext, shape: &Shape, sim_budget: u64) -> Result<Self::Scratch>;
+
+    /// Bytes of the largest buffer [`Engine::scratch`] makes for `shape`, without making it.
+    fn largest_scratch(&self, shape: &Shape, sim_budget: u64) -> u64;
 
     /// The most points per image this device can take.
     fn max_points(&self, gpu: &GpuContext) -> usize;
@@ -52,28 +61,29 @@ pub(crate) trait Engine: Send + Sync + Sized {
     fn undo_recount(&self, s: &mut Self::Scratch);
 
     /// Records both attention units of `layer` (eq. 1-5), updating both images' live states;
-    /// `n` are the live points (exact, or an upper bound for a set that records ahead).
+    /// `n` are the live rows of each side (exact, or an upper bound for a set that records
+    /// ahead), attention staying inside each pair of `pairs`.
     fn record_layer(
         &self,
         rec: &mut Recorder,
         layer: usize,
-        img: &[ImageBuffers; 2],
-        s: &Self::Scratch,
+        at: (&[ImageBuffers; 2], &Self::Scratch),
         n: [u32; 2],
+        pairs: &Pairs,
     );
 
-    /// Records the token confidence (eq. 9) of one image's live points.
+    /// Records the token confidence (eq. 9) of one image's live points, counted per pair.
     fn record_confidence(
         &self,
         rec: &mut Recorder,
         s: &Self::Scratch,
-        t: &Thresholds,
-        b: &ConfidenceBuffers,
+        how: (&Thresholds, &ConfidenceBuffers),
         n: [u32; 2],
+        pairs: &Pairs,
     );
 
-    /// Records `layer`'s assignment head (eq. 6-8) over the live points: from the states and
-    /// the matchability logits, each image's log-sum-exps and best matches; with
+    /// Records `layer`'s assignment head (eq. 6-8) over the live points of `head.pairs`: from
+    /// the states and the matchability logits, each image's log-sum-exps and best matches; with
     /// `log_assignment` (see [`Engine::check_log_assignment`]), the full `(M+1)×(N+1)` matrix.
     fn record_head(&self, rec: &mut Recorder, head: Head<Self::Scratch>);
 
@@ -86,7 +96,10 @@ pub(crate) struct Head<'a, S> {
     pub layer: usize,
     pub img: &'a [ImageBuffers; 2],
     pub scratch: &'a S,
+    /// Live rows of each side.
     pub n: [u32; 2],
+    /// The pairs whose assignment is recorded (one for a set that does not batch).
+    pub pairs: Pairs<'a>,
     pub log_assignment: Option<&'a wgpu::Buffer>,
 }
 

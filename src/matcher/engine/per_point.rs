@@ -25,6 +25,8 @@ use crate::matcher::units::{linear, Norm};
 use crate::weights::{FfnWeights, Weights, DIM, HEADS, HEAD_DIM};
 
 use super::{most_points, Engine, Head, LoopDemand, Recount, Scratch};
+use crate::matcher::kernels::pairs::Pairs;
+use crate::matcher::workspace::Shape;
 
 const D: u32 = DIM as u32;
 
@@ -185,7 +187,12 @@ impl Engine for PerPoint {
         false
     }
 
-    fn scratch(&self, gpu: &GpuContext, cap: [u32; 2], sim_budget: u64) -> Result<PerPointScratch> {
+    fn batches(&self) -> bool {
+        false
+    }
+
+    fn scratch(&self, gpu: &GpuContext, shape: &Shape, sim_budget: u64) -> Result<PerPointScratch> {
+        let cap = shape.cap;
         let (c0, c1) = (cap[0] as u64, cap[1] as u64);
         let cmax = c0.max(c1);
         let d = DIM as u64;
@@ -219,6 +226,14 @@ impl Engine for PerPoint {
         })
     }
 
+    fn largest_scratch(&self, shape: &Shape, sim_budget: u64) -> u64 {
+        let (c0, c1) = (shape.cap[0] as u64, shape.cap[1] as u64);
+        let sim = (16 * c0 * c1).min(sim_budget).max(16 * c1);
+        (c0.max(c1) * 3 * DIM as u64 * 4)
+            .max(sim)
+            .max(4 * c1 * 64 * 4)
+    }
+
     /// The largest buffers, `[n, 768]` for the self-attention projections of a size class,
     /// must fit one storage binding.
     fn max_points(&self, gpu: &GpuContext) -> usize {
@@ -242,9 +257,9 @@ impl Engine for PerPoint {
         &self,
         rec: &mut Recorder,
         layer: usize,
-        img: &[ImageBuffers; 2],
-        s: &PerPointScratch,
+        (img, s): (&[ImageBuffers; 2], &PerPointScratch),
         n: [u32; 2],
+        _: &Pairs,
     ) {
         let l = &self.layers[layer];
         for i in 0..2 {
@@ -257,9 +272,9 @@ impl Engine for PerPoint {
         &self,
         rec: &mut Recorder,
         _: &PerPointScratch,
-        t: &Thresholds,
-        b: &ConfidenceBuffers,
+        (t, b): (&Thresholds, &ConfidenceBuffers),
         _: [u32; 2],
+        _: &Pairs,
     ) {
         self.confidence.record(rec, t, b);
     }

@@ -12,11 +12,13 @@ use crate::matcher::kernels::compact::Compact;
 use crate::matcher::kernels::confidence::{ConfidenceBuffers, ConfidenceLive, Thresholds};
 use crate::matcher::kernels::linear::Linear;
 use crate::matcher::kernels::mlp::LayerNormGeluRows;
+use crate::matcher::kernels::pairs::Pairs;
 use crate::matcher::kernels::tiled::assignment::{TiledAssignment, TiledAssignmentBuffers};
 use crate::matcher::kernels::tiled::attention::{Heads, TiledAttention};
 use crate::matcher::kernels::tiled::check_precision;
 use crate::matcher::kernels::tiled::product::{Projection, Rows, TiledProduct};
 use crate::matcher::units::{linear, Norm};
+use crate::matcher::workspace::Shape;
 use crate::tensors::Tensor;
 use crate::weights::{FfnWeights, Weights, DIM, HEADS, HEAD_DIM};
 
@@ -219,14 +221,18 @@ impl Engine for Tiled {
         true
     }
 
-    fn scratch(&self, gpu: &GpuContext, cap: [u32; 2], _: u64) -> Result<TiledScratch> {
-        let rows = cap[0].max(cap[1]);
+    fn batches(&self) -> bool {
+        true
+    }
+
+    fn scratch(&self, gpu: &GpuContext, shape: &Shape, _: u64) -> Result<TiledScratch> {
+        let rows = shape.cap[0].max(shape.cap[1]);
         let bytes = self.precision.bytes() as u64;
         let f = |name: &str, width: u64| {
             gpu.storage(&format!("tiled.{name}"), 2 * rows as u64 * width * bytes)
         };
         let d = DIM as u64;
-        let [pr, pc] = TiledAssignment::partial_bytes(cap[0], cap[1]);
+        let [pr, pc] = TiledAssignment::batch_partial_bytes(shape.cap, shape.most);
         Ok(TiledScratch {
             rows,
             proj: f("proj", 3 * d)?,
@@ -241,6 +247,15 @@ impl Engine for Tiled {
             live: GpuCounts::new(gpu, grids(), 2)?,
             slot: 0,
         })
+    }
+
+    fn largest_scratch(&self, shape: &Shape, _: u64) -> u64 {
+        let rows = shape.cap[0].max(shape.cap[1]) as u64;
+        let bytes = self.precision.bytes() as u64;
+        let proj = 2 * rows * 3 * DIM as u64 * bytes;
+        let hidden = 2 * rows * (2 * DIM as u64 * bytes).max(4 * DIM as u64);
+        let [pr, pc] = TiledAssignment::batch_partial_bytes(shape.cap, shape.most);
+        proj.max(hidden).max(pr).max(pc)
     }
 
     /// The largest buffer, `[n, 768]` for the self-attention projections of both images at
@@ -302,25 +317,25 @@ impl Engine for Tiled {
         &self,
         rec: &mut Recorder,
         layer: usize,
-        img: &[ImageBuffers; 2],
-        s: &TiledScratch,
+        (img, s): (&[ImageBuffers; 2], &TiledScratch),
         n: [u32; 2],
+        pairs: &Pairs,
     ) {
         let l = &self.layers[layer];
-        let live = s.live(n);
-        self.unit(rec, &l.self_attention, Attention::SelfImage, img, s, &live);
-        self.unit(rec, &l.cross_attention, Attention::Cross, img, s, &live);
+        let live = (&s.live(n), pairs);
+        self.unit(rec, &l.self_attention, Attention::SelfImage, (img, s), live);
+        self.unit(rec, &l.cross_attention, Attention::Cross, (img, s), live);
     }
 
     fn record_confidence(
         &self,
         rec: &mut Recorder,
         s: &TiledScratch,
-        t: &Thresholds,
-        b: &ConfidenceBuffers,
+        (t, b): (&Thresholds, &ConfidenceBuffers),
         n: [u32; 2],
+        pairs: &Pairs,
     ) {
-        self.confidence.record_live(rec, t, b, &s.live(n));
+        self.confidence.record_live(rec, t, b, (&s.live(n), pairs));
     }
 
     fn record_head(&self, rec: &mut Recorder, h: Head<TiledScratch>) {
@@ -347,7 +362,7 @@ impl Engine for Tiled {
             lse: [&a.lse, &b.lse],
             best: [(&a.best, &a.arg), (&b.best, &b.arg)],
         };
-        self.assignment.record(rec, &bufs, n[0], n[1]);
+        self.assignment.record(rec, &bufs, &h.pairs);
     }
 
     fn check_log_assignment(&self, _: &TiledScratch, _: [u32; 2]) -> Result<()> {
@@ -367,9 +382,8 @@ impl Tiled {
         rec: &mut Recorder,
         u: &Unit,
         attention: Attention,
-        img: &[ImageBuffers; 2],
-        s: &TiledScratch,
-        live: &Counts,
+        (img, s): (&[ImageBuffers; 2], &TiledScratch),
+        (live, pairs): (&Counts, &Pairs),
     ) {
         let self_image = attention == Attention::SelfImage;
         rec.stage("projections");
@@ -402,7 +416,8 @@ impl Tiled {
             v,
         };
         let out = (&s.attn, s.rows * D);
-        self.attention.record(rec, &heads, !self_image, out, live);
+        self.attention
+            .record(rec, &heads, !self_image, out, (live, pairs));
         rec.stage("projections");
         let (attn, msg) = (s.rows(&s.attn, D), s.rows(&s.msg, D));
         self.product.to_scratch(rec, attn, &u.out_proj, msg, live);

@@ -4,13 +4,41 @@ use bytemuck::{Pod, Zeroable};
 
 use crate::gpu::{kernels, read, write, Recorder};
 
+use super::pairs::Pairs;
+
 #[repr(C)]
-#[derive(Clone, Copy, Pod, Zeroable)]
+#[derive(Clone, Copy, Default, Pod, Zeroable)]
 struct Params {
     n: u32,
     start: u32,
     carry: u32,
-    _pad: u32,
+    image: u32,
+    first: u32,
+    orig: u32,
+    _pad: [u32; 2],
+}
+
+/// Points whose index map [`Compact::init`] starts: `n` of them from row `first`, their
+/// outputs (original indices) from `orig`.
+#[derive(Clone, Copy, Debug)]
+pub struct Points {
+    /// How many.
+    pub n: u32,
+    /// Row of the first.
+    pub first: u32,
+    /// Original index of the first.
+    pub orig: u32,
+}
+
+impl Points {
+    /// `n` points from row 0, original indices from 0.
+    pub fn alone(n: u32) -> Self {
+        Self {
+            n,
+            first: 0,
+            orig: 0,
+        }
+    }
 }
 
 /// One image's compaction: from the current buffers to the spare ones.
@@ -31,6 +59,7 @@ kernels! {
     /// The scan and gather kernels.
     pub struct Compact from "matcher/compact" with Params {
         scan: "scan",
+        scan_pairs: "scan_pairs",
         gather: "gather",
         init: "init",
     }
@@ -47,9 +76,7 @@ impl Compact {
     pub fn record(&self, rec: &mut Recorder, n: u32, b: &CompactBuffers) {
         let params = Params {
             n,
-            start: 0,
-            carry: 0,
-            _pad: 0,
+            ..Default::default()
         };
         // One workgroup scans the whole mask.
         rec.dispatch(
@@ -65,10 +92,33 @@ impl Compact {
     pub fn carry(&self, rec: &mut Recorder, n: u32, b: &CompactBuffers) {
         let params = Params {
             n,
-            start: 0,
             carry: 1,
-            _pad: 0,
+            ..Default::default()
         };
+        self.gather(rec, &params, b);
+    }
+
+    /// Moves image `image` of every pair of `pairs` (over `rows` rows of its side) to its
+    /// rows of the next layer in `to`, as each pair's `how` says.
+    pub fn record_pairs(
+        &self,
+        rec: &mut Recorder,
+        (rows, image): (u32, u32),
+        pairs: &Pairs,
+        b: &CompactBuffers,
+    ) {
+        let params = Params {
+            n: rows,
+            image,
+            ..Default::default()
+        };
+        // One workgroup per pair scans its mask.
+        let binds = [
+            read("keep", b.keep),
+            write("pos", b.pos),
+            read("pairs", pairs.buffer),
+        ];
+        rec.dispatch(&self.scan_pairs, &params, &binds, [1, 1, pairs.count]);
         self.gather(rec, &params, b);
     }
 
@@ -88,26 +138,28 @@ impl Compact {
         rec.dispatch(&self.gather, params, &binds, groups);
     }
 
-    /// Identity index map over `n` points and prune counters set to `start`.
+    /// Identity index map over the points `at` (original indices from `at.orig`) and their
+    /// prune counters set to `start`.
     pub fn init(
         &self,
         rec: &mut Recorder,
-        n: u32,
+        at: Points,
         ind: &wgpu::Buffer,
         prune: &wgpu::Buffer,
         start: u32,
     ) {
         let params = Params {
-            n,
+            n: at.n,
             start,
-            carry: 0,
-            _pad: 0,
+            first: at.first,
+            orig: at.orig,
+            ..Default::default()
         };
         rec.dispatch(
             &self.init,
             &params,
             &[write("ind_out", ind), write("prune", prune)],
-            self.init.groups([n, 1, 1]),
+            self.init.groups([at.n, 1, 1]),
         );
     }
 }

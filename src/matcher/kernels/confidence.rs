@@ -3,7 +3,9 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use crate::gpu::{kernels, read, write, Bind, Counts, GridRule, Recorder};
+use crate::gpu::{kernels, read, write, Bind, Counts, Grid, GridRule, Recorder};
+
+use super::pairs::Pairs;
 
 /// Mirrors `Params` in `shaders/matcher/confidence.wgsl`.
 #[repr(C)]
@@ -25,7 +27,8 @@ pub struct Thresholds {
     pub _pad: [u32; 2],
 }
 
-/// One image's counts of a layer (`ImageCounts` in `shaders/matcher/confidence.wgsl`).
+/// One image's counts of a layer (`ImageCounts` in `shaders/matcher/confidence.wgsl`); a
+/// batch has one per pair and image, pair p's image i at entry 2·p + i.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
 pub struct ImageCounts {
@@ -100,21 +103,29 @@ impl ConfidenceLive {
         GridRule::of(image, [0, 1, 1], 0, 64)
     }
 
-    /// [`Confidence::record`] over the live points of `t.image` in `live` (`t.n` and `t.slot`
-    /// are not read: the slot is `live`'s).
+    /// [`Confidence::record`] over the live points of `t.image` in `live`, in every pair of
+    /// `pairs`, each counted on its own (`t.n` and `t.slot` are not read: the slot is
+    /// `live`'s).
     pub fn record_live(
         &self,
         rec: &mut Recorder,
         t: &Thresholds,
         b: &ConfidenceBuffers,
-        live: &Counts,
+        (live, pairs): (&Counts, &Pairs),
     ) {
         let mut binds = b.binds().to_vec();
         binds.push(read("live", live.buffer));
+        binds.push(read("pairs", pairs.buffer));
         let t = Thresholds {
             slot: live.slot,
             ..*t
         };
-        rec.dispatch_on(&self.live, &t, &binds, live.grid(Self::grid(t.image)));
+        let grid = if pairs.alone {
+            live.grid(Self::grid(t.image))
+        } else {
+            let most = pairs.most[t.image as usize];
+            Grid::Groups(self.live.groups([most, 1, pairs.count]))
+        };
+        rec.dispatch_on(&self.live, &t, &binds, grid);
     }
 }

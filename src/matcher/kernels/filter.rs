@@ -5,10 +5,12 @@ use bytemuck::{Pod, Zeroable};
 
 use crate::gpu::{kernels, read, write, Recorder};
 
+use super::pairs::Pairs;
+
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct Params {
-    n_self: u32,
+    _pad: u32,
     n_orig: u32,
     threshold: f32,
     side: u32,
@@ -16,9 +18,9 @@ struct Params {
 
 /// One image's side of the filter.
 pub struct FilterSide<'a> {
-    /// Surviving points of this image.
-    pub n: u32,
-    /// This image's argmax (into the other image's survivors).
+    /// The pairs whose matches are filtered (their survivors).
+    pub pairs: Pairs<'a>,
+    /// This image's argmax (rows of the other image's side).
     pub arg_self: &'a wgpu::Buffer,
     /// The other image's argmax.
     pub arg_other: &'a wgpu::Buffer,
@@ -46,7 +48,7 @@ impl Filter {
         scores: &wgpu::Buffer,
     ) {
         let params = Params {
-            n_self: 0,
+            _pad: 0,
             n_orig,
             threshold: 0.0,
             side: 0,
@@ -59,7 +61,8 @@ impl Filter {
         );
     }
 
-    /// Writes image `side`'s matches; `max0` is image 0's row max of P.
+    /// Writes image `side`'s matches in every pair of `s.pairs`; `max0` is image 0's row max
+    /// of P.
     pub fn record(
         &self,
         rec: &mut Recorder,
@@ -69,7 +72,7 @@ impl Filter {
         threshold: f32,
     ) {
         let params = Params {
-            n_self: s.n,
+            _pad: 0,
             n_orig: 0,
             threshold,
             side: side as u32,
@@ -82,12 +85,9 @@ impl Filter {
             read("ind_other", s.ind.1),
             write("matches", s.out.0),
             write("mscores", s.out.1),
+            read("pairs", s.pairs.buffer),
         ];
-        rec.dispatch(
-            &self.filter,
-            &params,
-            &binds,
-            self.filter.groups([s.n, 1, 1]),
-        );
+        let groups = [s.pairs.most[side], 1, s.pairs.count];
+        rec.dispatch(&self.filter, &params, &binds, self.filter.groups(groups));
     }
 }

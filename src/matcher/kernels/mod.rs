@@ -10,6 +10,7 @@ pub mod confidence;
 pub mod filter;
 pub mod linear;
 pub mod mlp;
+pub mod pairs;
 pub mod per_point;
 pub mod rotary;
 pub mod tiled;

@@ -12,6 +12,8 @@ struct Params {
     pos_dims: u32,
     width: f32,
     height: f32,
+    first: u32,
+    _pad: [u32; 3],
 }
 
 kernels! {
@@ -40,23 +42,28 @@ pub struct Encode<'a> {
     pub enc: &'a wgpu::Buffer,
     /// 2 for (x, y), 4 with (scale, orientation).
     pub pos_dims: u32,
+    /// Row of the first point in `kpts` and `enc` (a pair of a batch; 0 alone).
+    pub first: u32,
 }
 
 impl Rotary {
     /// `enc [n, 32] × (cos, sin)` from keypoints `[n, pos_dims]` in pixels of an image of
-    /// `size` (W, H), with `wr` `[32, pos_dims]`.
+    /// `size` (W, H), with `wr` `[32, pos_dims]`; rows from `p.first`.
     pub fn encode(&self, rec: &mut Recorder, p: &Encode, n: u32, size: [f32; 2]) {
         let Encode {
             kpts,
             wr,
             enc,
             pos_dims,
+            first,
         } = *p;
         let params = Params {
             n,
             pos_dims,
             width: size[0],
             height: size[1],
+            first,
+            _pad: [0; 3],
         };
         rec.dispatch(
             &self.encode,
@@ -81,6 +88,8 @@ impl RotarySplit {
             pos_dims: 0,
             width: 0.0,
             height: 0.0,
+            first: 0,
+            _pad: [0; 3],
         };
         rec.dispatch(
             &self.split,

@@ -6,7 +6,8 @@ use std::sync::Arc;
 use bytemuck::{Pod, Zeroable};
 
 use crate::error::{Error, Result};
-use crate::gpu::{read, write, Counts, GpuContext, GridRule, Kernel, Recorder};
+use crate::gpu::{read, write, Counts, GpuContext, Grid, GridRule, Kernel, Recorder};
+use crate::matcher::kernels::pairs::Pairs;
 use crate::matcher::Precision;
 use crate::shader;
 use crate::weights::HEADS;
@@ -100,7 +101,7 @@ pub fn loop_iterations(bk: u32, reduction: Reduction, keys: u32) -> u64 {
 }
 
 impl TiledAttention {
-    /// The grid: (blocks of queries, head, query image).
+    /// The grid of a pair alone: (blocks of queries, head, query image).
     pub const GRID: GridRule = GridRule::largest([0, HEADS as u32, 2], 0, QUERIES);
 
     /// Compiles the kernel with the largest key tile the device's workgroup memory holds
@@ -163,14 +164,15 @@ impl TiledAttention {
 
     /// `out[img] = softmax(q kᵀ / 8) v` per head for the live queries of each image, over the
     /// keys of the same image (self) or of the other one (cross). `out` holds both images'
-    /// `[·, 256]` rows, image 1 `out_image` elements later.
+    /// `[·, 256]` rows, image 1 `out_image` elements later. The keys of a query are those
+    /// of its own pair of `pairs`.
     pub fn record(
         &self,
         rec: &mut Recorder,
         h: &Heads,
         cross: bool,
         out: (&wgpu::Buffer, u32),
-        live: &Counts,
+        (live, pairs): (&Counts, &Pairs),
     ) {
         for v in [h.stride, h.image, h.q, h.k, h.v, out.1] {
             assert!(v.is_multiple_of(4), "{}: vec4 alignment", self.kernel.name);
@@ -191,8 +193,15 @@ impl TiledAttention {
             read("proj", h.proj),
             write("out", out.0),
             read("live", live.buffer),
+            read("pairs", pairs.buffer),
         ];
-        rec.dispatch_on(&self.kernel, &params, &binds, live.grid(Self::GRID));
+        let grid = if pairs.alone {
+            live.grid(Self::GRID)
+        } else {
+            let most = pairs.most[0].max(pairs.most[1]);
+            Grid::Groups([most.div_ceil(QUERIES), HEADS as u32, 2 * pairs.count])
+        };
+        rec.dispatch_on(&self.kernel, &params, &binds, grid);
     }
 }
 
