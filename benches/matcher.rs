@@ -11,6 +11,12 @@
 //! the run with GPU timestamps (per-stage times; as long as the timed runs on lavapipe).
 //! Writes `target/bench/matcher.json` (read by `tools/bench_compare.sh`) and prints a table.
 //!
+//! `LGW_BENCH_BATCH=1,4,16,64` runs batches instead ([`Matcher::match_batch`]): per size of
+//! `LGW_BENCH_SIZES` (512 and 1024 by default there) and kernel set, B pairs (the case's pair,
+//! each copy's descriptors perturbed differently so that the pairs stop and prune apart),
+//! timed beside the same B pairs matched one at a time; rows carry `batch`, `pairs_per_s`,
+//! the dispatches and passes per layer, and the cost model's GPU estimate for that batch.
+//!
 //! A custom harness rather than criterion: one 2048-point forward takes most of a minute on
 //! lavapipe, and criterion's minimum of 10 samples per case would take hours; the median of a
 //! few repetitions after a warm-up is reported instead.
@@ -225,9 +231,159 @@ fn sgemm_ceiling(gpu: &GpuContext, n: u32, tile: (u32, u32)) -> Vec<(String, f64
     out
 }
 
+/// Copy `k` of a case: image 1's descriptors perturbed by `k`-dependent noise and
+/// renormalised, so that the copies of a batch stop and prune at their own layers.
+fn copy(c: &Case, k: usize) -> Case {
+    let mut out = Case {
+        name: c.name.clone(),
+        source: c.source,
+        kpts: c.kpts.clone(),
+        desc: c.desc.clone(),
+        size: c.size,
+    };
+    let amp = 0.04 * (k % 5) as f32;
+    for (j, row) in out.desc[1].chunks_mut(128).enumerate() {
+        for (i, v) in row.iter_mut().enumerate() {
+            *v += amp * (((j * 131 + i * 17 + k * 29) % 97) as f32 / 97.0 - 0.5);
+        }
+        let norm = row.iter().map(|v| v * v).sum::<f32>().sqrt().max(1e-12);
+        row.iter_mut().for_each(|v| *v /= norm);
+    }
+    out
+}
+
+/// The cost model's estimate of one batch of `b` pairs of `n` points on a GPU: each of the
+/// 9 layers' kernels at b times the work, slowed where the batch's rows do not fill the
+/// device ([`cost::rows_to_fill`]), plus 4 µs per dispatch and a 30 µs counts round trip
+/// per layer; then the head. Milliseconds.
+fn batch_estimate_ms(b: f64, n: f64, g: &cost::Gpu) -> f64 {
+    let occupancy = (b * 2.0 * n / cost::rows_to_fill(g)).min(1.0);
+    let scaled = |k: &cost::KernelCost| cost::KernelCost {
+        flops: k.flops * b / occupancy,
+        bytes: k.bytes * b / occupancy,
+        ..*k
+    };
+    let layer: f64 = cost::layer(true, n, n)
+        .iter()
+        .map(|k| cost::seconds(true, &scaled(k), g, 4e-6))
+        .sum();
+    let head: f64 = cost::assignment(true, n, n)
+        .iter()
+        .map(|k| cost::seconds(true, &scaled(k), g, 4e-6))
+        .sum();
+    (9.0 * (layer + 30e-6) + head) * 1e3
+}
+
+/// The `LGW_BENCH_BATCH` rows: for each size, kernel set and B, a batch of B pairs against
+/// the same pairs one at a time.
+fn batch_rows(
+    gpu: &GpuContext,
+    weights: &Weights,
+    sizes: &[usize],
+    batches: &[usize],
+) -> Vec<serde_json::Value> {
+    let kernels: Vec<(KernelChoice, Precision)> = std::env::var("LGW_BENCH_KERNELS")
+        .unwrap_or_else(|_| "cpu,gpu".into())
+        .split(',')
+        .map(bench_variant)
+        .collect();
+    let mut rows = Vec::new();
+    for &size in sizes {
+        let case = match size {
+            512 => fixture_case("disk_synth_medium_512", "synthetic homography (medium)"),
+            1024 => fixture_case("disk_dsc_1024", "real: DSC_0410/0411 (easy)"),
+            other => panic!("no batch case for {other} points"),
+        };
+        let most = batches.iter().copied().max().unwrap_or(1);
+        let copies: Vec<Case> = (0..most).map(|k| copy(&case, k)).collect();
+        let all: Vec<(Features, Features)> = copies
+            .iter()
+            .map(|c| {
+                (
+                    Features::new(&c.kpts[0], &c.desc[0], c.size[0]),
+                    Features::new(&c.kpts[1], &c.desc[1], c.size[1]),
+                )
+            })
+            .collect();
+        for &(k, p) in &kernels {
+            let cfg = MatcherConfig::default().with_kernels(k).with_precision(p);
+            let matcher = match Matcher::new(gpu, weights, cfg) {
+                Ok(m) => m,
+                Err(e) => {
+                    println!("batch {size}: skipped {k:?}/{p:?}: {e}");
+                    continue;
+                }
+            };
+            let kname = matcher.kernels().name();
+            for &b in batches {
+                let pairs = &all[..b];
+                // Untimed: the workspace of this batch's shape.
+                let _ = matcher.match_batch(pairs);
+                let t = Instant::now();
+                let (got, stats) = matcher.match_batch_profiled(pairs);
+                let batched = t.elapsed();
+                let t = Instant::now();
+                let alone: Vec<_> = pairs
+                    .iter()
+                    .map(|(a, b)| matcher.match_features(a, b).unwrap())
+                    .collect();
+                let one_at_a_time = t.elapsed();
+                let same = got
+                    .iter()
+                    .zip(&alone)
+                    .filter(|(g, a)| g.as_ref().is_ok_and(|g| g.matches == a.matches))
+                    .count();
+                let stops: Vec<usize> = alone.iter().map(|m| m.stop_layer).collect();
+                let per_layer =
+                    |f: fn(&(u32, u32, u32)) -> u32| stats.layers.iter().map(f).max().unwrap_or(0);
+                let est: serde_json::Map<String, serde_json::Value> = cost::GPUS
+                    .iter()
+                    .map(|g| {
+                        let ms = batch_estimate_ms(b as f64, size as f64, g);
+                        (
+                            g.name.to_string(),
+                            serde_json::json!({"batch_ms": ms, "pairs_per_s": b as f64 / ms * 1e3}),
+                        )
+                    })
+                    .collect();
+                let pps = b as f64 / batched.as_secs_f64();
+                let pps_alone = b as f64 / one_at_a_time.as_secs_f64();
+                println!(
+                    "batch {size:>4} {kname:<9} B={b:<3} {pps:>7.2} pairs/s batched, {pps_alone:>7.2} one at a time ({:.2}x); {} dispatches in {} passes per layer; {} batch(es); {same}/{b} identical; stops {stops:?}",
+                    pps / pps_alone,
+                    per_layer(|l| l.1),
+                    per_layer(|l| l.2),
+                    stats.batches,
+                );
+                rows.push(serde_json::json!({
+                    "case": case.name, "points": size, "kernels": kname, "batch": b,
+                    "pairs_per_s": pps, "pairs_per_s_one_at_a_time": pps_alone,
+                    "batch_ms": batched.as_secs_f64() * 1e3,
+                    "dispatches_per_layer": per_layer(|l| l.1), "passes_per_layer": per_layer(|l| l.2),
+                    "layers": stats.layers, "batches": stats.batches,
+                    "largest_buffer_bytes": stats.largest_buffer_bytes,
+                    "identical_pairs": same, "stop_layers": stops,
+                    "estimate_gpu": est,
+                }));
+            }
+        }
+    }
+    rows
+}
+
 fn main() {
+    let batches: Vec<usize> = std::env::var("LGW_BENCH_BATCH")
+        .unwrap_or_default()
+        .split(',')
+        .filter_map(|s| s.trim().parse().ok())
+        .collect();
+    let default_sizes = if batches.is_empty() {
+        "512,1024,2048,4096"
+    } else {
+        "512,1024"
+    };
     let sizes: Vec<usize> = std::env::var("LGW_BENCH_SIZES")
-        .unwrap_or_else(|_| "512,1024,2048,4096".into())
+        .unwrap_or_else(|_| default_sizes.into())
         .split(',')
         .filter_map(|s| s.trim().parse().ok())
         .collect();
@@ -245,6 +401,19 @@ fn main() {
         gpu.adapter().device_type,
         gpu.adapter().driver
     );
+    if !batches.is_empty() {
+        let rows = batch_rows(&gpu, &weights, &sizes, &batches);
+        let report = serde_json::json!({
+            "adapter": gpu.adapter().name, "backend": format!("{:?}", gpu.adapter().backend),
+            "driver": gpu.adapter().driver, "batches": rows,
+        });
+        let dir = common::path("target/bench");
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("matcher_batch.json");
+        std::fs::write(&file, serde_json::to_string_pretty(&report).unwrap()).unwrap();
+        println!("wrote {}", file.display());
+        return;
+    }
     let sacre = fixture_case("disk_sacre_2048", "real: sacre_coeur (difficult)");
     let mut cases = Vec::new();
     for &s in &sizes {

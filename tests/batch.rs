@@ -191,19 +191,24 @@ fn a_bad_pair_is_its_own_error() {
     let easy = pair("disk_synth_easy_256");
     let short = &easy.desc[1][..easy.desc[1].len() - 3];
     let bad = Features::new(&easy.kpts[1], short, easy.size[1]);
+    let mut nan = easy.desc[0].clone();
+    nan[5 * 128 + 7] = f32::NAN;
     let pairs = vec![
         (easy.features(0), easy.features(1)),
         (easy.features(0), bad),
         (easy.prefix(0, 50), easy.prefix(1, 60)),
+        (
+            Features::new(&easy.kpts[0], &nan, easy.size[0]),
+            easy.features(1),
+        ),
     ];
     for kernels in KERNELS {
         let m = matcher(MatcherConfig::default(), kernels);
         let got = m.match_batch(&pairs);
-        assert!(
-            matches!(got[1], Err(Error::InvalidInput(_))),
-            "{:?}",
-            got[1]
-        );
+        for i in [1, 3] {
+            let bad = &got[i];
+            assert!(matches!(bad, Err(Error::InvalidInput(_))), "{bad:?}");
+        }
         for i in [0, 2] {
             let want = m.match_features(&pairs[i].0, &pairs[i].1).unwrap();
             assert_same(&format!("pair {i}"), got[i].as_ref().unwrap(), &want);

@@ -408,6 +408,65 @@ fn resume_after_an_abort_equals_an_uninterrupted_run() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// On the tiled kernels, pairs matched in batches (`--batch 4`) are those matched one at a
+/// time, and a kill in the middle of a batch loses nothing: the rerun completes it.
+#[test]
+fn batches_equal_one_pair_at_a_time_and_survive_a_kill() {
+    let (images, _, _) = baseline();
+    let dir = scratch("batch");
+    let features = dir.join("features");
+    let tiled = [("LIGHTGLUE_KERNELS", "tiled")];
+    let job = |db: &Path, batch: &'static str| -> Vec<String> {
+        let mut args: Vec<String> = [
+            "--images",
+            s(images),
+            "--sequential",
+            "2",
+            "--database",
+            s(db),
+            "--features",
+            s(&features),
+            "--batch",
+            batch,
+        ]
+        .map(String::from)
+        .to_vec();
+        args.extend(SMALL.map(String::from));
+        args
+    };
+    let run_job = |db: &Path, batch: &'static str, env: &[(&str, &str)]| {
+        let a = job(db, batch);
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        run(&a, env)
+    };
+    let one = dir.join("one.db");
+    let out = ok(&run_job(&one, "1", &tiled));
+    assert!(out.is_empty() || !out.contains("failed"), "{out}");
+    let batched = dir.join("batched.db");
+    let text = String::from_utf8_lossy(&run_job(&batched, "4", &tiled).stdout).into_owned();
+    assert!(text.contains("batches of 4"), "{text}");
+    assert_eq!(
+        contents(&batched),
+        contents(&one),
+        "batched as one at a time"
+    );
+    // Killed after the 2nd pair of the first batch of 4 was written, uncommitted.
+    let killed = dir.join("killed.db");
+    let abort = [tiled[0], ("LIGHTGLUE_WGPU_ABORT_AFTER_PAIRS", "2")];
+    assert!(
+        !run_job(&killed, "4", &abort).status.success(),
+        "the hook aborts"
+    );
+    assert!(contents(&killed).matches.len() < 5);
+    ok(&run_job(&killed, "4", &tiled));
+    assert_eq!(
+        contents(&killed),
+        contents(&one),
+        "the rerun completes the batch"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Shards 0/2 and 1/2, merged, equal the unsharded run; merging again adds nothing.
 #[test]
 fn shards_merged_equal_the_unsharded_run() {

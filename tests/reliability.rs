@@ -147,6 +147,57 @@ fn soak(iterations: usize, max: u64) {
     );
 }
 
+/// 60 batches of 1 to 6 pairs of random sizes (0..=40 points) on the tiled kernels: live
+/// GPU bytes stay below twice the workspace of the largest batch shape used (the pool keeps
+/// at most two), every result is the pair's own size, and every 20th batch equals its pairs
+/// matched alone.
+#[test]
+fn soak_random_batches() {
+    let g = gpu();
+    let cfg = MatcherConfig::default().with_kernels(lightglue_wgpu::KernelChoice::Tiled);
+    let m = Matcher::new(&g, &weights(), cfg.clone()).unwrap();
+    let p = pool();
+    let mut rng = Rng(0xba7c_4e50_a1d0);
+    // The largest shape: six pairs of 40 points.
+    let probe = Matcher::new(&g, &weights(), cfg).unwrap();
+    let big: Vec<_> = (0..6).map(|_| p.pair(40, 40)).collect();
+    probe.match_batch(&big);
+    let largest = probe.workspace_bytes();
+    drop(probe);
+    let mut peak = 0;
+    for i in 0..60 {
+        let b = 1 + rng.below(6) as usize;
+        let sizes: Vec<(usize, usize)> = (0..b)
+            .map(|_| (rng.below(41) as usize, rng.below(41) as usize))
+            .collect();
+        let pairs: Vec<_> = sizes.iter().map(|&(x, y)| p.pair(x, y)).collect();
+        let got = m.match_batch(&pairs);
+        for (r, &(x, y)) in got.iter().zip(&sizes) {
+            let r = r.as_ref().unwrap();
+            assert_eq!((r.matches0.len(), r.matches1.len()), (x, y));
+        }
+        peak = peak.max(m.workspace_bytes());
+        assert!(
+            m.workspace_bytes() <= 2 * largest,
+            "batch {i}: {} live bytes",
+            m.workspace_bytes()
+        );
+        if i % 20 == 0 {
+            for (r, (a, b)) in got.iter().zip(&pairs) {
+                assert_eq!(
+                    r.as_ref().unwrap(),
+                    &m.match_features(a, b).unwrap(),
+                    "batch {i}"
+                );
+            }
+        }
+    }
+    eprintln!(
+        "soak: 150 batches, peak workspace {peak} bytes (bound {})",
+        2 * largest
+    );
+}
+
 #[test]
 fn device_loss_is_an_error_and_the_matcher_can_be_rebuilt() {
     let own = GpuContext::new().unwrap();

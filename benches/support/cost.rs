@@ -278,6 +278,17 @@ pub struct Gpu {
     pub flops: f64,
     /// DRAM bandwidth, bytes/s.
     pub bandwidth: f64,
+    /// Streaming multiprocessors: with [`rows_to_fill`], how many points a dispatch needs
+    /// before the device is busy.
+    pub sms: f64,
+}
+
+/// Rows (points of both images) a layer's dispatches need to occupy every SM: the attention
+/// kernel, the longest, runs 32 queries of one head per 256-invocation workgroup, and an SM
+/// holds about four such workgroups, so 4 · 32 · SMs rows across the 4 heads. Below that,
+/// a dispatch takes about as long as at that size: a model, not a measurement.
+pub fn rows_to_fill(gpu: &Gpu) -> f64 {
+    4.0 * 32.0 * gpu.sms
 }
 
 /// The two classes of GPU the issues compare against.
@@ -286,11 +297,13 @@ pub const GPUS: [Gpu; 2] = [
         name: "RTX 3080 class (29.8 TFLOP/s, 760 GB/s)",
         flops: 29.8e12,
         bandwidth: 760e9,
+        sms: 68.0,
     },
     Gpu {
         name: "H100 SXM class (67 TFLOP/s, 3.35 TB/s)",
         flops: 67e12,
         bandwidth: 3.35e12,
+        sms: 132.0,
     },
 ];
 

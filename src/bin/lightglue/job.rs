@@ -31,6 +31,10 @@ use crate::progress::Progress;
 /// Test hook: aborts the process right after the K-th pair's matches are written into the
 /// (uncommitted) transaction, as a kill would.
 const ABORT_ENV: &str = "LIGHTGLUE_WGPU_ABORT_AFTER_PAIRS";
+/// Soak hook: after every commit, appends `pairs_done resident_kib gpu_workspace_bytes` to
+/// this file (the matcher's and the extractor's workspaces), so that a long run's memory can
+/// be followed (`tools/soak_pairs.sh`).
+const SOAK_LOG_ENV: &str = "LIGHTGLUE_WGPU_SOAK_LOG";
 /// Pairs per transaction at most, and seconds between commits at most.
 const BATCH_PAIRS: usize = 32;
 const BATCH_SECS: f64 = 2.0;
@@ -385,12 +389,40 @@ impl Job<'_> {
             if since_commit.0 >= BATCH_PAIRS || since_commit.1.elapsed().as_secs_f64() >= BATCH_SECS
             {
                 outputs.commit()?;
+                self.log_memory(tally.matched + tally.failed);
                 outputs.begin()?;
                 since_commit = (0, Instant::now());
             }
         }
         outputs.commit()?;
+        self.log_memory(tally.matched + tally.failed);
         Ok(tally)
+    }
+
+    /// The soak hook's line ([`SOAK_LOG_ENV`]), when asked for; a failure to write it is
+    /// the soak's problem, not the job's.
+    fn log_memory(&self, done: usize) {
+        let Ok(path) = std::env::var(SOAK_LOG_ENV) else {
+            return;
+        };
+        // VmRSS of /proc/self/status, in KiB (0 where there is none).
+        let rss = std::fs::read_to_string("/proc/self/status")
+            .ok()
+            .and_then(|s| {
+                let line = s.lines().find(|l| l.starts_with("VmRSS:"))?;
+                line.split_whitespace().nth(1)?.parse::<u64>().ok()
+            })
+            .unwrap_or(0);
+        let gpu =
+            self.pipeline.matcher().workspace_bytes() + self.pipeline.extractor().workspace_bytes();
+        let line = format!("{done} {rss} {gpu}\n");
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path);
+        if let Ok(mut f) = file {
+            let _ = std::io::Write::write_all(&mut f, line.as_bytes());
+        }
     }
 }
 

@@ -33,8 +33,11 @@
 //!   extracted once (and kept in `--features DIR` across runs when given).
 //! - Bad input (a malformed line, a pair naming a missing or unreadable image, a self pair, a
 //!   duplicate pair) gets one message each; the rest of the job goes on. Exit status: 0 when
+//!   every pair was matched, 2 when some failed or were rejected.
 //! - Test hook: `LIGHTGLUE_WGPU_ABORT_AFTER_PAIRS=K` aborts the process right after the K-th
-//!   pair's matches are written into the (uncommitted) transaction (module `job`).
+//!   pair's matches are written into the (uncommitted) transaction (module `job`); soak
+//!   hook: `LIGHTGLUE_WGPU_SOAK_LOG=FILE` appends the pairs done, resident memory and GPU
+//!   workspace bytes after each commit (`tools/soak_pairs.sh`).
 
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::io::Read;
