@@ -282,12 +282,26 @@ fn batch_rows(
     sizes: &[usize],
     batches: &[usize],
 ) -> Vec<serde_json::Value> {
+    // Empty: the estimates alone.
     let kernels: Vec<(KernelChoice, Precision)> = std::env::var("LGW_BENCH_KERNELS")
         .unwrap_or_else(|_| "cpu,gpu".into())
         .split(',')
+        .filter(|s| !s.is_empty())
         .map(bench_variant)
         .collect();
     let mut rows = Vec::new();
+    for &size in sizes {
+        for &b in batches {
+            let est: Vec<String> = cost::GPUS
+                .iter()
+                .map(|g| {
+                    let ms = batch_estimate_ms(b as f64, size as f64, g);
+                    format!("{}: {ms:.2} ms, {:.0} pairs/s", g.name, b as f64 / ms * 1e3)
+                })
+                .collect();
+            println!("estimate {size:>4} B={b:<3} {}", est.join("; "));
+        }
+    }
     for &size in sizes {
         let case = match size {
             512 => fixture_case("disk_synth_medium_512", "synthetic homography (medium)"),

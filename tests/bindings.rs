@@ -7,8 +7,8 @@ mod common;
 use lightglue_wgpu::gpu::{read, write, Recorder, RecorderState};
 use lightglue_wgpu::{shader, Error};
 
-/// The compaction's gather (`shaders/matcher/compact.wgsl`), whose uniform block is 16 bytes.
-type Params = [u32; 4];
+/// The compaction's gather (`shaders/matcher/compact.wgsl`), whose uniform block is 32 bytes.
+type Params = [u32; 8];
 
 #[test]
 fn swapped_buffers_are_a_named_error() {
@@ -33,7 +33,7 @@ fn swapped_buffers_are_a_named_error() {
     let run = |binds: &[lightglue_wgpu::gpu::Bind]| {
         let mut cache = RecorderState::default();
         let mut rec = Recorder::new(&gpu, &mut cache, "bindings test");
-        rec.dispatch(&gather, &[4u32, 0, 0, 0], binds, [1, 1, 1]);
+        rec.dispatch(&gather, &[4u32, 0, 0, 0, 0, 0, 0, 0], binds, [1, 1, 1]);
         rec.submit().map(|_| ())
     };
     run(&good).unwrap();
@@ -82,7 +82,7 @@ fn parameter_blocks_must_match_the_shader() {
         .unwrap_err();
     let msg = err.to_string();
     assert!(
-        msg.contains("16 bytes in WGSL") && msg.contains("12"),
+        msg.contains("32 bytes in WGSL") && msg.contains("12"),
         "{msg}"
     );
 }

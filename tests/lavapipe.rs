@@ -208,7 +208,11 @@ fn loop_models_are_the_measured_counts() {
                     &[("BK", bk)],
                     &[0, 0, 0, 0, 0, 192, 0, 0, 0, 64, 128, f(0.125)],
                     ((n as u64 * 768 * 4) >> 20) + 1,
-                    &[("live", &[n, n, 0, 0])],
+                    // One pair alone (`Pair::ALONE`): its points are the live counts.
+                    &[
+                        ("live", &[n, n, 0, 0]),
+                        ("pairs", &[0, 0, u32::MAX, u32::MAX, 0, 0, 1, 1]),
+                    ],
                 ),
             });
         }

@@ -284,11 +284,12 @@ pub struct Gpu {
 }
 
 /// Rows (points of both images) a layer's dispatches need to occupy every SM: the attention
-/// kernel, the longest, runs 32 queries of one head per 256-invocation workgroup, and an SM
-/// holds about four such workgroups, so 4 · 32 · SMs rows across the 4 heads. Below that,
-/// a dispatch takes about as long as at that size: a model, not a measurement.
+/// kernel, the longest, runs 32 queries of one head per 256-invocation workgroup, 4 heads,
+/// so `rows / 8` workgroups, and an SM holds about four: `32 · SMs` rows fill the device.
+/// Below that a dispatch takes about as long as at that size (each workgroup's work is the
+/// same): a model, not a measurement.
 pub fn rows_to_fill(gpu: &Gpu) -> f64 {
-    4.0 * 32.0 * gpu.sms
+    32.0 * gpu.sms
 }
 
 /// The two classes of GPU the issues compare against.
