@@ -210,7 +210,8 @@ impl<E: Engine> Model<E> {
             // The last layer run never exits or prunes (official `check_if_stop`).
             .filter(|_| layer + 1 < plan.cfg.n_layers && plan.counts);
         if let Some(weights) = decide {
-            self.record_counts(plan.cfg, weights, &mut rec, b, layer, n);
+            let alone = Pairs::alone(&b.tables.alone, n);
+            self.record_counts(&mut rec, b, (plan.cfg, weights), layer, (n, &alone));
             let bytes = Workspace::<E::Scratch>::counts_bytes(1);
             rec.copy(&b.counts, 0, ws.counts_rb[layer % 2].staging(), 0, bytes);
         }
@@ -262,16 +263,15 @@ impl<E: Engine> Model<E> {
         self.engine.undo_recount(&mut b.scratch);
     }
 
-    /// Confidence and matchability of the live points, and the (unconfident, kept) counts of
-    /// both images.
-    fn record_counts(
+    /// Confidence and matchability of the live points (`n` rows per side), and the
+    /// (unconfident, kept) counts of both images of each pair of `pairs`.
+    pub(crate) fn record_counts(
         &self,
-        cfg: &MatcherConfig,
-        weights: &wgpu::Buffer,
         rec: &mut Recorder,
         b: &Buffers<E::Scratch>,
+        (cfg, weights): (&MatcherConfig, &wgpu::Buffer),
         layer: usize,
-        n: [u32; 2],
+        (n, pairs): ([u32; 2], &Pairs),
     ) {
         for i in 0..2 {
             let t = Thresholds {
@@ -291,9 +291,8 @@ impl<E: Engine> Model<E> {
                 out: (&img.conf, &img.matchability, &img.keep),
                 counts: &b.counts,
             };
-            let alone = Pairs::alone(&b.tables.alone, n);
             self.engine
-                .record_confidence(rec, &b.scratch, (&t, &bufs), n, &alone);
+                .record_confidence(rec, &b.scratch, (&t, &bufs), n, pairs);
         }
     }
 

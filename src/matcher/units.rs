@@ -74,13 +74,7 @@ impl Shared {
     /// leaves the states of the layer before it intact; then the spare set is live.
     pub fn record_move(&self, rec: &mut Recorder, img: &mut ImageBuffers, n: u32, prune: bool) {
         rec.stage("compaction");
-        let b = CompactBuffers {
-            keep: &img.keep,
-            pos: &img.pos,
-            from: img.live(),
-            to: img.spare(),
-            prune: &img.prune,
-        };
+        let b = compaction(img);
         if prune {
             self.compact.record(rec, n, &b);
         } else {
@@ -100,15 +94,8 @@ impl Shared {
     ) {
         rec.stage("compaction");
         for (i, img) in img.iter_mut().enumerate() {
-            let b = CompactBuffers {
-                keep: &img.keep,
-                pos: &img.pos,
-                from: img.live(),
-                to: img.spare(),
-                prune: &img.prune,
-            };
             self.compact
-                .record_pairs(rec, (rows[i], i as u32), pairs, &b);
+                .record_pairs(rec, (rows[i], i as u32), pairs, &compaction(img));
             img.flip();
         }
     }
@@ -134,6 +121,17 @@ impl Shared {
             };
             self.filter.record(rec, side, &s, &a.best, threshold);
         }
+    }
+}
+
+/// An image's compaction: from its live buffers into its spare ones.
+fn compaction(img: &ImageBuffers) -> CompactBuffers<'_> {
+    CompactBuffers {
+        keep: &img.keep,
+        pos: &img.pos,
+        from: img.live(),
+        to: img.spare(),
+        prune: &img.prune,
     }
 }
 

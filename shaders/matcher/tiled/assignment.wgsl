@@ -187,18 +187,29 @@ fn lse_partials(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id
     store_partials(lid, wg, rows, cols, true);
 }
 
-// Invocation (x, side, pair): row x of the pair's image 0 (side 0) or its column x (side 1).
-@compute @workgroup_size(64)
-fn lse_reduce(@builtin(global_invocation_id) gid: vec3<u32>) {
+// The line a reduction's invocation (x, side, pair) combines: row x of the pair's image 0
+// (side 0) or its column x (side 1), as (1 if it has one, its index on that side, the blocks
+// of the other side that hold its partials).
+fn reduced_line(gid: vec3<u32>) -> vec3<u32> {
     let pair = pairs[gid.z];
     let side = gid.y;
     if (gid.x >= pair.n[side]) {
+        return vec3<u32>(0u);
+    }
+    let blocks = (pair.n[1u - side] + TILE - 1u) / TILE;
+    return vec3<u32>(1u, pair.start[side] + gid.x, blocks);
+}
+
+@compute @workgroup_size(64)
+fn lse_reduce(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let line = reduced_line(gid);
+    if (line.x == 0u) {
         return;
     }
-    let i = pair.start[side] + gid.x;
-    let blocks = (pair.n[1u - side] + TILE - 1u) / TILE;
+    let i = line.y;
+    let blocks = line.z;
     var acc = EMPTY_LSE;
-    if (side == 0u) {
+    if (gid.y == 0u) {
         for (var t = 0u; t < blocks; t++) {
             acc = lse_combine(acc, to_floats(row_part[i * p.col_blocks + t]));
         }
@@ -245,15 +256,14 @@ fn best_partials(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_i
 
 @compute @workgroup_size(64)
 fn best_reduce(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let pair = pairs[gid.z];
-    let side = gid.y;
-    if (gid.x >= pair.n[side]) {
+    let line = reduced_line(gid);
+    if (line.x == 0u) {
         return;
     }
-    let i = pair.start[side] + gid.x;
-    let blocks = (pair.n[1u - side] + TILE - 1u) / TILE;
+    let i = line.y;
+    let blocks = line.z;
     var acc = vec2<u32>(bitcast<u32>(NEG), 0u);
-    if (side == 0u) {
+    if (gid.y == 0u) {
         for (var t = 0u; t < blocks; t++) {
             acc = best_combine(acc, row_part[i * p.col_blocks + t]);
         }

@@ -7,10 +7,9 @@ use crate::error::Result;
 use crate::gpu::{GpuContext, Readback, Recorder};
 use crate::matcher::buffers::{Buffers, ImageBuffers};
 use crate::matcher::config::MatcherConfig;
-use crate::matcher::decisions::{confidence_threshold, keep_threshold};
 use crate::matcher::engine::{Engine, Recount};
 use crate::matcher::kernels::compact::Points;
-use crate::matcher::kernels::confidence::{ConfidenceBuffers, ImageCounts, Thresholds};
+use crate::matcher::kernels::confidence::ImageCounts;
 use crate::matcher::kernels::pairs::Pairs;
 use crate::matcher::layout::{step, Layout, Step, Transition};
 use crate::matcher::matches::Matches;
@@ -105,7 +104,7 @@ impl<E: Engine> Model<E> {
                 .as_ref()
                 .filter(|_| layer + 1 < cfg.n_layers && decides_any);
             if let Some(weights) = decide {
-                self.record_pair_counts(&mut rec, b, (cfg, weights), layer, (n, &pairs));
+                self.record_counts(&mut rec, b, (cfg, weights), layer, (n, &pairs));
                 let bytes = Workspace::<E::Scratch>::counts_bytes(live);
                 rec.copy(&b.counts, 0, ws.counts_rb[0].staging(), 0, bytes);
             }
@@ -207,38 +206,6 @@ impl<E: Engine> Model<E> {
             self.gpu.write(&b.tables.moves, 0, moves);
             let pairs = Pairs::sized(&b.tables.moves, moves.len() as u32, [0; 2]);
             self.shared.record_moves(rec, &mut b.img, rows, &pairs);
-        }
-    }
-
-    /// Confidence and matchability of every live point, counted per pair and image.
-    fn record_pair_counts(
-        &self,
-        rec: &mut Recorder,
-        b: &Buffers<E::Scratch>,
-        (cfg, weights): (&MatcherConfig, &wgpu::Buffer),
-        layer: usize,
-        (rows, pairs): ([u32; 2], &Pairs),
-    ) {
-        for i in 0..2 {
-            let t = Thresholds {
-                n: 0,
-                use_confidence: cfg.early_exit() as u32,
-                lambda: confidence_threshold(layer, cfg.n_layers),
-                keep_above: keep_threshold(cfg),
-                image: i as u32,
-                slot: 0,
-                _pad: [0; 2],
-            };
-            let img = &b.img[i];
-            rec.stage("confidence");
-            let bufs = ConfidenceBuffers {
-                x: img.live().0,
-                weights,
-                out: (&img.conf, &img.matchability, &img.keep),
-                counts: &b.counts,
-            };
-            self.engine
-                .record_confidence(rec, &b.scratch, (&t, &bufs), rows, pairs);
         }
     }
 }
