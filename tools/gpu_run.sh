@@ -49,6 +49,12 @@ LGW_BENCH_SIZES=1024,2048,4096 LGW_BENCH_REPS=3 LGW_BENCH_KERNELS=gpu,gpu-f16,cp
 [ "${PIPESTATUS[0]}" -eq 0 ] || { echo "bench FAILED"; status=1; }
 cp target/bench/matcher.json "$out/" 2>/dev/null
 
+step "2b. batches (match_batch) against one pair at a time, tiled kernels"
+LGW_BENCH_BATCH=1,4,16,64 LGW_BENCH_SIZES=512,1024 LGW_BENCH_KERNELS=gpu timeout 60 "$work/matcher-bench" --bench 2>&1 |
+    tee "$out/batch.log"
+[ "${PIPESTATUS[0]}" -eq 0 ] || { echo "batch bench FAILED"; status=1; }
+cp target/bench/matcher_batch.json "$out/" 2>/dev/null
+
 step "3. the official matcher on CUDA"
 PYTHONPATH=$pack PYTHONUNBUFFERED=1 timeout 120 python3 tools/bench_reference.py --device cuda \
     --sizes 1024,2048,4096 --repeats 5 --weights "$work/weights/disk_lightglue.safetensors" \

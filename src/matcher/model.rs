@@ -6,7 +6,6 @@ use std::sync::Mutex;
 use crate::error::{Error, Result};
 use crate::features::{Features, GpuFeatures};
 use crate::gpu::{GpuContext, Profiler, Recorder};
-use crate::matcher::batch::{BatchInput, BatchStats};
 use crate::matcher::config::MatcherConfig;
 use crate::matcher::engine::Engine;
 use crate::matcher::matches::Matches;
@@ -227,13 +226,7 @@ impl<E: Engine> Model<E> {
                 .collect());
         }
         if self.engine.batches() {
-            // One batch: every dispatch serves all candidates.
-            let pairs: Vec<_> = candidates.iter().map(|c| (*query, *c)).collect();
-            let mut stats = BatchStats::default();
-            let src = BatchInput::Host(&pairs);
-            let wait = Wait::Block;
-            let out = pollster::block_on(self.match_batch(src, &self.config, wait, &mut stats));
-            return out.into_iter().collect();
+            return self.one_to_many_batch(query, candidates);
         }
         let mut ws = self.take_workspace(m, most)?;
         let out = self.one_to_many(&mut ws, query, candidates);

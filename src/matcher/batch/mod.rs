@@ -122,6 +122,19 @@ impl<E: Engine> Model<E> {
             .collect()
     }
 
+    /// One query against checked candidates as one batch: every dispatch serves all of them.
+    pub(crate) fn one_to_many_batch(
+        &self,
+        query: &Features,
+        candidates: &[Features],
+    ) -> Result<Vec<Matches>> {
+        let pairs: Vec<_> = candidates.iter().map(|c| (*query, *c)).collect();
+        let mut stats = BatchStats::default();
+        let src = BatchInput::Host(&pairs);
+        let out = pollster::block_on(self.match_batch(src, &self.config, Wait::Block, &mut stats));
+        out.into_iter().collect()
+    }
+
     /// A host pair's sizes, if this model and device take it.
     fn check_host(&self, a: &Features, b: &Features) -> Result<PairSize> {
         let (dim, pd) = (self.variant.input_dim, self.variant.pos_dims);
