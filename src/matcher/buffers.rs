@@ -1,8 +1,9 @@
 //! The buffers of the points every kernel set uses: each image's inputs, states, pruning,
-//! head statistics and outputs.
+//! head statistics and outputs; the tables of pairs; and the shape that sizes them all.
 
 use crate::error::Result;
-use crate::gpu::GpuContext;
+use crate::gpu::{size_class, GpuContext};
+use crate::matcher::kernels::pairs::PAIR_ALIGN;
 use crate::weights::DIM;
 
 /// Buffers of one image that every kernel set uses.
@@ -103,7 +104,53 @@ pub(crate) struct Buffers<S> {
     /// The confidence kernel's (unconfident, kept) counts of both images of each pair.
     pub counts: wgpu::Buffer,
     /// The tables of pairs.
-    pub tables: crate::matcher::workspace::PairTables,
+    pub tables: PairTables,
     /// The kernel set's own buffers.
     pub scratch: S,
+}
+
+/// What a workspace holds: `cap` rows per side, pairs of at most `most` points per image, and
+/// up to `pairs` pairs. One pair alone has `cap == most`, both its size class.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Shape {
+    pub cap: [u32; 2],
+    pub most: [u32; 2],
+    pub pairs: u32,
+}
+
+impl Shape {
+    /// The size class that holds one pair of `m` and `n` points.
+    pub fn alone(m: usize, n: usize) -> Self {
+        let cap = [size_class(m as u64) as u32, size_class(n as u64) as u32];
+        Self {
+            cap,
+            most: cap,
+            pairs: 1,
+        }
+    }
+
+    /// The size class of a batch whose sides take `rows` rows, of pairs of at most `most`
+    /// points, `pairs` of them.
+    pub fn batch(rows: [u32; 2], most: [u32; 2], pairs: u32) -> Self {
+        let class = |v: u32| size_class(v as u64) as u32;
+        let cap = rows.map(|r| class(r).next_multiple_of(PAIR_ALIGN));
+        Self {
+            cap,
+            most: most.map(class),
+            pairs: class(pairs),
+        }
+    }
+}
+
+/// The tables of pairs that a submission reads (shared/pairs.wgsl): written by the host before
+/// it, each kind once per submission.
+pub(crate) struct PairTables {
+    /// One [`Pair::ALONE`]: a pair alone, sized by the live counts.
+    pub alone: wgpu::Buffer,
+    /// The pairs of the layer recorded.
+    pub layer: wgpu::Buffer,
+    /// The pairs whose assignment head runs (those that stop).
+    pub head: wgpu::Buffer,
+    /// The pairs as the compaction before the layer moves them.
+    pub moves: wgpu::Buffer,
 }

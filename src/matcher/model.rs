@@ -6,12 +6,13 @@ use std::sync::Mutex;
 use crate::error::{Error, Result};
 use crate::features::{Features, GpuFeatures};
 use crate::gpu::{GpuContext, Profiler, Recorder};
+use crate::matcher::buffers::Shape;
 use crate::matcher::config::MatcherConfig;
 use crate::matcher::engine::Engine;
 use crate::matcher::matches::Matches;
 use crate::matcher::run::{EncodedQuery, Run, Wait};
 use crate::matcher::units::{InputEncoding, LayerHead, Shared};
-use crate::matcher::workspace::{Shape, Workspace};
+use crate::matcher::workspace::Workspace;
 use crate::weights::{Variant, Weights};
 
 /// Workspaces kept for reuse (one per recent size class).

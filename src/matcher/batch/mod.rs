@@ -12,13 +12,14 @@ mod forward;
 
 use crate::error::{Error, Result};
 use crate::features::{Features, GpuFeatures};
+use crate::matcher::buffers::Shape;
 use crate::matcher::config::MatcherConfig;
 use crate::matcher::engine::Engine;
 use crate::matcher::layout::Layout;
 use crate::matcher::matches::Matches;
 use crate::matcher::model::Model;
 use crate::matcher::run::Wait;
-use crate::matcher::workspace::{Shape, Workspace};
+use crate::matcher::workspace::Workspace;
 
 /// Most pairs in one batch on the GPU; more are split.
 pub(crate) const MOST_PAIRS: usize = 256;

@@ -12,10 +12,10 @@ pub(crate) mod tiled;
 use crate::error::Result;
 use crate::gpu::{size_class, GpuContext, Recorder};
 use crate::matcher::buffers::ImageBuffers;
+use crate::matcher::buffers::Shape;
 use crate::matcher::config::{KernelChoice, Precision};
 use crate::matcher::kernels::confidence::{ConfidenceBuffers, Thresholds};
 use crate::matcher::kernels::pairs::Pairs;
-use crate::matcher::workspace::Shape;
 use crate::weights::Weights;
 
 /// One kernel set.

@@ -25,8 +25,8 @@ use crate::matcher::units::{linear, Norm};
 use crate::weights::{FfnWeights, Weights, DIM, HEADS, HEAD_DIM};
 
 use super::{most_points, Engine, Head, LoopDemand, Recount, Scratch};
+use crate::matcher::buffers::Shape;
 use crate::matcher::kernels::pairs::Pairs;
-use crate::matcher::workspace::Shape;
 
 const D: u32 = DIM as u32;
 

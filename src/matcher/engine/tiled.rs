@@ -7,6 +7,7 @@
 use crate::error::{Error, Result};
 use crate::gpu::{Counter, Counts, GpuContext, GpuCounts, GridRule, Recorder, Source};
 use crate::matcher::buffers::ImageBuffers;
+use crate::matcher::buffers::Shape;
 use crate::matcher::config::{KernelChoice, Precision};
 use crate::matcher::kernels::compact::Compact;
 use crate::matcher::kernels::confidence::{ConfidenceBuffers, ConfidenceLive, Thresholds};
@@ -18,7 +19,6 @@ use crate::matcher::kernels::tiled::attention::{Heads, TiledAttention};
 use crate::matcher::kernels::tiled::check_precision;
 use crate::matcher::kernels::tiled::product::{Projection, Rows, TiledProduct};
 use crate::matcher::units::{linear, Norm};
-use crate::matcher::workspace::Shape;
 use crate::tensors::Tensor;
 use crate::weights::{FfnWeights, Weights, DIM, HEADS, HEAD_DIM};
 
