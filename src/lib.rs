@@ -59,8 +59,10 @@ pub use extract::aliked::{Aliked, AlikedConfig, AlikedModel};
 pub use extract::disk::{Disk, DiskConfig, DiskWeights};
 pub use extract::{ExtractOptions, Extractor, ExtractorKind};
 pub use features::{Features, GpuFeatures, ImageFeatures};
-pub use gpu::{AdapterSummary, ContextOptions, GpuContext};
-pub use matcher::{KernelChoice, Matcher, MatcherConfig, Matches, Precision, Trace};
+pub use gpu::{AdapterSummary, ContextOptions, GpuContext, Pending};
+pub use matcher::{
+    GpuMatchInfo, GpuMatches, KernelChoice, Matcher, MatcherConfig, Matches, Precision, Trace,
+};
 pub use tensors::{DType, Tensor, TensorFile};
 pub use weights::{
     AssignmentWeights, CrossWeights, FfnWeights, SelfWeights, Variant, Weights, DIM, HEADS,

@@ -172,6 +172,8 @@ impl Readback {
     /// Maps and reads the staging buffer without blocking the thread: a helper thread waits
     /// for the GPU, and the buffer-map callback wakes the future, so an executor (or a render
     /// loop that polls once per frame) keeps running, and nothing spins, while the GPU works.
+    /// Where the caller drives the device ([`GpuContext::set_caller_polls`]) there is no
+    /// helper thread: each poll of the future polls the device without blocking.
     pub async fn wait_async<T: Pod>(&self, gpu: &GpuContext) -> Result<Vec<T>> {
         self.wait_async_for(gpu, None).await
     }
@@ -269,7 +271,8 @@ impl Future for MapFuture {
             return Poll::Ready(Some(r));
         }
         s.waker = Some(cx.waker().clone());
-        if !std::mem::replace(&mut s.polling, true) {
+        // A caller that drives the device runs the map callback from its own polls.
+        if !self.gpu.caller_polls() && !std::mem::replace(&mut s.polling, true) {
             // On native nothing drives wgpu's callbacks but polls of the device: one thread
             // blocks until the copy's submission is done; the map callback then wakes us.
             let device = self.gpu.device().clone();

@@ -105,6 +105,8 @@ struct Inner {
     subgroups: std::sync::Mutex<Vec<(u32, bool)>>,
     /// Told as pipelines are prepared (see `prepare.rs`).
     prepare_hook: std::sync::Mutex<Option<PrepareHook>>,
+    /// The caller polls the device (see [`GpuContext::set_caller_polls`]).
+    caller_polls: std::sync::atomic::AtomicBool,
 }
 
 impl std::fmt::Debug for GpuContext {
@@ -232,6 +234,7 @@ impl GpuContext {
                 loop_budget: Default::default(),
                 subgroups: Default::default(),
                 prepare_hook: Default::default(),
+                caller_polls: Default::default(),
             }),
         }
     }
@@ -299,6 +302,24 @@ impl GpuContext {
             .prepare_hook
             .lock()
             .unwrap_or_else(|p| p.into_inner()) = hook;
+    }
+
+    /// Says that the caller drives the device: a render loop that calls `device.poll` (or
+    /// polls our futures, which poll the device without blocking) every frame. The async
+    /// calls of the matcher and the extractors then start no thread of their own to wait for
+    /// the GPU: their futures complete when polled after the GPU is done, and wake their
+    /// waker from the buffer-map callback that the caller's `device.poll` runs. Off by
+    /// default, so that an async executor that never polls the device still makes progress.
+    /// Clones of this context share it.
+    pub fn set_caller_polls(&self, on: bool) {
+        use std::sync::atomic::Ordering;
+        self.inner.caller_polls.store(on, Ordering::Relaxed);
+    }
+
+    /// Whether the caller drives the device ([`GpuContext::set_caller_polls`]).
+    pub fn caller_polls(&self) -> bool {
+        use std::sync::atomic::Ordering;
+        self.inner.caller_polls.load(Ordering::Relaxed)
     }
 
     pub(super) fn prepare_hook(&self) -> Option<PrepareHook> {

@@ -13,6 +13,7 @@ mod profiler;
 mod recorder;
 mod shader;
 mod subgroups;
+mod task;
 
 pub use buffer::{size_class, Readback, STORAGE};
 pub use compose::F16;
@@ -25,3 +26,4 @@ pub use prepare::{stderr_progress, PrepareHook, PrepareProgress};
 pub use profiler::Profiler;
 pub use recorder::{read, write, Access, Bind, Grid, Recorder, RecorderState};
 pub use shader::{specialize, validate, ShaderSource};
+pub use task::Pending;

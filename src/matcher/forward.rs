@@ -11,6 +11,7 @@ use crate::matcher::buffers::Buffers;
 use crate::matcher::config::MatcherConfig;
 use crate::matcher::decisions::{confidence_threshold, keep_threshold, should_exit, should_prune};
 use crate::matcher::engine::{Engine, Head, Recount};
+use crate::matcher::gpu_matches::GpuMatches;
 use crate::matcher::kernels::compact::Points;
 use crate::matcher::kernels::confidence::{ConfidenceBuffers, ImageCounts, Thresholds};
 use crate::matcher::kernels::pairs::{Pair, Pairs};
@@ -54,6 +55,12 @@ struct Recorded {
     decides: bool,
 }
 
+/// The caller's match list, and where the submission that writes it goes.
+type ToGpu<'o, 'w> = (
+    Option<&'o GpuMatches>,
+    &'w mut Option<wgpu::SubmissionIndex>,
+);
+
 /// Where the layers ended.
 struct Exit<'a> {
     /// Layers run (the stop layer of the results).
@@ -79,6 +86,7 @@ impl<E: Engine> Model<E> {
         run: &mut Run<'_>,
     ) -> Result<Matches> {
         let wait = &run.wait;
+        let out = (run.out, &mut run.written);
         let mut trace = run.trace.as_deref_mut();
         let cfg = &run.config;
         let stats = &mut run.stats;
@@ -180,10 +188,10 @@ impl<E: Engine> Model<E> {
             live: (!emptied).then_some(at.n),
             cursor: &at,
         };
-        let out = self.finish(cfg, ws, counts, &exit, wait).await?;
+        let m = self.finish(cfg, ws, counts, (&exit, out), wait).await?;
         match exit.live {
-            Some(n) => self.trace_scores(ws, n, trace, out),
-            None => Ok(out),
+            Some(n) => self.trace_scores(ws, n, trace, m),
+            None => Ok(m),
         }
     }
 
@@ -337,13 +345,15 @@ impl<E: Engine> Model<E> {
         Ok(())
     }
 
-    /// Assignment at the exit layer, match filter, and the one readback of the results.
+    /// Assignment at the exit layer, match filter, and the one readback of the results; or,
+    /// with `out`, the match list written there and nothing read back (the result then
+    /// holds the stop layer only, and the submission goes to `written`).
     async fn finish(
         &self,
         cfg: &MatcherConfig,
         ws: &mut Workspace<E::Scratch>,
         counts: [u32; 2],
-        exit: &Exit<'_>,
+        (exit, (out, written)): (&Exit<'_>, ToGpu<'_, '_>),
         wait: &Wait,
     ) -> Result<Matches> {
         let mut rec = Recorder::new(&self.gpu, &mut ws.binds, "assignment");
@@ -360,6 +370,17 @@ impl<E: Engine> Model<E> {
             self.record_head(&mut rec, b, exit.stop - 1, (n, pair), None);
             self.shared
                 .record_filter(&mut rec, &b.img, &pair, cfg.filter_threshold);
+        }
+        if let Some(out) = out {
+            let outputs = (&b.img[0].matches, &b.img[0].scores);
+            self.shared
+                .match_list
+                .record(&mut rec, counts[0], outputs, &out.list());
+            *written = Some(rec.submit()?);
+            return Ok(Matches {
+                stop_layer: exit.stop,
+                ..Matches::empty(0, 0)
+            });
         }
         let (m, n) = (counts[0] as u64, counts[1] as u64);
         let staging = ws.out_rb.staging();

@@ -6,6 +6,7 @@ use crate::gpu::GpuContext;
 use crate::matcher::batch::{BatchInput, BatchStats};
 use crate::matcher::config::{KernelChoice, MatcherConfig, Precision};
 use crate::matcher::engine::{per_point::PerPoint, tiled::Tiled, Engine};
+use crate::matcher::gpu_matches::{GpuMatchInfo, GpuMatches};
 use crate::matcher::matches::{Matches, Trace};
 use crate::matcher::model::Model;
 use crate::matcher::run::{Run, RunStats, Wait};
@@ -251,13 +252,79 @@ impl Matcher {
         self.match_on_gpu(f0, f1, Wait::Async).await
     }
 
+    /// Matches features in GPU buffers and writes the matches into `out` on the GPU
+    /// (see [`GpuMatches`] for its layout), blocking until the list's submission is recorded
+    /// (not until the GPU has run it). Only the per-layer counts are read back; the matches,
+    /// scores and order are those of [`Matcher::match_gpu_features`]. `out` must hold
+    /// min(m, n) matches.
+    pub fn match_gpu_features_into(
+        &self,
+        f0: &GpuFeatures,
+        f1: &GpuFeatures,
+        out: &GpuMatches,
+    ) -> Result<GpuMatchInfo> {
+        pollster::block_on(self.match_into(f0, f1, out, Wait::Block))
+    }
+
+    /// [`Matcher::match_gpu_features_into`] without blocking the thread, for a frame loop:
+    /// the future resolves once the list's submission is recorded, so a render pass submitted
+    /// after that draws this match. Between layers it waits for the small per-layer counts;
+    /// with the tiled kernels the next layer is already submitted then, so the GPU does not
+    /// wait for the host. With [`GpuContext::set_caller_polls`] it starts no thread: poll it
+    /// once per frame ([`crate::Pending`]).
+    ///
+    /// ```no_run
+    /// # use lightglue_wgpu::*;
+    /// # fn run(matcher: std::sync::Arc<Matcher>, f0: GpuFeatures, f1: GpuFeatures) -> Result<()> {
+    /// matcher.gpu().set_caller_polls(true);
+    /// let out = GpuMatches::new(matcher.gpu(), f0.count.min(f1.count), 2)?;
+    /// let list = out.clone();
+    /// let mut task = Pending::new(async move {
+    ///     matcher.match_gpu_features_into_async(&f0, &f1, &list).await
+    /// });
+    /// loop {
+    ///     if let Some(info) = task.poll() {
+    ///         println!("stopped after {} layers", info?.stop_layer);
+    ///         break; // draw_indirect(&out.draw, 0) from here on
+    ///     }
+    ///     // render the frame
+    /// }
+    /// # Ok(()) }
+    /// ```
+    pub async fn match_gpu_features_into_async(
+        &self,
+        f0: &GpuFeatures,
+        f1: &GpuFeatures,
+        out: &GpuMatches,
+    ) -> Result<GpuMatchInfo> {
+        self.match_into(f0, f1, out, Wait::Async).await
+    }
+
+    async fn match_into(
+        &self,
+        f0: &GpuFeatures,
+        f1: &GpuFeatures,
+        out: &GpuMatches,
+        wait: Wait,
+    ) -> Result<GpuMatchInfo> {
+        let mut run = Run::new(&self.config, wait);
+        run.out = Some(out);
+        let m = with_model!(self, model => model.match_on_gpu(f0, f1, &mut run).await)?;
+        Ok(GpuMatchInfo {
+            stop_layer: m.stop_layer,
+            points: [f0.count, f1.count],
+            submission: run.written,
+        })
+    }
+
     async fn match_on_gpu(
         &self,
         f0: &GpuFeatures,
         f1: &GpuFeatures,
         wait: Wait,
     ) -> Result<Matches> {
-        with_model!(self, m => m.match_on_gpu(f0, f1, wait).await)
+        let mut run = Run::new(&self.config, wait);
+        with_model!(self, m => m.match_on_gpu(f0, f1, &mut run).await)
     }
 
     async fn match_host(

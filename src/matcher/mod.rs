@@ -2,6 +2,8 @@
 //!
 //! - [`Matcher`] (`lightglue.rs`): weights in, matches out; `model.rs` the calls up to the
 //!   forward pass, `forward.rs` the paper's Fig. 3 loop.
+//! - [`GpuMatches`] (`gpu_matches.rs`): matches written into buffers a render pass draws
+//!   from, with no readback.
 //! - [`decisions`]: the early-exit and pruning rules as pure functions.
 //! - `batch.rs`: many pairs through the layers at once, each with its own exit and pruning;
 //!   `layout.rs` where each pair lives on the GPU and what it does after a layer.
@@ -17,6 +19,7 @@ mod config;
 pub mod decisions;
 mod engine;
 mod forward;
+mod gpu_matches;
 #[doc(hidden)]
 pub mod kernels;
 mod layout;
@@ -29,6 +32,9 @@ mod workspace;
 
 pub use batch::BatchStats;
 pub use config::{KernelChoice, MatcherConfig, Precision};
+pub use gpu_matches::{
+    GpuMatchInfo, GpuMatches, MATCH_DRAW_BYTES, MATCH_DRAW_USAGE, MATCH_LIST_USAGE,
+};
 pub use lightglue::Matcher;
 pub use matches::{LayerTrace, Matches, Trace};
 pub use run::RunStats;

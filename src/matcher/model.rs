@@ -145,12 +145,13 @@ impl<E: Engine> Model<E> {
         out
     }
 
-    /// Matches features already in GPU buffers on this device.
+    /// Matches features already in GPU buffers on this device; with `run.out`, into the
+    /// caller's match list (the result then holds the stop layer only).
     pub async fn match_on_gpu(
         &self,
         f0: &GpuFeatures,
         f1: &GpuFeatures,
-        wait: Wait,
+        run: &mut Run<'_>,
     ) -> Result<Matches> {
         let pd = self.variant.pos_dims as u64;
         let dim = self.variant.input_dim as u64;
@@ -158,6 +159,18 @@ impl<E: Engine> Model<E> {
         self.check_gpu_features("image1", f1)?;
         let (m, n) = (f0.count, f1.count);
         self.check_size(m, n)?;
+        if let Some(out) = run.out {
+            if out.capacity() < m.min(n) {
+                return Err(Error::InvalidInput(format!(
+                    "the match list holds {} matches; {m} × {n} points may give {}",
+                    out.capacity(),
+                    m.min(n)
+                )));
+            }
+            if m == 0 || n == 0 {
+                out.clear(&self.gpu);
+            }
+        }
         if m == 0 || n == 0 {
             return Ok(Matches::empty(m, n));
         }
@@ -169,9 +182,8 @@ impl<E: Engine> Model<E> {
         }
         rec.submit()?;
         let sizes = [f0.image_size, f1.image_size];
-        let mut run = Run::new(&self.config, wait);
         let out = self
-            .forward(&mut ws, [m as u32, n as u32], sizes, &mut run)
+            .forward(&mut ws, [m as u32, n as u32], sizes, run)
             .await;
         self.give_back(ws);
         out

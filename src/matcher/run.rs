@@ -1,6 +1,7 @@
 //! One call of the matcher: its options, how it waits, and what it measured.
 
 use crate::matcher::config::MatcherConfig;
+use crate::matcher::gpu_matches::GpuMatches;
 use crate::matcher::matches::Trace;
 
 /// How the host waits for the per-layer counts.
@@ -26,6 +27,11 @@ pub(crate) struct Run<'t> {
     pub wait: Wait,
     pub profile: bool,
     pub stats: RunStats,
+    /// Where the matches go on the GPU instead of coming back (nothing is read back but
+    /// the per-layer counts).
+    pub out: Option<&'t GpuMatches>,
+    /// The submission that wrote `out`, once it is recorded.
+    pub written: Option<wgpu::SubmissionIndex>,
 }
 
 impl Run<'_> {
@@ -37,6 +43,8 @@ impl Run<'_> {
             wait,
             profile: false,
             stats: RunStats::default(),
+            out: None,
+            written: None,
         }
     }
 }

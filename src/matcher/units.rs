@@ -13,6 +13,7 @@ use crate::matcher::kernels::compact::{Compact, CompactBuffers};
 use crate::matcher::kernels::confidence::pack_weights;
 use crate::matcher::kernels::filter::{Filter, FilterSide};
 use crate::matcher::kernels::linear::{Linear, LinearKernel};
+use crate::matcher::kernels::match_list::MatchList;
 use crate::matcher::kernels::pairs::Pairs;
 use crate::matcher::kernels::rotary::{Encode, Rotary};
 use crate::matcher::kernels::MatView;
@@ -57,6 +58,7 @@ pub(crate) struct Shared {
     pub rotary: Rotary,
     pub compact: Compact,
     pub filter: Filter,
+    pub match_list: MatchList,
 }
 
 impl Shared {
@@ -66,6 +68,7 @@ impl Shared {
             rotary: Rotary::new(gpu)?,
             compact: Compact::new(gpu)?,
             filter: Filter::new(gpu)?,
+            match_list: MatchList::new(gpu)?,
         })
     }
 

@@ -102,7 +102,8 @@ impl<E: Engine> Model<E> {
                 }
                 (false, BatchInput::Gpu(pairs)) => {
                     let (a, b) = &pairs[ids[0]];
-                    self.match_on_gpu(a, b, wait).await.map(|m| vec![m])
+                    let mut run = crate::matcher::run::Run::new(cfg, wait);
+                    self.match_on_gpu(a, b, &mut run).await.map(|m| vec![m])
                 }
             };
             match got {

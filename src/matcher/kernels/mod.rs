@@ -9,6 +9,7 @@ pub mod compact;
 pub mod confidence;
 pub mod filter;
 pub mod linear;
+pub mod match_list;
 pub mod mlp;
 pub mod pairs;
 pub mod per_point;
