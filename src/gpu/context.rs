@@ -239,6 +239,13 @@ impl GpuContext {
         }
     }
 
+    /// The features this crate uses where the adapter has them (f16 storage, subgroups,
+    /// timestamps, the pipeline cache; none is required): ask for these, intersected with
+    /// `adapter.features()`, when creating a device to hand to [`GpuContext::from_device`].
+    pub fn optional_features() -> wgpu::Features {
+        OPTIONAL_FEATURES
+    }
+
     /// The wgpu device.
     pub fn device(&self) -> &wgpu::Device {
         &self.inner.device
