@@ -269,6 +269,62 @@ pub fn aliked(a: AlikedWidths, w: f64, h: f64, k: f64) -> Vec<KernelCost> {
     v
 }
 
+/// DISK on a `w × h` image with `k` keypoints, as the crate's kernels do it: kornia's U-Net
+/// (5×5 convolutions, 3 → 16 → 32 → 64 → 64 → 64 down, 128 → 64, 128 → 64, 96 → 64 up at
+/// halving resolutions) as products over their taps (register tiles without workgroup tiles,
+/// so the per-point efficiency), instance norms and pooling as memory passes, the last
+/// block's heatmap channel everywhere and its 128 descriptor channels at the keypoints only,
+/// then the NMS and the top-k selection as memory passes.
+pub fn disk(w: f64, h: f64, k: f64) -> Vec<KernelCost> {
+    let mut v = Vec::new();
+    let down = [3.0, 16.0, 32.0, 64.0, 64.0, 64.0];
+    for i in 0..5 {
+        let px = w * h / 4f64.powi(i as i32);
+        if i > 0 {
+            v.push(elementwise(
+                "avg pool, norm, PReLU",
+                px * down[i],
+                8.0,
+                F32 * px * down[i] * 6.0,
+            ));
+        }
+        v.push(product(
+            "down conv 5×5",
+            px,
+            25.0 * down[i],
+            down[i + 1],
+            0.0,
+        ));
+    }
+    for (j, (cin, cout)) in [(128.0, 64.0), (128.0, 64.0), (96.0, 64.0), (80.0, 1.0)]
+        .into_iter()
+        .enumerate()
+    {
+        let px = w * h / 4f64.powi(3 - j as i32);
+        v.push(elementwise(
+            "upsample, norm, PReLU",
+            px * cin,
+            8.0,
+            F32 * px * cin * 6.0,
+        ));
+        v.push(product("up conv 5×5", px, 25.0 * cin, cout, 0.0));
+    }
+    v.push(product(
+        "descriptors at the keypoints (5×5, 80 → 128)",
+        k,
+        25.0 * 80.0,
+        128.0,
+        0.0,
+    ));
+    v.push(elementwise(
+        "NMS, candidates, top-k",
+        w * h * 4.0,
+        10.0,
+        F32 * w * h * 8.0,
+    ));
+    v
+}
+
 /// A GPU for the roofline estimate.
 #[derive(Clone, Copy, Debug)]
 pub struct Gpu {

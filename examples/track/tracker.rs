@@ -122,6 +122,13 @@ impl Tracker {
         Ok(finished.then(|| self.history.back()).flatten())
     }
 
+    /// Whether frame `t` becomes the keyframe.
+    fn renews_keyframe(&self, t: usize) -> bool {
+        self.settings
+            .keyframe
+            .is_some_and(|every| t.is_multiple_of(every))
+    }
+
     fn list(&mut self) -> lightglue_wgpu::Result<GpuMatches> {
         match self.spare.pop() {
             Some(l) => Ok(l),
@@ -141,7 +148,7 @@ impl Tracker {
             .renderer
             .frame(self.gpu.device(), self.gpu.queue(), &frame);
         let previous = self.history.back().map(|f| f.features.clone());
-        let renew = self.settings.keyframe.is_some_and(|every| t % every == 0);
+        let renew = self.renews_keyframe(t);
         let key = self
             .keyframe
             .as_ref()
@@ -214,7 +221,7 @@ impl Tracker {
             image,
             times: done.times,
         };
-        if self.settings.keyframe.is_some_and(|every| t % every == 0) {
+        if self.renews_keyframe(t) {
             self.keyframe = Some((t, done.features.clone()));
         }
         self.history.push_back(tracked);
