@@ -106,14 +106,16 @@ fn main() {
             let staged = case.stages(frames);
             let busy = case.busy(frames);
             let looped = case.pipelined(ex.clone(), matcher.clone(), frames);
-            let row = report(kind, k, &staged, &busy, looped);
+            let mut row = report(kind, k, &staged, &busy, looped);
+            let mut stops = staged.stops.clone();
+            stops.sort();
+            row["gpu_estimate"] = estimate(kind, k, stops[stops.len() / 2], (w as f64, h as f64));
             rows.push(row);
         }
     }
     let report = serde_json::json!({
         "adapter": gpu.adapter().name, "driver": gpu.adapter().driver,
         "frame": [w, h], "frames": frames, "cases": rows,
-        "gpu_estimate": estimate(&kinds, &points, (w as f64, h as f64)),
     });
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/bench");
     std::fs::create_dir_all(&dir).unwrap();
@@ -316,56 +318,57 @@ fn report(kind: ExtractorKind, k: usize, s: &Staged, busy: &[f64], fps: f64) -> 
     })
 }
 
-/// The cost model's frame on two GPU classes: the extraction, the match at its worst (9
-/// layers, nothing pruned; 4 µs per dispatch, a 30 µs counts round trip per layer) and the
-/// draw (left out: a few thousand triangles), against 30 and 60 FPS. A model, not a
-/// measurement.
-fn estimate(kinds: &[ExtractorKind], points: &[usize], (w, h): (f64, f64)) -> serde_json::Value {
-    let mut out = Vec::new();
-    for &kind in kinds {
-        for &k in points {
-            let k = k as f64;
-            let extraction = match kind {
-                ExtractorKind::Disk => cost::disk(w, h, k),
-                ExtractorKind::Aliked(m) => {
-                    let wd = m.widths();
-                    let a = cost::AlikedWidths {
-                        c: wd.c.map(|v| v as f64),
-                        dim: wd.dim as f64,
-                        m: wd.m as f64,
-                    };
-                    cost::aliked(a, (w / 32.0).ceil() * 32.0, (h / 32.0).ceil() * 32.0, k)
-                }
+/// The cost model's frame on two GPU classes: the extraction, the match at the measured
+/// stop layer and at its worst (9 layers), nothing pruned (4 µs per dispatch, a 30 µs counts
+/// round trip per layer), the draw left out (a few thousand triangles); against 30 and 60
+/// FPS. A model, not a measurement.
+fn estimate(kind: ExtractorKind, k: usize, stop: usize, (w, h): (f64, f64)) -> serde_json::Value {
+    let k = k as f64;
+    let extraction = match kind {
+        ExtractorKind::Disk => cost::disk(w, h, k),
+        ExtractorKind::Aliked(m) => {
+            let wd = m.widths();
+            let a = cost::AlikedWidths {
+                c: wd.c.map(|v| v as f64),
+                dim: wd.dim as f64,
+                m: wd.m as f64,
             };
-            for g in cost::GPUS {
-                let ex: f64 = extraction
-                    .iter()
-                    .map(|c| cost::seconds(false, c, &g, 4e-6))
-                    .sum();
-                let layer: f64 = cost::layer(true, k, k)
-                    .iter()
-                    .map(|c| cost::seconds(true, c, &g, 4e-6))
-                    .sum();
-                let head: f64 = cost::assignment(true, k, k)
-                    .iter()
-                    .map(|c| cost::seconds(true, c, &g, 4e-6))
-                    .sum();
-                let matching = 9.0 * (layer + 30e-6) + head;
-                let frame = (ex + matching) * 1e3;
-                println!(
-                    "estimate {kind} {k} keypoints, {}: extract {:.2} ms, match {:.2} ms, frame {frame:.2} ms: {} 30 FPS, {} 60 FPS",
-                    g.name,
-                    ex * 1e3,
-                    matching * 1e3,
-                    if frame <= 1e3 / 30.0 { "fits" } else { "misses" },
-                    if frame <= 1e3 / 60.0 { "fits" } else { "misses" },
-                );
-                out.push(serde_json::json!({
-                    "extractor": kind.name(), "max_keypoints": k, "gpu": g.name,
-                    "extract_ms": ex * 1e3, "match_ms": matching * 1e3, "frame_ms": frame,
-                }));
-            }
+            cost::aliked(a, (w / 32.0).ceil() * 32.0, (h / 32.0).ceil() * 32.0, k)
         }
+    };
+    let mut out = Vec::new();
+    for g in cost::GPUS {
+        let sum = |ks: Vec<cost::KernelCost>, tiled| -> f64 {
+            ks.iter().map(|c| cost::seconds(tiled, c, &g, 4e-6)).sum()
+        };
+        let ex = sum(extraction.clone(), false);
+        let layer = sum(cost::layer(true, k, k), true);
+        let head = sum(cost::assignment(true, k, k), true);
+        let matching = |layers: f64| layers * (layer + 30e-6) + head;
+        let (adaptive, full) = (matching(stop as f64), matching(9.0));
+        let frame = |m: f64| (ex + m) * 1e3;
+        let fits = |ms: f64| match (ms <= 1e3 / 60.0, ms <= 1e3 / 30.0) {
+            (true, _) => "fits 60 FPS",
+            (false, true) => "fits 30 FPS",
+            _ => "misses 30 FPS",
+        };
+        println!(
+            "estimate {kind} {k} keypoints, {}: extract {:.2} ms, match {:.2} ms at stop {stop} \
+             ({:.2} ms at 9), frame {:.2} ms ({}), worst {:.2} ms ({})",
+            g.name,
+            ex * 1e3,
+            adaptive * 1e3,
+            full * 1e3,
+            frame(adaptive),
+            fits(frame(adaptive)),
+            frame(full),
+            fits(frame(full)),
+        );
+        out.push(serde_json::json!({
+            "gpu": g.name, "extract_ms": ex * 1e3, "stop_layer": stop,
+            "match_ms": adaptive * 1e3, "match_9_layers_ms": full * 1e3,
+            "frame_ms": frame(adaptive), "frame_9_layers_ms": frame(full),
+        }));
     }
     serde_json::Value::Array(out)
 }

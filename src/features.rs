@@ -319,7 +319,9 @@ impl ImageFeatures {
 /// Local features of one image in GPU buffers on the matcher's device: an extractor's output
 /// kept there ([`crate::Disk::extract_gpu`]), or buffers of the caller's own (a
 /// `wgpu::Buffer` is a shared handle: clone it in). `count` rows of each buffer are valid;
-/// [`crate::Matcher::match_gpu_features`] needs them `COPY_SRC`.
+/// [`crate::Matcher::match_gpu_features`] needs them `COPY_SRC`. The extractors' buffers are
+/// `STORAGE | COPY_SRC | COPY_DST` and their own (a later extraction does not overwrite them),
+/// so a render pass can bind the keypoints as a read-only storage buffer and draw from them.
 #[derive(Clone, Debug)]
 pub struct GpuFeatures {
     /// `[count, pos_dims]` f32: (x, y) pixels, plus (scale, orientation) for 4-D models.

@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # The GPU check, on a machine with an NVIDIA GPU, PyTorch and no Rust (see tools/gpu_check.sh,
-# which packs what this needs). Under 8 minutes (its steps time out after 190 + 150 + 120 s):
+# which packs what this needs). Under 10 minutes (its steps time out after 190 + 150 + 60 + 40 +
+# 120 s):
 #   1. the matcher's parity tests (tests/matcher.rs, DISK fixtures) on the GPU's Vulkan driver;
-#   2. the matcher bench (benches/matcher.rs) at 1024, 2048 and 4096 points;
+#   2. the matcher bench (benches/matcher.rs) at 1024, 2048 and 4096 points, batches (2b), and
+#      the real-time frame bench (benches/frame.rs, DISK at 512 and 1024 keypoints, 2c);
 #   3. the official PyTorch matcher on CUDA (fp32, flash, flash + mixed precision) on the
 #      same features and the same weights (tools/bench_reference.py);
 #   4. one table of both, ours/theirs per case (tools/bench_table.py).
@@ -20,7 +22,8 @@ status=0
 step() { echo; echo "== $*"; }
 
 xz -dc "$pack/disk_lightglue.safetensors.xz" >"$work/weights/disk_lightglue.safetensors"
-for b in matcher-tests matcher-bench; do
+xz -dc "$pack/disk_depth.safetensors.xz" >"$work/weights/disk_depth.safetensors"
+for b in matcher-tests matcher-bench frame-bench; do
     xz -dc "$pack/$b.xz" >"$work/$b" && chmod +x "$work/$b"
 done
 if ! ldconfig -p | grep -q 'libvulkan.so.1'; then
@@ -54,6 +57,12 @@ LGW_BENCH_BATCH=1,4,16,64 LGW_BENCH_SIZES=512,1024 LGW_BENCH_KERNELS=gpu timeout
     tee "$out/batch.log"
 [ "${PIPESTATUS[0]}" -eq 0 ] || { echo "batch bench FAILED"; status=1; }
 cp target/bench/matcher_batch.json "$out/" 2>/dev/null
+
+step "2c. real-time frames: DISK extraction, match into GpuMatches, draw, per frame (640×480)"
+LGW_BENCH_MODELS=disk LGW_BENCH_SIZES=512,1024 LGW_BENCH_FRAMES=20 timeout 40 "$work/frame-bench" --bench 2>&1 |
+    tee "$out/frame.log"
+[ "${PIPESTATUS[0]}" -eq 0 ] || { echo "frame bench FAILED"; status=1; }
+cp target/bench/frame.json "$out/" 2>/dev/null
 
 step "3. the official matcher on CUDA"
 PYTHONPATH=$pack PYTHONUNBUFFERED=1 timeout 120 python3 tools/bench_reference.py --device cuda \
