@@ -10,6 +10,7 @@
 //! ```sh
 //! cargo bench --bench frame
 //! LGW_BENCH_MODELS=disk LGW_BENCH_SIZES=512 LGW_BENCH_FRAMES=6 cargo bench --bench frame
+//! LGW_BENCH_FRAMES=0 LGW_BENCH_STOP=2 cargo bench --bench frame   # the estimates alone
 //! ```
 
 #[path = "../examples/track/draw.rs"]
@@ -58,6 +59,16 @@ fn main() {
     let points: Vec<usize> = env_list("LGW_BENCH_SIZES", "512,1024");
     let frames: usize = env_list("LGW_BENCH_FRAMES", "8")[0];
     let (w, h) = (640, 480);
+    if frames == 0 {
+        // The estimates alone, at the stop layer LGW_BENCH_STOP (no GPU work).
+        let stop: usize = env_list("LGW_BENCH_STOP", "2")[0];
+        for &kind in &kinds {
+            for &k in &points {
+                estimate(kind, k, stop, (w as f64, h as f64));
+            }
+        }
+        return;
+    }
     let gpu = GpuContext::new().expect("no adapter: apt-get install mesa-vulkan-drivers");
     println!(
         "adapter: {} ({:?}), driver {}; {w}×{h} frames, {frames} per case after one warm-up",
