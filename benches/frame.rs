@@ -78,20 +78,7 @@ fn main() {
     );
     let photo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/DSC_0410.JPG");
     let renderer = draw::Renderer::new(gpu.device(), FORMAT);
-    let target = gpu.device().create_texture(&wgpu::TextureDescriptor {
-        label: Some("bench target"),
-        size: wgpu::Extent3d {
-            width: w,
-            height: h,
-            depth_or_array_layers: 1,
-        },
-        mip_level_count: 1,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D2,
-        format: FORMAT,
-        usage: wgpu::TextureUsages::RENDER_ATTACHMENT,
-        view_formats: &[],
-    });
+    let target = draw::target(gpu.device(), (w, h), FORMAT);
     let view = target.create_view(&Default::default());
     let mut rows = Vec::new();
     for &kind in &kinds {

@@ -239,6 +239,28 @@ impl Renderer {
     }
 }
 
+/// A render target of `size` that can be drawn into and copied out (headless output).
+pub fn target(
+    device: &wgpu::Device,
+    (width, height): (u32, u32),
+    format: wgpu::TextureFormat,
+) -> wgpu::Texture {
+    device.create_texture(&wgpu::TextureDescriptor {
+        label: Some("target"),
+        size: wgpu::Extent3d {
+            width,
+            height,
+            depth_or_array_layers: 1,
+        },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format,
+        usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
+        view_formats: &[],
+    })
+}
+
 /// The style of a track `age` frames old in a trail of `trail` (the newest has squares).
 pub fn trail_style(size: [f32; 2], age: usize, trail: usize) -> Style {
     let t = age as f32 / trail.max(1) as f32;

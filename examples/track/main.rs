@@ -135,20 +135,7 @@ mod headless {
         let mut tracker = tracker(args, &gpu, FORMAT)?;
         std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
         let (w, h) = tracker.source.size();
-        let target = gpu.device().create_texture(&wgpu::TextureDescriptor {
-            label: Some("headless target"),
-            size: wgpu::Extent3d {
-                width: w,
-                height: h,
-                depth_or_array_layers: 1,
-            },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: FORMAT,
-            usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC,
-            view_formats: &[],
-        });
+        let target = draw::target(gpu.device(), (w, h), FORMAT);
         let view = target.create_view(&Default::default());
         let n = tracker.source.len().map_or(n, |len| len.min(n));
         let mut done = 0;

@@ -34,6 +34,17 @@ pub fn size_class(n: u64) -> u64 {
 impl GpuContext {
     /// A storage buffer of `bytes` (at least 4), checked against the device's limits.
     pub fn storage(&self, label: &str, bytes: u64) -> Result<wgpu::Buffer> {
+        self.buffer(label, bytes, STORAGE)
+    }
+
+    /// A buffer of `bytes` (at least 4) with `usage`, checked against the device's limits on
+    /// a buffer and on a storage binding.
+    pub fn buffer(
+        &self,
+        label: &str,
+        bytes: u64,
+        usage: wgpu::BufferUsages,
+    ) -> Result<wgpu::Buffer> {
         let bytes = bytes.max(4).next_multiple_of(4);
         let limits = self.limits();
         let max = limits
@@ -47,7 +58,7 @@ impl GpuContext {
         Ok(self.device().create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
             size: bytes,
-            usage: STORAGE,
+            usage,
             mapped_at_creation: false,
         }))
     }

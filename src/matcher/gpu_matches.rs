@@ -57,28 +57,11 @@ impl GpuMatches {
     pub fn new(gpu: &GpuContext, capacity: usize, vertices_per_match: u32) -> Result<Self> {
         let capacity = u32::try_from(capacity.max(1))
             .map_err(|_| Error::TooLarge(format!("{capacity} matches")))?;
-        let limits = gpu.limits();
-        let bytes = capacity as u64 * 8;
-        let max = limits
-            .max_buffer_size
-            .min(limits.max_storage_buffer_binding_size);
-        if bytes > max {
-            return Err(Error::TooLarge(format!(
-                "{capacity} matches need {bytes} bytes; this device binds at most {max}"
-            )));
-        }
-        let buffer = |label: &str, size: u64, usage: wgpu::BufferUsages| {
-            gpu.device().create_buffer(&wgpu::BufferDescriptor {
-                label: Some(label),
-                size,
-                usage,
-                mapped_at_creation: false,
-            })
-        };
+        let n = capacity as u64;
         let out = Self {
-            pairs: buffer("matches.pairs", bytes, MATCH_LIST_USAGE),
-            scores: buffer("matches.scores", capacity as u64 * 4, MATCH_LIST_USAGE),
-            draw: buffer("matches.draw", MATCH_DRAW_BYTES, MATCH_DRAW_USAGE),
+            pairs: gpu.buffer("matches.pairs", n * 8, MATCH_LIST_USAGE)?,
+            scores: gpu.buffer("matches.scores", n * 4, MATCH_LIST_USAGE)?,
+            draw: gpu.buffer("matches.draw", MATCH_DRAW_BYTES, MATCH_DRAW_USAGE)?,
             capacity,
             vertices: vertices_per_match,
         };
