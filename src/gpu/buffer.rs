@@ -282,8 +282,10 @@ impl Future for MapFuture {
             return Poll::Ready(Some(r));
         }
         s.waker = Some(cx.waker().clone());
-        // A caller that drives the device runs the map callback from its own polls.
-        if !self.gpu.caller_polls() && !std::mem::replace(&mut s.polling, true) {
+        // A caller that drives the device runs the map callback from its own polls; in a
+        // browser the page's event loop runs it.
+        let driven = self.gpu.caller_polls() || cfg!(target_arch = "wasm32");
+        if !driven && !std::mem::replace(&mut s.polling, true) {
             // On native nothing drives wgpu's callbacks but polls of the device: one thread
             // blocks until the copy's submission is done; the map callback then wakes us.
             let device = self.gpu.device().clone();

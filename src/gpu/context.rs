@@ -107,6 +107,8 @@ struct Inner {
     prepare_hook: std::sync::Mutex<Option<PrepareHook>>,
     /// The caller polls the device (see [`GpuContext::set_caller_polls`]).
     caller_polls: std::sync::atomic::AtomicBool,
+    /// An error of a scope popped in the background (a browser's), until reported.
+    deferred: super::scope::Deferred,
 }
 
 impl std::fmt::Debug for GpuContext {
@@ -221,7 +223,8 @@ impl GpuContext {
             });
         let limits = device.limits();
         let features = device.features();
-        let pipelines = PipelineCache::new(device.clone());
+        let deferred = super::scope::Deferred::default();
+        let pipelines = PipelineCache::new(device.clone(), deferred.clone());
         Self {
             inner: Arc::new(Inner {
                 device,
@@ -235,6 +238,7 @@ impl GpuContext {
                 subgroups: Default::default(),
                 prepare_hook: Default::default(),
                 caller_polls: Default::default(),
+                deferred,
             }),
         }
     }
@@ -280,11 +284,22 @@ impl GpuContext {
 
     /// `Err(DeviceLost)` once the device is gone (known for devices this crate created; a
     /// caller's device shows it through errors of the next submission instead).
+    /// In a browser, also the validation error of an earlier call, once (see `scope.rs`).
     pub fn check_lost(&self) -> Result<()> {
-        match self.inner.lost.lock().expect("lost flag").as_ref() {
-            Some(why) => Err(Error::DeviceLost(why.clone())),
+        if let Some(why) = self.inner.lost.lock().expect("lost flag").as_ref() {
+            return Err(Error::DeviceLost(why.clone()));
+        }
+        match super::scope::take(&self.inner.deferred) {
+            Some(e) => Err(Error::Gpu {
+                context: "an earlier GPU call".into(),
+                source: e.into(),
+            }),
             None => Ok(()),
         }
+    }
+
+    pub(super) fn deferred(&self) -> &super::scope::Deferred {
+        &self.inner.deferred
     }
 
     pub(super) fn loop_budget_cell(&self) -> &std::sync::OnceLock<Option<u32>> {

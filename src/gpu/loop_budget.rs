@@ -54,8 +54,12 @@ pub(crate) fn budget_of(probe: LoopProbe) -> Option<u32> {
 impl GpuContext {
     /// The most loop iterations one shader invocation may take on this device before the
     /// driver silently ends its loops, or `None` where there is no such limit. Probed on the
-    /// first call and cached.
+    /// first call and cached. In a browser: `None`, unprobed (the probe's readback could not
+    /// be waited for; WebGPU implementations do not end loops early).
     pub fn loop_budget(&self) -> Result<Option<u32>> {
+        if cfg!(target_arch = "wasm32") {
+            return Ok(None);
+        }
         if let Some(b) = self.loop_budget_cell().get() {
             return Ok(*b);
         }

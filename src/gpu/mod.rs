@@ -3,6 +3,7 @@
 //! Nothing here knows about LightGlue; the model code composes these pieces.
 
 mod buffer;
+mod clock;
 mod compose;
 mod context;
 mod counts;
@@ -11,11 +12,13 @@ mod pipeline;
 mod prepare;
 mod profiler;
 mod recorder;
+mod scope;
 mod shader;
 mod subgroups;
 mod task;
 
 pub use buffer::{size_class, Readback, STORAGE};
+pub(crate) use clock::Instant;
 pub use compose::F16;
 pub use context::{AdapterSummary, ContextOptions, GpuContext, PIPELINE_CACHE_ENV};
 pub use counts::{Counter, Counts, GpuCounts, GridRule, Source, ENTRIES};

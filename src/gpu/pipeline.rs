@@ -3,7 +3,9 @@
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
+
+use super::Instant;
 
 use crate::error::{Error, Result};
 
@@ -157,14 +159,16 @@ struct State {
 /// driver's compiled pipelines even where the driver keeps no cache of its own.
 pub struct PipelineCache {
     device: wgpu::Device,
+    deferred: super::scope::Deferred,
     state: Mutex<State>,
     stored: Mutex<Option<StoredCache>>,
 }
 
 impl PipelineCache {
-    pub(crate) fn new(device: wgpu::Device) -> Self {
+    pub(crate) fn new(device: wgpu::Device, deferred: super::scope::Deferred) -> Self {
         Self {
             device,
+            deferred,
             state: Mutex::new(State::default()),
             stored: Mutex::new(None),
         }
@@ -409,7 +413,7 @@ impl PipelineCache {
         if let Some(s) = self.lock_stored().as_mut() {
             s.dirty = true;
         }
-        if let Some(e) = pollster::block_on(scope.pop()) {
+        if let Some(e) = super::scope::pop_now(scope, &self.deferred) {
             return Err(shader_error(format!("wgpu rejected {name}: {e}")));
         }
         Ok(Kernel {

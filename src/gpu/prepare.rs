@@ -7,8 +7,8 @@
 //! pipeline created since its last call once, with no workgroups (nothing runs, nothing is
 //! read or written), times each, tells a progress hook, and stores wgpu's pipeline cache.
 
+use super::Instant;
 use std::sync::Arc;
-use std::time::Instant;
 
 use crate::error::{Error, Result};
 
@@ -39,8 +39,14 @@ impl GpuContext {
     /// also logged at debug level) and writes wgpu's pipeline cache file where one is used.
     /// Matchers and extractors call this when they are built; it costs a fraction of a
     /// millisecond per pipeline once the driver's cache is warm.
+    ///
+    /// In a browser this does nothing: WebGPU compiles when a pipeline is created, and a
+    /// dispatch there could not be waited for.
     pub fn prepare_pipelines(&self) -> Result<()> {
         let pending = self.pipelines().take_pending();
+        if cfg!(target_arch = "wasm32") {
+            return Ok(());
+        }
         if !pending.is_empty() {
             let hook = self.prepare_hook();
             let adapter = self.adapter().name.clone();

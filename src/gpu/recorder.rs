@@ -450,7 +450,7 @@ impl<'a> Recorder<'a> {
         if let Some(e) = self.error.take() {
             // Nothing of a recording with a misfit dispatch runs.
             while let Some(scope) = self.scopes.pop() {
-                drop(pollster::block_on(scope.pop()));
+                drop(super::scope::pop_now(scope, self.gpu.deferred()));
             }
             return Err(e);
         }
@@ -466,7 +466,7 @@ impl<'a> Recorder<'a> {
         let index = self.gpu.queue().submit([self.encoder.finish()]);
         let mut error = None;
         while let Some(scope) = self.scopes.pop() {
-            if let Some(e) = pollster::block_on(scope.pop()) {
+            if let Some(e) = super::scope::pop_now(scope, self.gpu.deferred()) {
                 error.get_or_insert(e);
             }
         }

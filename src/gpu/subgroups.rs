@@ -17,8 +17,10 @@ impl GpuContext {
             lanes.is_power_of_two() && lanes <= 128,
             "lanes: a power of two"
         );
+        // In a browser the probe's readback could not be waited for: no shuffles there.
         if !self.features().contains(wgpu::Features::SUBGROUP)
             || self.adapter().subgroup_min_size < lanes
+            || cfg!(target_arch = "wasm32")
         {
             return Ok(false);
         }

@@ -136,7 +136,7 @@ impl<E: Engine> Model<E> {
             let kept = match moves {
                 None => n,
                 Some(m) => {
-                    let waited = std::time::Instant::now();
+                    let waited = crate::gpu::Instant::now();
                     let rb = &ws.counts_rb[layer % 2];
                     let c: Vec<ImageCounts> =
                         read(&self.gpu, rb, Some(current.index.clone()), wait).await?;

@@ -115,7 +115,7 @@ impl<E: Engine> Model<E> {
         f1: &Features<'_>,
         run: &mut Run<'_>,
     ) -> Result<Matches> {
-        let started = std::time::Instant::now();
+        let started = crate::gpu::Instant::now();
         let (dim, pd) = (self.variant.input_dim, self.variant.pos_dims);
         f0.validate("image0", dim, pd)?;
         f1.validate("image1", dim, pd)?;
