@@ -245,3 +245,69 @@ fn eight_thousand_points() {
         );
     }
 }
+
+/// The weights stored as F16 (what the web page downloads: half the bytes,
+/// `tools/f16_weights.py`) give the same matches, stop layers and pruning on the fixtures.
+#[test]
+fn f16_stored_weights_give_the_same_matches() {
+    use safetensors::tensor::{Dtype, TensorView};
+    let path = common::weights_path(lightglue_wgpu::weights::pretrained::Pretrained::DiskLightGlue);
+    let bytes = std::fs::read(path).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let halves: Vec<(String, Vec<usize>, Vec<u8>)> = st
+        .tensors()
+        .into_iter()
+        .map(|(name, v)| {
+            assert_eq!(v.dtype(), Dtype::F32, "{name}");
+            let h: Vec<u8> = v
+                .data()
+                .chunks_exact(4)
+                .flat_map(|c| {
+                    let x = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+                    half::f16::from_f32(x).to_le_bytes()
+                })
+                .collect();
+            (name, v.shape().to_vec(), h)
+        })
+        .collect();
+    let views: Vec<(String, TensorView)> = halves
+        .iter()
+        .map(|(n, s, h)| {
+            (
+                n.clone(),
+                TensorView::new(Dtype::F16, s.clone(), h).unwrap(),
+            )
+        })
+        .collect();
+    let f16 = safetensors::serialize(views, None).unwrap();
+    assert!(f16.len() < bytes.len() / 100 * 51, "F16 halves the file");
+    let g = gpu();
+    let full = Matcher::new(&g, &weights(), MatcherConfig::default()).unwrap();
+    let half = Matcher::new(
+        &g,
+        &Weights::from_bytes(&f16).unwrap(),
+        MatcherConfig::default(),
+    )
+    .unwrap();
+    for name in [
+        "disk_synth_tiny_32",
+        "disk_synth_easy_256",
+        "disk_synth_hard_256",
+    ] {
+        let p = Pair::load(&fixture(name));
+        let (a, b) = (p.features(0), p.features(1));
+        let want = full.match_features(&a, &b).unwrap();
+        let got = half.match_features(&a, &b).unwrap();
+        assert_eq!(got.matches0, want.matches0, "{name}: matches0");
+        assert_eq!(got.matches1, want.matches1, "{name}: matches1");
+        assert_eq!(got.stop_layer, want.stop_layer, "{name}: stop layer");
+        assert_eq!(
+            (got.prune0, got.prune1),
+            (want.prune0, want.prune1),
+            "{name}: pruning"
+        );
+        // The weights' rounding moves scores by up to 1.2e-2 (the hard pair), never a match.
+        let (e, _) = common::max_abs_diff(&got.scores0, &want.scores0);
+        assert!(e < 2e-2, "{name}: scores differ by {e}");
+    }
+}

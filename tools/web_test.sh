@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
-# The browser tests (tests/web.rs): the crate built for wasm32-unknown-unknown with wgpu's
-# WebGPU backend, run by wasm-bindgen-test-runner in headless Chromium (Chromium's WebGPU on
-# SwiftShader, a CPU implementation: Dawn does not reach lavapipe). Installs only what is
-# missing: the wasm32 target (rustup), wasm-bindgen-cli of the version Cargo.lock resolves
-# (cargo install, about 9 minutes on one core), Debian's chromium and chromium-driver.
+# The browser tests: tests/web.rs (the crate built for wasm32-unknown-unknown with wgpu's
+# WebGPU backend, run by wasm-bindgen-test-runner in headless Chromium: Chromium's WebGPU on
+# SwiftShader, a CPU implementation; Dawn does not reach lavapipe), then the demo page
+# (tests/web/page.mjs). Installs only what is missing: the wasm32 target (rustup),
+# wasm-bindgen-cli of the version Cargo.lock resolves (cargo install, a few minutes),
+# Debian's chromium and chromium-driver, nodejs and npm, npm's playwright-core.
 # The capabilities chromedriver starts Chromium with are in webdriver.json (WebGPU needs
 # --enable-unsafe-webgpu there).
 set -euo pipefail
@@ -27,4 +28,13 @@ cmp -s "$weights" target/web/disk_lightglue.safetensors || cp "$weights" target/
 export CHROMEDRIVER=${CHROMEDRIVER:-$(command -v chromedriver)}
 # SwiftShader compiles each kernel on the CPU: give a test more than the runner's 20 s.
 export WASM_BINDGEN_TEST_TIMEOUT=${WASM_BINDGEN_TEST_TIMEOUT:-900}
-cargo test --release --target wasm32-unknown-unknown --no-default-features --test web "$@"
+cargo test --release --target wasm32-unknown-unknown --no-default-features --test web
+
+# The demo page (web/), built as its README command does, loaded by playwright-core (npm, no
+# browser download: it drives Debian's chromium) from a static server of the test's own.
+command -v node >/dev/null && command -v npm >/dev/null ||
+    apt-get install -y --no-install-recommends nodejs npm
+bash web/build.sh
+[ -d tests/web/node_modules/playwright-core ] ||
+    (cd tests/web && npm install --no-save --no-audit --no-fund playwright-core@1.66)
+node tests/web/page.mjs

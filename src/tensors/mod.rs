@@ -168,11 +168,13 @@ impl TensorFile {
         Ok(Tensor::new(e.shape.clone(), data))
     }
 
-    /// A float tensor that must be F32 of exactly `shape` (the weight loader's check).
+    /// A float tensor of exactly `shape` with finite values (the weight loaders' check): F32,
+    /// or F16 widened (weights stored at half the size for a download, as the web page does;
+    /// `tools/f16_weights.py`).
     pub fn f32_exact(&self, name: &str, shape: &[usize]) -> Result<Tensor> {
         let expected = format!("F32 {shape:?}");
         let e = self.entry(name, &expected)?;
-        if e.dtype != DType::F32 || e.shape != shape {
+        if !matches!(e.dtype, DType::F32 | DType::F16) || e.shape != shape {
             return Err(Error::BadTensor {
                 name: name.into(),
                 found: format!("{} {:?}", e.dtype_name, e.shape),

@@ -98,7 +98,7 @@ var<workgroup> part: array<vec2<f32>, WG>;
 // Interior mask of the vec4 at column 4q of a padded row.
 fn interior(q: u32) -> vec4<bool> {
     let x = vec4<u32>(4u * q) + vec4<u32>(0u, 1u, 2u, 3u);
-    return x >= vec4<u32>(2u) & x < vec4<u32>(p.w + 2u);
+    return (x >= vec4<u32>(2u)) & (x < vec4<u32>(p.w + 2u));
 }
 
 // Mean and 1/sqrt(var + eps) of one channel (one workgroup per channel), reading whole

@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Builds the demo page: the module for wasm32 (web/src/lib.rs) through wasm-bindgen into
+# web/pkg, and the released DISK and LightGlue weights stored as F16 into web/weights (half
+# the download; the same matches, tests/api.rs). Both folders are ignored by git. Then serve
+# the repository's root with any static server and open /web/:
+#
+#   bash web/build.sh && python3 -m http.server 8000     # http://localhost:8000/web/
+#
+# Needs the wasm32 target and wasm-bindgen-cli of Cargo.lock's version (tools/web_test.sh
+# installs both) and the weights in the cache (tools/fetch_weights.sh).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo build --release --target wasm32-unknown-unknown -p lightglue-web
+wasm-bindgen --target web --no-typescript --out-dir web/pkg \
+    target/wasm32-unknown-unknown/release/lightglue_web.wasm
+cache=${LIGHTGLUE_WEIGHTS_DIR:-$HOME/.cache/lightglue-wgpu}
+mkdir -p web/weights
+for name in disk_depth disk_lightglue; do
+    src=$cache/$name.safetensors
+    [ -f "$src" ] || { echo "web/build.sh: no $src; run tools/fetch_weights.sh" >&2; exit 1; }
+    dst=web/weights/$name.f16.safetensors
+    [ "$dst" -nt "$src" ] || python3 tools/f16_weights.py "$src" "$dst"
+done
+size() { du -b "$1" | cut -f1; }
+echo "web/pkg/lightglue_web_bg.wasm: $(size web/pkg/lightglue_web_bg.wasm) bytes;" \
+    "weights: $(size web/weights/disk_depth.f16.safetensors) + $(size web/weights/disk_lightglue.f16.safetensors) bytes (f16)"

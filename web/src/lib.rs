@@ -1,0 +1,116 @@
+//! The demo page's module (`web/index.html`): DISK extraction and LightGlue matching on the
+//! page's WebGPU device, with the crate's async API (a browser cannot block). Built by
+//! `web/build.sh` with `wasm-bindgen --target web`.
+
+use lightglue_wgpu::{
+    ContextOptions, Disk, DiskConfig, DiskWeights, Extractor, GpuContext, Matcher, MatcherConfig,
+    TensorFile, Weights,
+};
+use wasm_bindgen::prelude::*;
+use web_time::Instant;
+
+/// DISK and LightGlue on the page's GPU, built once from the weights' bytes.
+#[wasm_bindgen]
+pub struct Demo {
+    gpu: GpuContext,
+    disk: Disk,
+    matcher: Matcher,
+}
+
+fn js(e: lightglue_wgpu::Error) -> JsError {
+    JsError::new(&e.to_string())
+}
+
+#[wasm_bindgen]
+impl Demo {
+    /// Requests a WebGPU device and builds DISK and the matcher from safetensors bytes (F32 or
+    /// F16). Fails with a message a person can act on when the browser has no WebGPU adapter
+    /// or its limits are too small for the kernels.
+    pub async fn create(disk_weights: Vec<u8>, matcher_weights: Vec<u8>) -> Result<Demo, JsError> {
+        let gpu = GpuContext::new_async(ContextOptions::default())
+            .await
+            .map_err(|e| JsError::new(&format!("no WebGPU device: {e}")))?;
+        let dw = TensorFile::from_bytes(&disk_weights, "disk weights").map_err(js)?;
+        let disk = Disk::new(&gpu, &DiskWeights::from_tensors(&dw).map_err(js)?).map_err(js)?;
+        let weights = Weights::from_bytes(&matcher_weights).map_err(js)?;
+        let matcher = Matcher::new(&gpu, &weights, MatcherConfig::default()).map_err(js)?;
+        // A kernel the browser's compiler rejected shows here, not at the first match.
+        gpu.check_lost().map_err(js)?;
+        Ok(Demo { gpu, disk, matcher })
+    }
+
+    /// What runs: the adapter and the matcher's kernel set, as JSON.
+    pub fn describe(&self) -> String {
+        let a = self.gpu.adapter();
+        serde_json::json!({
+            "adapter": a.name, "backend": format!("{:?}", a.backend),
+            "device_type": format!("{:?}", a.device_type),
+            "kernels": format!("{:?}", self.matcher.kernels()),
+            "max_storage_binding": self.gpu.limits().max_storage_buffer_binding_size,
+        })
+        .to_string()
+    }
+
+    /// Extracts up to `max_keypoints` from each image (row-major RGBA, as a canvas gives it)
+    /// and matches them. JSON: keypoints of both images, matches (index pairs), scores, stop
+    /// layer, and milliseconds per step.
+    #[allow(clippy::too_many_arguments)]
+    pub async fn run(
+        &self,
+        rgba0: Vec<u8>,
+        w0: u32,
+        h0: u32,
+        rgba1: Vec<u8>,
+        w1: u32,
+        h1: u32,
+        max_keypoints: u32,
+    ) -> Result<String, JsError> {
+        let config = DiskConfig {
+            max_keypoints: Some(max_keypoints as usize),
+            resize: None,
+            ..DiskConfig::default()
+        };
+        let options = lightglue_wgpu::ExtractOptions {
+            max_keypoints: config.max_keypoints,
+            resize: None,
+            detection_threshold: None,
+        };
+        let mut ms = Vec::new();
+        let mut features = Vec::new();
+        for (rgba, w, h) in [(rgba0, w0, h0), (rgba1, w1, h1)] {
+            let expected = w as usize * h as usize * 4;
+            if rgba.len() != expected {
+                return Err(JsError::new(&format!(
+                    "an image of {w} × {h} needs {expected} RGBA bytes, got {}",
+                    rgba.len()
+                )));
+            }
+            let rgb: Vec<u8> = rgba
+                .chunks_exact(4)
+                .flat_map(|p| [p[0], p[1], p[2]])
+                .collect();
+            let t = Instant::now();
+            let f = self
+                .disk
+                .extract_gpu_rgb8_async(&rgb, w, h, &options)
+                .await
+                .map_err(js)?;
+            let f = f.download_async(&self.gpu).await.map_err(js)?;
+            ms.push(t.elapsed().as_secs_f64() * 1e3);
+            features.push(f);
+        }
+        let t = Instant::now();
+        let m = self
+            .matcher
+            .match_features_async(&features[0].features(), &features[1].features())
+            .await
+            .map_err(js)?;
+        let match_ms = t.elapsed().as_secs_f64() * 1e3;
+        Ok(serde_json::json!({
+            "keypoints": [features[0].keypoints, features[1].keypoints],
+            "matches": m.matches, "scores": m.scores, "stop_layer": m.stop_layer,
+            "ms": {"extract0": ms[0], "extract1": ms[1], "match": match_ms},
+        })
+        .to_string())
+    }
+}
