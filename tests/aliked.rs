@@ -25,9 +25,14 @@ fn aliked(model: AlikedModel) -> &'static Aliked {
 fn small() -> &'static (TensorFile, Vec<u8>, u32, u32) {
     static SMALL: OnceLock<(TensorFile, Vec<u8>, u32, u32)> = OnceLock::new();
     SMALL.get_or_init(|| {
+        // The image as lossless PNG bytes (tools/README.md: the fixtures' image PNGs).
         let f = fixture("aliked_extract_small");
-        let (shape, rgb) = f.u8("image").unwrap();
-        (f, rgb, shape[1] as u32, shape[0] as u32)
+        let png = f.u8("image_png").unwrap().1;
+        let img = image::load_from_memory_with_format(&png, image::ImageFormat::Png)
+            .unwrap()
+            .to_rgb8();
+        let (w, h) = img.dimensions();
+        (f, img.into_raw(), w, h)
     })
 }
 

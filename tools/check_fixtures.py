@@ -89,7 +89,8 @@ ALIKED_SMALL_KEEP = {"n16": ("block1", "block2", "block3", "block4", "x1", "x2",
 
 def check_aliked_small(t, meta):
     h, w = 187, 245
-    expect(t, "image", [h, w, 3], np.uint8)
+    png = t["image_png"]
+    assert png.dtype == np.uint8 and bytes(png[:8]) == b"\x89PNG\r\n\x1a\n", "image_png: not a PNG"
     summary = json.loads(meta["summary"])
     ks = {}
     for m, d in (("n16", 128), ("n32", 128), ("t16", 64), ("n16rot", 128), ("n16_top100", 128)):
