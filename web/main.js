@@ -1,12 +1,14 @@
 // The demo page: fetch the module and the weights (kept in the browser's Cache Storage after
 // the first visit), extract and match two images on the page's WebGPU device, draw the
 // matches. URL parameters: size (long side the images are scaled to, default 640),
-// keypoints (default 1024), image0 / image1 (URLs; default the bundled pair).
+// keypoints (default 1024), kernels (auto, tiled or per_point), image0 / image1 (URLs; default
+// the bundled pair).
 import init, { Demo } from "./pkg/lightglue_web.js";
 
 const params = new URLSearchParams(location.search);
 const SIZE = Number(params.get("size") || 640);
 const KEYPOINTS = Number(params.get("keypoints") || 1024);
+const KERNELS = params.get("kernels") || "auto";
 const IMAGES = [
   params.get("image0") || "../assets/DSC_0410.JPG",
   params.get("image1") || "../assets/DSC_0411.JPG",
@@ -106,7 +108,8 @@ async function main() {
   say("Loading the module and the weights…");
   const [, disk, lightglue] = await Promise.all([init(), cached(WEIGHTS[0]), cached(WEIGHTS[1])]);
   say("Compiling the GPU kernels…");
-  demo = await Demo.create(disk.bytes, lightglue.bytes);
+  demo = await Demo.create(disk.bytes, lightglue.bytes, KERNELS);
+  window.lightglueDemo = demo; // for tests/web/bench.mjs
   const blobs = await Promise.all(IMAGES.map(async (u) => {
     const r = await fetch(u);
     if (!r.ok) throw new Error(`${u}: HTTP ${r.status}`);

@@ -4,49 +4,20 @@
 // WebGPU gets a message, not a hang. Saves target/web/page.png.
 //
 //   node tests/web/page.mjs          (tools/web_test.sh installs playwright-core and runs it)
-import http from "node:http";
 import fs from "node:fs";
 import path from "node:path";
-import { fileURLToPath } from "node:url";
-import { chromium } from "playwright-core";
+import { launch, load as loadPage, root, serve } from "./serve.mjs";
 
-const root = path.resolve(path.dirname(fileURLToPath(import.meta.url)), "../..");
-const types = { ".html": "text/html", ".js": "text/javascript", ".wasm": "application/wasm",
-  ".JPG": "image/jpeg", ".jpg": "image/jpeg", ".png": "image/png" };
-
-// Any static server serves the page; this one is the test's own.
-const server = http.createServer((req, res) => {
-  const file = path.join(root, decodeURIComponent(new URL(req.url, "http://x").pathname));
-  if (!file.startsWith(root) || !fs.existsSync(file) || fs.statSync(file).isDirectory()) {
-    const index = path.join(file, "index.html");
-    if (fs.existsSync(index)) return res.end(fs.readFileSync(index));
-    res.statusCode = 404;
-    return res.end("not found");
-  }
-  res.setHeader("Content-Type", types[path.extname(file)] || "application/octet-stream");
-  fs.createReadStream(file).pipe(res);
-});
-await new Promise((ok) => server.listen(0, "127.0.0.1", ok));
-const url = `http://127.0.0.1:${server.address().port}/web/?size=320&keypoints=256`;
+const [server, base] = await serve();
+const url = `${base}/web/?size=320&keypoints=256`;
 
 const fail = (msg) => { console.error(`page test: ${msg}`); process.exitCode = 1; };
-// Without the background-networking flags Chromium's connections to Google's hosts are
-// refused, many at a time, on machines without a network.
-const quiet = ["--no-sandbox", "--disable-quic", "--no-first-run", "--disable-background-networking",
-  "--disable-component-update", "--disable-sync"];
-const args = [...quiet, "--enable-unsafe-webgpu"];
-const executablePath = process.env.CHROMIUM || "/usr/bin/chromium";
-const browser = await chromium.launch({ executablePath, args, headless: true });
+const browser = await launch();
 try {
   const context = await browser.newContext({ viewport: { width: 900, height: 700 } });
   const page = await context.newPage();
   page.on("console", (m) => console.log(`  [page] ${m.text()}`));
-  const load = async () => {
-    const t = Date.now();
-    await page.goto(url);
-    await page.waitForFunction(() => document.body.dataset.state, null, { timeout: 600000 });
-    return { r: await page.evaluate(() => window.lightglue), seconds: (Date.now() - t) / 1e3 };
-  };
+  const load = () => loadPage(page, url);
   const first = await load();
   const r = first.r;
   if (r.error) throw new Error(`the page reported: ${r.error}`);
@@ -85,7 +56,7 @@ try {
   await context.close();
 
   // Without WebGPU: a message, not a hang.
-  const plain = await chromium.launch({ executablePath, args: [...quiet, "--disable-webgpu"], headless: true });
+  const plain = await launch(false);
   const p2 = await plain.newPage();
   await p2.goto(url);
   await p2.waitForFunction(() => document.body.dataset.state, null, { timeout: 60000 });

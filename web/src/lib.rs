@@ -3,8 +3,8 @@
 //! `web/build.sh` with `wasm-bindgen --target web`.
 
 use lightglue_wgpu::{
-    ContextOptions, Disk, DiskConfig, DiskWeights, Extractor, GpuContext, Matcher, MatcherConfig,
-    TensorFile, Weights,
+    ContextOptions, Disk, DiskConfig, DiskWeights, Extractor, GpuContext, KernelChoice, Matcher,
+    MatcherConfig, TensorFile, Weights,
 };
 use wasm_bindgen::prelude::*;
 use web_time::Instant;
@@ -26,17 +26,68 @@ impl Demo {
     /// Requests a WebGPU device and builds DISK and the matcher from safetensors bytes (F32 or
     /// F16). Fails with a message a person can act on when the browser has no WebGPU adapter
     /// or its limits are too small for the kernels.
-    pub async fn create(disk_weights: Vec<u8>, matcher_weights: Vec<u8>) -> Result<Demo, JsError> {
+    /// `kernels`: `auto` (tiled on GPUs, per-point on CPU adapters), `tiled` or `per_point`.
+    pub async fn create(
+        disk_weights: Vec<u8>,
+        matcher_weights: Vec<u8>,
+        kernels: String,
+    ) -> Result<Demo, JsError> {
+        let kernels: KernelChoice = kernels.parse().map_err(|e: String| JsError::new(&e))?;
         let gpu = GpuContext::new_async(ContextOptions::default())
             .await
             .map_err(|e| JsError::new(&format!("no WebGPU device: {e}")))?;
         let dw = TensorFile::from_bytes(&disk_weights, "disk weights").map_err(js)?;
         let disk = Disk::new(&gpu, &DiskWeights::from_tensors(&dw).map_err(js)?).map_err(js)?;
         let weights = Weights::from_bytes(&matcher_weights).map_err(js)?;
-        let matcher = Matcher::new(&gpu, &weights, MatcherConfig::default()).map_err(js)?;
+        let config = MatcherConfig::default().with_kernels(kernels);
+        let matcher = Matcher::new(&gpu, &weights, config).map_err(js)?;
         // A kernel the browser's compiler rejected shows here, not at the first match.
         gpu.check_lost().map_err(js)?;
         Ok(Demo { gpu, disk, matcher })
+    }
+
+    /// Matches a matcher fixture's pair (`kpts0`, `desc0`, `size0`, ... of
+    /// `tests/fixtures/*.safetensors`) `reps` times after one warm-up (`tests/web/bench.mjs`):
+    /// JSON with the points, stop layer, matches and milliseconds of each run.
+    pub async fn bench_pair(&self, fixture: Vec<u8>, reps: u32) -> Result<String, JsError> {
+        let f = TensorFile::from_bytes(&fixture, "fixture").map_err(js)?;
+        let k = |n: &str| -> Result<Vec<[f32; 2]>, JsError> {
+            Ok(f.f32(n)
+                .map_err(js)?
+                .data
+                .chunks(2)
+                .map(|c| [c[0], c[1]])
+                .collect())
+        };
+        let s = |n: &str| -> Result<[f32; 2], JsError> {
+            let t = f.f32(n).map_err(js)?.data;
+            Ok([t[0], t[1]])
+        };
+        let (k0, k1) = (k("kpts0")?, k("kpts1")?);
+        let (d0, d1) = (
+            f.f32("desc0").map_err(js)?.data,
+            f.f32("desc1").map_err(js)?.data,
+        );
+        let f0 = lightglue_wgpu::Features::new(&k0, &d0, s("size0")?);
+        let f1 = lightglue_wgpu::Features::new(&k1, &d1, s("size1")?);
+        let mut ms = Vec::new();
+        let mut last = None;
+        for _ in 0..=reps {
+            let t = Instant::now();
+            last = Some(
+                self.matcher
+                    .match_features_async(&f0, &f1)
+                    .await
+                    .map_err(js)?,
+            );
+            ms.push(t.elapsed().as_secs_f64() * 1e3);
+        }
+        let m = last.expect("one run at least");
+        Ok(serde_json::json!({
+            "points": [k0.len(), k1.len()], "stop_layer": m.stop_layer,
+            "matches": m.matches.len(), "warm_up_ms": ms[0], "ms": ms[1..],
+        })
+        .to_string())
     }
 
     /// What runs: the adapter and the matcher's kernel set, as JSON.
