@@ -137,6 +137,10 @@ pub enum Error {
     /// The input is too large for this device.
     #[error("too large for this device: {0}")]
     TooLarge(String),
+    /// The device's limits are below what a kernel needs (a browser's WebGPU defaults, a
+    /// small integrated GPU): the kernel and the limit are named.
+    #[error("this device's limits are too small for lightglue-wgpu: {0}")]
+    Limits(String),
 }
 
 /// `Result` with this crate's [`Error`].

@@ -311,3 +311,45 @@ fn f16_stored_weights_give_the_same_matches() {
         assert!(e < 2e-2, "{name}: scores differ by {e}");
     }
 }
+
+/// A device whose limits are below what the kernels need (as a browser's WebGPU defaults or a
+/// small GPU may be) is refused when the matcher is built, naming the kernel and the limit.
+#[test]
+fn limits_too_small_are_named() {
+    let instance =
+        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let adapter =
+        pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
+            .expect("no adapter: apt-get install mesa-vulkan-drivers");
+    let small = [
+        (
+            wgpu::Limits {
+                max_compute_invocations_per_workgroup: 128,
+                ..adapter.limits()
+            },
+            "invocations per workgroup",
+        ),
+        (
+            wgpu::Limits {
+                max_storage_buffers_per_shader_stage: 4,
+                ..adapter.limits()
+            },
+            "storage buffers",
+        ),
+    ];
+    for (limits, what) in small {
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            required_limits: limits,
+            ..Default::default()
+        }))
+        .unwrap();
+        let g = GpuContext::from_device(device, queue, Some(&adapter.get_info()));
+        match Matcher::new(&g, &weights(), MatcherConfig::default()) {
+            Err(lightglue_wgpu::Error::Limits(e)) => {
+                assert!(e.contains(what) && e.contains("kernel `"), "{e}")
+            }
+            Err(e) => panic!("{what}: expected Error::Limits, got {e}"),
+            Ok(_) => panic!("{what}: a device below the kernels' limits was accepted"),
+        }
+    }
+}

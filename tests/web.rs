@@ -18,6 +18,18 @@ const WEIGHTS: &[u8] = include_bytes!(concat!(
     "/target/web/disk_lightglue.safetensors"
 ));
 const TINY: &[u8] = include_bytes!("fixtures/disk_synth_tiny_32.safetensors");
+/// The small fixtures: an easy and a hard pair (stop layers 2 and 7, points pruned).
+const PAIRS: [(&str, &[u8]); 3] = [
+    ("disk_synth_tiny_32", TINY),
+    (
+        "disk_synth_easy_256",
+        include_bytes!("fixtures/disk_synth_easy_256.safetensors"),
+    ),
+    (
+        "disk_synth_hard_256",
+        include_bytes!("fixtures/disk_synth_hard_256.safetensors"),
+    ),
+];
 
 async fn gpu() -> GpuContext {
     GpuContext::new_async(ContextOptions::default())
@@ -65,46 +77,53 @@ fn ints(f: &TensorFile, name: &str) -> Vec<i32> {
 }
 
 #[wasm_bindgen_test]
-async fn tiny_pair_gives_the_official_matches_on_both_kernel_sets() {
+async fn small_fixtures_give_the_official_matches_on_both_kernel_sets() {
     let gpu = gpu().await;
     web_sys_log(&format!("adapter: {:?}", gpu.adapter()));
     let weights = Weights::from_bytes(WEIGHTS).unwrap();
-    let f = TensorFile::from_bytes(TINY, "disk_synth_tiny_32").unwrap();
-    let p = Pair::load(&f);
     for kernels in [KernelChoice::Tiled, KernelChoice::PerPoint] {
         let cfg = MatcherConfig::default().with_kernels(kernels);
         let m = Matcher::new(&gpu, &weights, cfg).unwrap();
-        let got = m
-            .match_features_async(&p.features(0), &p.features(1))
-            .await
-            .unwrap();
-        let what = format!("{:?}", m.kernels());
-        assert_eq!(
-            got.stop_layer as i32,
-            ints(&f, "adaptive.stop")[0],
-            "{what}: stop layer"
-        );
-        let want0 = ints(&f, "adaptive.matches0");
-        let want1 = ints(&f, "adaptive.matches1");
-        assert_eq!(got.matches0, want0, "{what}: matches0");
-        assert_eq!(got.matches1, want1, "{what}: matches1");
-        let prune = |n: &str| ints(&f, n).iter().map(|&v| v as u32).collect::<Vec<_>>();
-        assert_eq!(got.prune0, prune("adaptive.prune0"), "{what}: prune0");
-        assert_eq!(got.prune1, prune("adaptive.prune1"), "{what}: prune1");
-        let s = f.f32("adaptive.mscores0").unwrap().data;
-        let worst = got
-            .scores0
-            .iter()
-            .zip(&s)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0f32, f32::max);
-        // As tests/matcher.rs: SwiftShader's exp and sums differ from torch's in the 4th digit.
-        assert!(worst < 1e-3, "{what}: scores0 differ by {worst}");
-        web_sys_log(&format!(
-            "{what}: {} matches, stop {}",
-            got.matches.len(),
-            got.stop_layer
-        ));
+        for (name, bytes) in PAIRS {
+            let f = TensorFile::from_bytes(bytes, name).unwrap();
+            let p = Pair::load(&f);
+            let got = m
+                .match_features_async(&p.features(0), &p.features(1))
+                .await
+                .unwrap();
+            let what = format!("{name} on {:?}", m.kernels());
+            let stop = ints(&f, "adaptive.stop")[0];
+            assert_eq!(got.stop_layer as i32, stop, "{what}: stop layer");
+            assert_eq!(
+                got.matches0,
+                ints(&f, "adaptive.matches0"),
+                "{what}: matches0"
+            );
+            assert_eq!(
+                got.matches1,
+                ints(&f, "adaptive.matches1"),
+                "{what}: matches1"
+            );
+            let prune = |n: &str| ints(&f, n).iter().map(|&v| v as u32).collect::<Vec<_>>();
+            assert_eq!(got.prune0, prune("adaptive.prune0"), "{what}: prune0");
+            assert_eq!(got.prune1, prune("adaptive.prune1"), "{what}: prune1");
+            let s = f.f32("adaptive.mscores0").unwrap().data;
+            let worst = got
+                .scores0
+                .iter()
+                .zip(&s)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0f32, f32::max);
+            // Natively (tests/matcher.rs) within 1e-3. WGSL lets exp() err by 3 + 2|x| ULP and
+            // SwiftShader takes that room: 2.25e-3 on the hard pair's 7 tiled layers, with the
+            // same matches, stop layer and pruning.
+            assert!(worst < 3e-3, "{what}: scores0 differ by {worst}");
+            web_sys_log(&format!(
+                "{what}: {} matches, stop {}",
+                got.matches.len(),
+                got.stop_layer
+            ));
+        }
     }
 }
 

@@ -356,6 +356,14 @@ impl PipelineCache {
         let ep = &module.entry_points[ep_index];
         let (bindings, params_size) =
             reflect_bindings(&module, info.get_entry_point(ep_index)).map_err(shader_error)?;
+        let used = (&module, info.get_entry_point(ep_index));
+        check_limits(
+            &self.device.limits(),
+            name,
+            ep.workgroup_size,
+            used,
+            &bindings,
+        )?;
         let entries: Vec<wgpu::BindGroupLayoutEntry> = bindings
             .iter()
             .map(|b| wgpu::BindGroupLayoutEntry {
@@ -429,6 +437,63 @@ impl PipelineCache {
 
 /// Bindings of group 0 that the entry point uses, in binding order, and the size of its
 /// uniform block.
+/// `Err(Limits)` naming the kernel and the limit where the device cannot run it: its
+/// workgroup's invocations and size, its workgroup memory, its storage buffers. Checked
+/// before wgpu sees the pipeline, whose own error would not say which limit to raise.
+fn check_limits(
+    l: &wgpu::Limits,
+    name: &str,
+    [x, y, z]: [u32; 3],
+    (module, info): (&naga::Module, &naga::valid::FunctionInfo),
+    bindings: &[Binding],
+) -> Result<()> {
+    let limit = |what: String| Err(Error::Limits(format!("kernel `{name}` {what}")));
+    let invocations = x * y * z;
+    if invocations > l.max_compute_invocations_per_workgroup {
+        return limit(format!(
+            "runs {invocations} invocations per workgroup; this device allows {}",
+            l.max_compute_invocations_per_workgroup
+        ));
+    }
+    let most = [
+        l.max_compute_workgroup_size_x,
+        l.max_compute_workgroup_size_y,
+        l.max_compute_workgroup_size_z,
+    ];
+    if x > most[0] || y > most[1] || z > most[2] {
+        return limit(format!(
+            "has workgroups of {x}×{y}×{z}; this device allows {}×{}×{}",
+            most[0], most[1], most[2]
+        ));
+    }
+    let mut layouter = naga::proc::Layouter::default();
+    if layouter.update(module.to_ctx()).is_ok() {
+        let shared: u32 = module
+            .global_variables
+            .iter()
+            .filter(|(h, v)| v.space == naga::AddressSpace::WorkGroup && !info[*h].is_empty())
+            .map(|(_, v)| layouter[v.ty].size)
+            .sum();
+        if shared > l.max_compute_workgroup_storage_size {
+            return limit(format!(
+                "needs {shared} bytes of workgroup memory; this device allows {}",
+                l.max_compute_workgroup_storage_size
+            ));
+        }
+    }
+    let storage = bindings
+        .iter()
+        .filter(|b| b.kind != BindKind::Uniform)
+        .count() as u32;
+    if storage > l.max_storage_buffers_per_shader_stage {
+        return limit(format!(
+            "binds {storage} storage buffers; this device allows {} per shader stage",
+            l.max_storage_buffers_per_shader_stage
+        ));
+    }
+    Ok(())
+}
+
 fn reflect_bindings(
     module: &naga::Module,
     usage: &naga::valid::FunctionInfo,
