@@ -1,19 +1,24 @@
 // The demo page: fetch the module and the weights (kept in the browser's Cache Storage after
 // the first visit), extract and match two images on the page's WebGPU device, draw the
 // matches. URL parameters: size (long side the images are scaled to, default 640),
-// keypoints (default 1024), kernels (auto, tiled or per_point), image0 / image1 (URLs; default
-// the bundled pair).
+// keypoints (default 1024), extractor (disk, aliked-n16, aliked-n32, ...), kernels (auto,
+// tiled or per_point), image0 / image1 (URLs; default the bundled pair).
 import init, { Demo } from "./pkg/lightglue_web.js";
 
 const params = new URLSearchParams(location.search);
 const SIZE = Number(params.get("size") || 640);
 const KEYPOINTS = Number(params.get("keypoints") || 1024);
 const KERNELS = params.get("kernels") || "auto";
+const EXTRACTOR = params.get("extractor") || "disk";
 const IMAGES = [
   params.get("image0") || "../assets/DSC_0410.JPG",
   params.get("image1") || "../assets/DSC_0411.JPG",
 ];
-const WEIGHTS = ["weights/disk_depth.f16.safetensors", "weights/disk_lightglue.f16.safetensors"];
+// The extractor's weights and its matcher's, as web/build.sh writes them: DISK's as F16 (the
+// same matches at half the download), ALIKED's as F32 (F16 moves some of its keypoints).
+const WEIGHTS = EXTRACTOR === "disk"
+  ? ["weights/disk_depth.f16.safetensors", "weights/disk_lightglue.f16.safetensors"]
+  : [`weights/${EXTRACTOR.replace("-", "_")}.f32.safetensors`, "weights/aliked_lightglue.f32.safetensors"];
 
 const status = document.getElementById("status");
 const canvas = document.getElementById("view");
@@ -89,7 +94,7 @@ async function match(blobs, loaded) {
   r.sizes = images.map((im) => [im.w, im.h]);
   r.load_to_first_match_ms = loaded ? performance.now() - loaded : null;
   const info = JSON.parse(demo.describe());
-  say(`${r.keypoints[0].length} + ${r.keypoints[1].length} keypoints, ${r.matches.length} matches, ` +
+  say(`${info.extractor}: ${r.keypoints[0].length} + ${r.keypoints[1].length} keypoints, ${r.matches.length} matches, ` +
       `stop layer ${r.stop_layer} of 9\n` +
       `extract ${r.ms.extract0.toFixed(0)} + ${r.ms.extract1.toFixed(0)} ms, match ${r.ms.match.toFixed(0)} ms ` +
       `(${r.sizes.map((s) => s.join("×")).join(", ")}) on ${info.adapter || "the browser's adapter"} ` +
@@ -108,7 +113,7 @@ async function main() {
   say("Loading the module and the weights…");
   const [, disk, lightglue] = await Promise.all([init(), cached(WEIGHTS[0]), cached(WEIGHTS[1])]);
   say("Compiling the GPU kernels…");
-  demo = await Demo.create(disk.bytes, lightglue.bytes, KERNELS);
+  demo = await Demo.create(EXTRACTOR, disk.bytes, lightglue.bytes, KERNELS);
   window.lightglueDemo = demo; // for tests/web/bench.mjs
   const blobs = await Promise.all(IMAGES.map(async (u) => {
     const r = await fetch(u);

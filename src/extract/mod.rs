@@ -255,6 +255,22 @@ pub fn from_file(
     })
 }
 
+/// The extractor `kind` on `gpu` with weights from a parsed safetensors file (F32, or F16 as
+/// the web page downloads them): where there is no file system.
+pub fn from_tensors(
+    gpu: &GpuContext,
+    kind: ExtractorKind,
+    file: &crate::TensorFile,
+) -> Result<Box<dyn Extractor>> {
+    Ok(match kind {
+        ExtractorKind::Disk => Box::new(Disk::new(gpu, &disk::DiskWeights::from_tensors(file)?)?),
+        ExtractorKind::Aliked(m) => Box::new(Aliked::new(
+            gpu,
+            &aliked::AlikedWeights::from_tensors(m, file)?,
+        )?),
+    })
+}
+
 /// The extractor `kind` on `gpu` with its released weights, from the cache (fetched first
 /// if needed).
 pub fn pretrained(gpu: &GpuContext, kind: ExtractorKind) -> Result<Box<dyn Extractor>> {

@@ -55,6 +55,16 @@ try {
   if (second.r.matches.length !== r.matches.length) fail("a second load matched differently");
   await context.close();
 
+  // ALIKED-n16 and its LightGlue, the page's other extractor.
+  const ctx2 = await browser.newContext();
+  const { r: a, seconds } = await loadPage(await ctx2.newPage(), url + "&extractor=aliked-n16");
+  if (a.error) throw new Error(`the page reported, with ALIKED: ${a.error}`);
+  console.log(`aliked-n16 load ${seconds.toFixed(1)} s: ${a.keypoints.map((k) => k.length).join(" + ")} ` +
+    `keypoints, ${a.matches.length} matches, stop ${a.stop_layer}`);
+  if (a.extractor !== "aliked-n16") fail(`extractor ${a.extractor}`);
+  if (a.matches.length < 100 || a.drawn !== a.matches.length) fail(`ALIKED: ${a.matches.length} matches, ${a.drawn} drawn`);
+  await ctx2.close();
+
   // Without WebGPU: a message, not a hang.
   const plain = await launch(false);
   const p2 = await plain.newPage();

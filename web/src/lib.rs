@@ -1,19 +1,20 @@
-//! The demo page's module (`web/index.html`): DISK extraction and LightGlue matching on the
+//! The demo page's module (`web/index.html`): DISK or ALIKED extraction and LightGlue matching on the
 //! page's WebGPU device, with the crate's async API (a browser cannot block). Built by
 //! `web/build.sh` with `wasm-bindgen --target web`.
 
 use lightglue_wgpu::{
-    ContextOptions, Disk, DiskConfig, DiskWeights, Extractor, GpuContext, KernelChoice, Matcher,
-    MatcherConfig, TensorFile, Weights,
+    extract, ContextOptions, ExtractOptions, Extractor, ExtractorKind, GpuContext, KernelChoice,
+    Matcher, MatcherConfig, TensorFile, Weights,
 };
 use wasm_bindgen::prelude::*;
 use web_time::Instant;
 
-/// DISK and LightGlue on the page's GPU, built once from the weights' bytes.
+/// An extractor (DISK or ALIKED) and the LightGlue trained for it on the page's GPU, built
+/// once from the weights' bytes.
 #[wasm_bindgen]
 pub struct Demo {
     gpu: GpuContext,
-    disk: Disk,
+    extractor: Box<dyn Extractor>,
     matcher: Matcher,
 }
 
@@ -23,27 +24,34 @@ fn js(e: lightglue_wgpu::Error) -> JsError {
 
 #[wasm_bindgen]
 impl Demo {
-    /// Requests a WebGPU device and builds DISK and the matcher from safetensors bytes (F32 or
-    /// F16). Fails with a message a person can act on when the browser has no WebGPU adapter
-    /// or its limits are too small for the kernels.
-    /// `kernels`: `auto` (tiled on GPUs, per-point on CPU adapters), `tiled` or `per_point`.
+    /// Requests a WebGPU device and builds the extractor `extractor` (`disk`, `aliked-n16`,
+    /// ...) and its matcher from safetensors bytes (F32 or F16). Fails with a message a person
+    /// can act on when the browser has no WebGPU adapter or its limits are too small for the
+    /// kernels. `kernels`: `auto` (tiled on GPUs, per-point on CPU adapters), `tiled` or
+    /// `per_point`.
     pub async fn create(
-        disk_weights: Vec<u8>,
+        extractor: String,
+        extractor_weights: Vec<u8>,
         matcher_weights: Vec<u8>,
         kernels: String,
     ) -> Result<Demo, JsError> {
+        let kind: ExtractorKind = extractor.parse().map_err(js)?;
         let kernels: KernelChoice = kernels.parse().map_err(|e: String| JsError::new(&e))?;
         let gpu = GpuContext::new_async(ContextOptions::default())
             .await
             .map_err(|e| JsError::new(&format!("no WebGPU device: {e}")))?;
-        let dw = TensorFile::from_bytes(&disk_weights, "disk weights").map_err(js)?;
-        let disk = Disk::new(&gpu, &DiskWeights::from_tensors(&dw).map_err(js)?).map_err(js)?;
+        let file = TensorFile::from_bytes(&extractor_weights, kind.name()).map_err(js)?;
+        let extractor = extract::from_tensors(&gpu, kind, &file).map_err(js)?;
         let weights = Weights::from_bytes(&matcher_weights).map_err(js)?;
         let config = MatcherConfig::default().with_kernels(kernels);
         let matcher = Matcher::new(&gpu, &weights, config).map_err(js)?;
         // A kernel the browser's compiler rejected shows here, not at the first match.
         gpu.check_lost().map_err(js)?;
-        Ok(Demo { gpu, disk, matcher })
+        Ok(Demo {
+            gpu,
+            extractor,
+            matcher,
+        })
     }
 
     /// Matches a matcher fixture's pair (`kpts0`, `desc0`, `size0`, ... of
@@ -97,6 +105,7 @@ impl Demo {
             "adapter": a.name, "backend": format!("{:?}", a.backend),
             "device_type": format!("{:?}", a.device_type),
             "kernels": format!("{:?}", self.matcher.kernels()),
+            "extractor": self.extractor.kind().name(),
             "max_storage_binding": self.gpu.limits().max_storage_buffer_binding_size,
         })
         .to_string()
@@ -116,13 +125,8 @@ impl Demo {
         h1: u32,
         max_keypoints: u32,
     ) -> Result<String, JsError> {
-        let config = DiskConfig {
+        let options = ExtractOptions {
             max_keypoints: Some(max_keypoints as usize),
-            resize: None,
-            ..DiskConfig::default()
-        };
-        let options = lightglue_wgpu::ExtractOptions {
-            max_keypoints: config.max_keypoints,
             resize: None,
             detection_threshold: None,
         };
@@ -142,7 +146,7 @@ impl Demo {
                 .collect();
             let t = Instant::now();
             let f = self
-                .disk
+                .extractor
                 .extract_gpu_rgb8_async(&rgb, w, h, &options)
                 .await
                 .map_err(js)?;
