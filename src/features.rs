@@ -352,6 +352,7 @@ impl GpuFeatures {
 
     /// Copies (x, y) keypoints, descriptors and scores (zeros without) to the CPU, in one
     /// submission.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn download(&self, gpu: &GpuContext) -> Result<ImageFeatures> {
         let rb = self.copy_out(gpu);
         let parts = rb

@@ -39,6 +39,9 @@
 //! ```
 
 #![warn(missing_docs)]
+// In a browser the blocking calls are not built (a page cannot wait): what only they use is
+// unused there.
+#![cfg_attr(target_arch = "wasm32", allow(dead_code, unused_imports))]
 
 #[cfg(feature = "cpu-reference")]
 pub mod cpu;
@@ -50,6 +53,7 @@ pub mod files;
 pub mod gpu;
 pub mod io;
 pub mod matcher;
+#[cfg(not(target_arch = "wasm32"))]
 pub mod pipeline;
 pub mod tensors;
 pub mod weights;

@@ -184,6 +184,7 @@ pub trait Extractor: Send + Sync {
     ) -> ExtractFuture<'a, GpuFeatures>;
 
     /// [`Extractor::extract_gpu_rgb8_async`], blocking.
+    #[cfg(not(target_arch = "wasm32"))]
     fn extract_gpu_rgb8(
         &self,
         rgb: &[u8],
@@ -195,6 +196,7 @@ pub trait Extractor: Send + Sync {
     }
 
     /// Extracts and copies the features to the CPU.
+    #[cfg(not(target_arch = "wasm32"))]
     fn extract_rgb8(
         &self,
         rgb: &[u8],
@@ -207,6 +209,7 @@ pub trait Extractor: Send + Sync {
     }
 
     /// [`Extractor::extract_rgb8`] of a decoded image.
+    #[cfg(not(target_arch = "wasm32"))]
     fn extract(
         &self,
         image: &image::DynamicImage,
@@ -217,6 +220,7 @@ pub trait Extractor: Send + Sync {
     }
 
     /// [`Extractor::extract_gpu_rgb8`] of a decoded image.
+    #[cfg(not(target_arch = "wasm32"))]
     fn extract_gpu(
         &self,
         image: &image::DynamicImage,

@@ -122,6 +122,7 @@ impl std::fmt::Debug for GpuContext {
 
 impl GpuContext {
     /// Creates an instance, adapter and device of our own, blocking until ready.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn new() -> Result<Self> {
         pollster::block_on(Self::new_async(ContextOptions::default()))
     }

@@ -106,6 +106,7 @@ impl Matcher {
     }
 
     /// Matches two images' features, blocking the thread until done.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn match_features(&self, f0: &Features, f1: &Features) -> Result<Matches> {
         self.match_features_with(f0, f1, &self.config)
     }
@@ -114,6 +115,7 @@ impl Matcher {
     /// the filter threshold and the number of layers change nothing on the GPU, so no weight
     /// is uploaded again (`similarity_chunk_bytes`, `kernels` and `precision` stay the
     /// matcher's).
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn match_features_with(
         &self,
         f0: &Features,
@@ -130,6 +132,7 @@ impl Matcher {
     /// per-point ones the query's input projection and positional encodings are computed once
     /// and one workspace serves every candidate. Each result is what
     /// [`Matcher::match_features`] gives for (query, candidate).
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn match_one_to_many(
         &self,
         query: &Features,
@@ -147,11 +150,13 @@ impl Matcher {
     ///
     /// On the tiled kernels every dispatch of a layer serves all live pairs; the per-point
     /// kernels (CPU adapters, which one pair already fills) run the pairs one after another.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn match_batch(&self, pairs: &[(Features, Features)]) -> Vec<Result<Matches>> {
         self.match_batch_profiled(pairs).0
     }
 
     /// [`Matcher::match_batch`], and what it measured.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn match_batch_profiled(
         &self,
         pairs: &[(Features, Features)],
@@ -177,6 +182,7 @@ impl Matcher {
 
     /// [`Matcher::match_batch`] over features already in GPU buffers on this device (as
     /// [`Matcher::match_gpu_features`]), blocking.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn match_batch_gpu(&self, pairs: &[(GpuFeatures, GpuFeatures)]) -> Vec<Result<Matches>> {
         let mut stats = BatchStats::default();
         let src = BatchInput::Gpu(pairs);
@@ -193,6 +199,7 @@ impl Matcher {
 
     /// Matches and reports where the time went; with `gpu_timestamps`, also the GPU time per
     /// stage (each submission is then waited for, so the wall time is not representative).
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn match_profiled(
         &self,
         f0: &Features,
@@ -219,6 +226,7 @@ impl Matcher {
     /// Matches and records intermediate tensors (slow: reads back every layer).
     /// `log_assignment` also returns the final log-assignment matrix, which must fit one
     /// similarity chunk.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn match_traced(
         &self,
         f0: &Features,
@@ -238,6 +246,7 @@ impl Matcher {
     /// Matches features that are already in GPU buffers on this matcher's device; nothing
     /// goes through the CPU but the per-layer counts and the results. The buffers must be
     /// `COPY_SRC`; their values are not checked (NaNs propagate).
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn match_gpu_features(&self, f0: &GpuFeatures, f1: &GpuFeatures) -> Result<Matches> {
         pollster::block_on(self.match_on_gpu(f0, f1, Wait::Block))
     }
@@ -257,6 +266,7 @@ impl Matcher {
     /// (not until the GPU has run it). Only the per-layer counts are read back; the matches,
     /// scores and order are those of [`Matcher::match_gpu_features`]. `out` must hold
     /// min(m, n) matches.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn match_gpu_features_into(
         &self,
         f0: &GpuFeatures,

@@ -264,6 +264,7 @@ impl Aliked {
     }
 
     /// Extracts keypoints from an image (grayscale is expanded to RGB, alpha dropped).
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn extract_with(
         &self,
         image: &image::DynamicImage,
@@ -545,6 +546,7 @@ impl Extractor for Aliked {
     }
 
     // Blocking without the async path's helper thread.
+    #[cfg(not(target_arch = "wasm32"))]
     fn extract_gpu_rgb8(
         &self,
         rgb: &[u8],

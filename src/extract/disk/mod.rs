@@ -193,6 +193,7 @@ impl Disk {
     }
 
     /// Extracts keypoints from an image (grayscale is expanded to RGB, alpha dropped).
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn extract(
         &self,
         image: &image::DynamicImage,
@@ -203,6 +204,7 @@ impl Disk {
     }
 
     /// Extracts keypoints from row-major RGB bytes.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn extract_rgb8(
         &self,
         rgb: &[u8],
@@ -215,6 +217,7 @@ impl Disk {
     }
 
     /// Extracts keypoints and leaves them on the GPU (for the matcher).
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn extract_gpu(
         &self,
         image: &image::DynamicImage,
@@ -225,6 +228,7 @@ impl Disk {
     }
 
     /// [`Disk::extract_gpu`] from row-major RGB bytes.
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn extract_gpu_rgb8(
         &self,
         rgb: &[u8],
@@ -365,6 +369,7 @@ impl Disk {
 
     /// The raw 129-channel U-Net output of an image resized as `config` says, cropped to the
     /// resized image (tests and debugging; slow: every descriptor channel everywhere).
+    #[cfg(not(target_arch = "wasm32"))]
     pub fn dense_map(
         &self,
         rgb: &[u8],
@@ -489,6 +494,7 @@ impl Extractor for Disk {
     }
 
     // Blocking without the async path's helper thread.
+    #[cfg(not(target_arch = "wasm32"))]
     fn extract_gpu_rgb8(
         &self,
         rgb: &[u8],
