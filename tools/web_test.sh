@@ -35,6 +35,6 @@ cargo test --release --target wasm32-unknown-unknown --no-default-features --tes
 command -v node >/dev/null && command -v npm >/dev/null ||
     apt-get install -y --no-install-recommends nodejs npm
 bash web/build.sh
-[ -d tests/web/node_modules/playwright-core ] ||
-    (cd tests/web && npm install --no-save --no-audit --no-fund playwright-core@1.66)
+[ -d target/web/node/node_modules/playwright-core ] ||
+    npm install --prefix target/web/node --no-save --no-audit --no-fund playwright-core@1.66
 node tests/web/page.mjs

@@ -4,10 +4,14 @@
 import http from "node:http";
 import fs from "node:fs";
 import path from "node:path";
-import { fileURLToPath } from "node:url";
-import { chromium } from "playwright-core";
+import { fileURLToPath, pathToFileURL } from "node:url";
 
 export const root = path.resolve(path.dirname(fileURLToPath(import.meta.url)), "../..");
+// npm's playwright-core, installed by tools/web_test.sh under target/ (built things live
+// there, not beside the tests).
+const playwright = process.env.PLAYWRIGHT_CORE ||
+  path.join(root, "target/web/node/node_modules/playwright-core/index.mjs");
+const { chromium } = await import(pathToFileURL(playwright).href);
 const types = { ".html": "text/html", ".js": "text/javascript", ".wasm": "application/wasm",
   ".JPG": "image/jpeg", ".jpg": "image/jpeg", ".png": "image/png" };
 
