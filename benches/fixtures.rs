@@ -9,9 +9,10 @@
 
 use std::time::Instant;
 
-use lightglue_wgpu::{
-    Features, GpuContext, KernelChoice, Matcher, MatcherConfig, TensorFile, Weights,
-};
+#[path = "../tests/common/pair.rs"]
+mod pair;
+
+use lightglue_wgpu::{GpuContext, KernelChoice, Matcher, MatcherConfig, TensorFile, Weights};
 
 fn main() {
     let reps: usize = std::env::var("LGW_BENCH_REPS")
@@ -42,24 +43,8 @@ fn main() {
         ] {
             let f =
                 TensorFile::open(root.join(format!("tests/fixtures/{name}.safetensors"))).unwrap();
-            let k = |n: &str| -> Vec<[f32; 2]> {
-                f.f32(n)
-                    .unwrap()
-                    .data
-                    .chunks(2)
-                    .map(|c| [c[0], c[1]])
-                    .collect()
-            };
-            let s = |n: &str| {
-                let t = f.f32(n).unwrap().data;
-                [t[0], t[1]]
-            };
-            let (k0, k1) = (k("kpts0"), k("kpts1"));
-            let (d0, d1) = (f.f32("desc0").unwrap().data, f.f32("desc1").unwrap().data);
-            let (f0, f1) = (
-                Features::new(&k0, &d0, s("size0")),
-                Features::new(&k1, &d1, s("size1")),
-            );
+            let p = pair::Pair::load(&f);
+            let (f0, f1) = (p.features(0), p.features(1));
             let mut ms: Vec<f64> = (0..=reps)
                 .map(|_| {
                     let t = Instant::now();
@@ -73,7 +58,7 @@ fn main() {
             let r = m.match_features(&f0, &f1).unwrap();
             println!(
                 "{name} {:?}: {}×{} points, stop {}, {} matches, median {median:.0} ms of {reps} (warm-up {warm_up:.0} ms)",
-                m.kernels(), k0.len(), k1.len(), r.stop_layer, r.matches.len()
+                m.kernels(), p.kpts[0].len(), p.kpts[1].len(), r.stop_layer, r.matches.len()
             );
             rows.push(serde_json::json!({
                 "fixture": name, "kernels": format!("{:?}", m.kernels()), "median_ms": median,

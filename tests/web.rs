@@ -9,6 +9,10 @@ use lightglue_wgpu::{
 };
 use wasm_bindgen_test::{wasm_bindgen_test, wasm_bindgen_test_configure};
 
+#[path = "common/pair.rs"]
+mod pair;
+use pair::Pair;
+
 wasm_bindgen_test_configure!(run_in_browser);
 
 /// The released DISK LightGlue weights, put there by tools/web_test.sh (a browser has no
@@ -37,39 +41,6 @@ async fn gpu() -> GpuContext {
         .unwrap_or_else(|e| {
             panic!("no WebGPU adapter: {e} (Chromium needs --enable-unsafe-webgpu)")
         })
-}
-
-/// A fixture's two feature sets.
-struct Pair {
-    kpts: [Vec<[f32; 2]>; 2],
-    desc: [Vec<f32>; 2],
-    size: [[f32; 2]; 2],
-}
-
-impl Pair {
-    fn load(f: &TensorFile) -> Self {
-        let k = |n: &str| {
-            f.f32(n)
-                .unwrap()
-                .data
-                .chunks(2)
-                .map(|c| [c[0], c[1]])
-                .collect()
-        };
-        let s = |n: &str| {
-            let t = f.f32(n).unwrap().data;
-            [t[0], t[1]]
-        };
-        Self {
-            kpts: [k("kpts0"), k("kpts1")],
-            desc: [f.f32("desc0").unwrap().data, f.f32("desc1").unwrap().data],
-            size: [s("size0"), s("size1")],
-        }
-    }
-
-    fn features(&self, i: usize) -> Features<'_> {
-        Features::new(&self.kpts[i], &self.desc[i], self.size[i])
-    }
 }
 
 fn ints(f: &TensorFile, name: &str) -> Vec<i32> {

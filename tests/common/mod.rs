@@ -7,6 +7,11 @@ use std::sync::OnceLock;
 use lightglue_wgpu::weights::pretrained::Pretrained;
 use lightglue_wgpu::{GpuContext, TensorFile, Weights};
 
+// Also included by tests/web.rs, benches/fixtures.rs and web/src/lib.rs (`#[path]`).
+mod pair;
+#[allow(unused_imports)]
+pub use pair::Pair;
+
 /// The test GPU. Fails (never skips) when wgpu finds none: the tests are meant to run on
 /// lavapipe on machines without a GPU.
 pub fn gpu() -> GpuContext {
@@ -89,47 +94,6 @@ pub fn max_abs_diff(a: &[f32], b: &[f32]) -> (f32, usize) {
         }
     }
     worst
-}
-
-/// The two images' inputs of a matcher fixture.
-pub struct Pair {
-    pub kpts: [Vec<[f32; 2]>; 2],
-    pub desc: [Vec<f32>; 2],
-    pub size: [[f32; 2]; 2],
-}
-
-impl Pair {
-    /// `kpts0/1`, `desc0/1`, `size0/1` of a fixture.
-    pub fn load(f: &TensorFile) -> Self {
-        let k = |n: &str| {
-            f.f32(n)
-                .unwrap()
-                .data
-                .chunks(2)
-                .map(|c| [c[0], c[1]])
-                .collect::<Vec<_>>()
-        };
-        let s = |n: &str| {
-            let t = f.f32(n).unwrap().data;
-            [t[0], t[1]]
-        };
-        Self {
-            kpts: [k("kpts0"), k("kpts1")],
-            desc: [f.f32("desc0").unwrap().data, f.f32("desc1").unwrap().data],
-            size: [s("size0"), s("size1")],
-        }
-    }
-
-    /// Image `i`'s features.
-    pub fn features(&self, i: usize) -> lightglue_wgpu::Features<'_> {
-        self.prefix(i, self.kpts[i].len())
-    }
-
-    /// The first `n` points of image `i`.
-    pub fn prefix(&self, i: usize, n: usize) -> lightglue_wgpu::Features<'_> {
-        let d = self.desc[i].len() / self.kpts[i].len().max(1);
-        lightglue_wgpu::Features::new(&self.kpts[i][..n], &self.desc[i][..n * d], self.size[i])
-    }
 }
 
 /// The `lightglue` command with feature `cli` and `features` besides: the one cargo built

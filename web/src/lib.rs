@@ -9,6 +9,10 @@ use lightglue_wgpu::{
 use wasm_bindgen::prelude::*;
 use web_time::Instant;
 
+// The fixtures' pair loader the tests and benches share.
+#[path = "../../tests/common/pair.rs"]
+mod pair;
+
 /// An extractor (DISK or ALIKED) and the LightGlue trained for it on the page's GPU, built
 /// once from the weights' bytes.
 #[wasm_bindgen]
@@ -59,25 +63,8 @@ impl Demo {
     /// JSON with the points, stop layer, matches and milliseconds of each run.
     pub async fn bench_pair(&self, fixture: Vec<u8>, reps: u32) -> Result<String, JsError> {
         let f = TensorFile::from_bytes(&fixture, "fixture").map_err(js)?;
-        let k = |n: &str| -> Result<Vec<[f32; 2]>, JsError> {
-            Ok(f.f32(n)
-                .map_err(js)?
-                .data
-                .chunks(2)
-                .map(|c| [c[0], c[1]])
-                .collect())
-        };
-        let s = |n: &str| -> Result<[f32; 2], JsError> {
-            let t = f.f32(n).map_err(js)?.data;
-            Ok([t[0], t[1]])
-        };
-        let (k0, k1) = (k("kpts0")?, k("kpts1")?);
-        let (d0, d1) = (
-            f.f32("desc0").map_err(js)?.data,
-            f.f32("desc1").map_err(js)?.data,
-        );
-        let f0 = lightglue_wgpu::Features::new(&k0, &d0, s("size0")?);
-        let f1 = lightglue_wgpu::Features::new(&k1, &d1, s("size1")?);
+        let p = pair::Pair::try_load(&f).map_err(js)?;
+        let (f0, f1) = (p.features(0), p.features(1));
         let mut ms = Vec::new();
         let mut last = None;
         for _ in 0..=reps {
@@ -92,7 +79,7 @@ impl Demo {
         }
         let m = last.expect("one run at least");
         Ok(serde_json::json!({
-            "points": [k0.len(), k1.len()], "stop_layer": m.stop_layer,
+            "points": [p.kpts[0].len(), p.kpts[1].len()], "stop_layer": m.stop_layer,
             "matches": m.matches.len(), "warm_up_ms": ms[0], "ms": ms[1..],
         })
         .to_string())
