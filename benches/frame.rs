@@ -242,16 +242,7 @@ impl Case<'_> {
     /// The example's loop, headless: each frame's work a task polled while the newest
     /// finished frame is drawn. Frames per second over `n` frames after the first.
     fn pipelined(&self, ex: Arc<dyn Extractor>, matcher: Arc<Matcher>, n: usize) -> f64 {
-        let source = match self.source {
-            frames::Source::Synth { image, size } => frames::Source::Synth {
-                image: image.clone(),
-                size: *size,
-            },
-            frames::Source::Folder { paths, size } => frames::Source::Folder {
-                paths: paths.clone(),
-                size: *size,
-            },
-        };
+        let source = self.source.clone();
         let gpu = self.gpu.clone();
         let settings = tracker::Settings {
             options: self.options,

@@ -133,20 +133,29 @@ fn empty_and_single_point_inputs() {
     }
 }
 
-#[test]
-fn a_device_owned_by_the_caller() {
+/// An adapter of the application's own instance.
+fn adapter() -> wgpu::Adapter {
     let instance =
         wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-    let adapter =
-        pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
-            .expect("no adapter: apt-get install mesa-vulkan-drivers");
+    pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
+        .expect("no adapter: apt-get install mesa-vulkan-drivers")
+}
+
+/// A device of the application's with `limits`, handed to the library.
+fn device_of(adapter: &wgpu::Adapter, limits: wgpu::Limits) -> GpuContext {
     let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
         label: Some("the app's device"),
-        required_limits: adapter.limits(),
+        required_limits: limits,
         ..Default::default()
     }))
     .unwrap();
-    let g = GpuContext::from_device(device, queue, Some(&adapter.get_info()));
+    GpuContext::from_device(device, queue, Some(&adapter.get_info()))
+}
+
+#[test]
+fn a_device_owned_by_the_caller() {
+    let adapter = adapter();
+    let g = device_of(&adapter, adapter.limits());
     let m = Matcher::new(&g, &weights(), MatcherConfig::default()).unwrap();
     let p = pair();
     let ours = m.match_features(&p.features(0), &p.features(1)).unwrap();
@@ -316,11 +325,7 @@ fn f16_stored_weights_give_the_same_matches() {
 /// small GPU may be) is refused when the matcher is built, naming the kernel and the limit.
 #[test]
 fn limits_too_small_are_named() {
-    let instance =
-        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
-    let adapter =
-        pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
-            .expect("no adapter: apt-get install mesa-vulkan-drivers");
+    let adapter = adapter();
     let small = [
         (
             wgpu::Limits {
@@ -338,12 +343,7 @@ fn limits_too_small_are_named() {
         ),
     ];
     for (limits, what) in small {
-        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
-            required_limits: limits,
-            ..Default::default()
-        }))
-        .unwrap();
-        let g = GpuContext::from_device(device, queue, Some(&adapter.get_info()));
+        let g = device_of(&adapter, limits);
         match Matcher::new(&g, &weights(), MatcherConfig::default()) {
             Err(lightglue_wgpu::Error::Limits(e)) => {
                 assert!(e.contains(what) && e.contains("kernel `"), "{e}")

@@ -13,6 +13,7 @@ pub struct Frame {
 }
 
 /// A sequence of frames.
+#[derive(Clone)]
 pub enum Source {
     /// Image files in name order, each resized to `size`.
     Folder {

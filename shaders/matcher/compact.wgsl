@@ -45,15 +45,13 @@ const UNCOUNTED: u32 = 0x80000000u;
 // memory, then each run writes its exclusive offsets.
 @compute @workgroup_size(256)
 fn scan(@builtin(local_invocation_index) lid: u32) {
-    let run = (p.n + SCAN_WG - 1u) / SCAN_WG;
-    let start = lid * run;
-    let end = min(start + run, p.n);
+    let run = scan_run(lid, p.n);
     var total = 0u;
-    for (var i = start; i < end; i++) {
+    for (var i = run.x; i < run.y; i++) {
         total += keep[i];
     }
     var acc = workgroup_scan(lid, vec2<u32>(total, 0u)).x;
-    for (var i = start; i < end; i++) {
+    for (var i = run.x; i < run.y; i++) {
         pos[i] = select(DROPPED, acc, keep[i] != 0u);
         acc += keep[i];
     }
@@ -69,15 +67,13 @@ fn scan_pairs(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) 
     let n = pair.n[p.image];
     let how = pair.how[p.image];
     let rows = (n + 63u) / 64u * 64u;
-    let run = (rows + SCAN_WG - 1u) / SCAN_WG;
-    let start = lid * run;
-    let end = min(start + run, rows);
+    let run = scan_run(lid, rows);
     var total = 0u;
-    for (var i = start; i < end; i++) {
+    for (var i = run.x; i < run.y; i++) {
         total += moves(s + i, i < n, how);
     }
     var acc = workgroup_scan(lid, vec2<u32>(total, 0u)).x + pair.next[p.image];
-    for (var i = start; i < end; i++) {
+    for (var i = run.x; i < run.y; i++) {
         let k = moves(s + i, i < n, how);
         var d = DROPPED;
         if (k != 0u) {

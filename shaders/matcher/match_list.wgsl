@@ -25,15 +25,13 @@ struct Params {
 
 @compute @workgroup_size(256)
 fn main(@builtin(local_invocation_index) lid: u32) {
-    let run = (p.n + SCAN_WG - 1u) / SCAN_WG;
-    let start = lid * run;
-    let end = min(start + run, p.n);
+    let run = scan_run(lid, p.n);
     var total = 0u;
-    for (var i = start; i < end; i++) {
+    for (var i = run.x; i < run.y; i++) {
         total += u32(matches0[i] >= 0);
     }
     var at = workgroup_scan(lid, vec2<u32>(total, 0u)).x;
-    for (var i = start; i < end; i++) {
+    for (var i = run.x; i < run.y; i++) {
         let j = matches0[i];
         if (j >= 0) {
             if (at < p.capacity) {

@@ -19,3 +19,11 @@ fn workgroup_scan(lid: u32, own: vec2<u32>) -> vec2<u32> {
     }
     return scan_part[lid] - own;
 }
+
+// The contiguous run of `n` items that invocation `lid` sums and writes: [x, y), empty past
+// the end.
+fn scan_run(lid: u32, n: u32) -> vec2<u32> {
+    let per = (n + SCAN_WG - 1u) / SCAN_WG;
+    let start = min(lid * per, n);
+    return vec2<u32>(start, min(start + per, n));
+}

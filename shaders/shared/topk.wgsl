@@ -120,15 +120,13 @@ fn count(@builtin(global_invocation_id) gid: vec3<u32>) {
 // Exclusive scan of the segments' (kept, tied) counts, one workgroup.
 @compute @workgroup_size(256, 1, 1)
 fn scan(@builtin(local_invocation_id) lid: vec3<u32>) {
-    let per = (p.n_segs + SCAN_WG - 1u) / SCAN_WG;
-    let s0 = min(lid.x * per, p.n_segs);
-    let s1 = min(s0 + per, p.n_segs);
+    let segs = scan_run(lid.x, p.n_segs);
     var own = vec2<u32>(0u);
-    for (var s = s0; s < s1; s++) {
+    for (var s = segs.x; s < segs.y; s++) {
         own += vec2<u32>(seg[2u * s], seg[2u * s + 1u]);
     }
     var run = workgroup_scan(lid.x, own);
-    for (var s = s0; s < s1; s++) {
+    for (var s = segs.x; s < segs.y; s++) {
         let c = vec2<u32>(seg[2u * s], seg[2u * s + 1u]);
         seg[2u * s] = run.x;
         seg[2u * s + 1u] = run.y;

@@ -137,19 +137,24 @@ impl Demo {
                 .extract_gpu_rgb8_async(&rgb, w, h, &options)
                 .await
                 .map_err(js)?;
-            let f = f.download_async(&self.gpu).await.map_err(js)?;
             ms.push(t.elapsed().as_secs_f64() * 1e3);
             features.push(f);
         }
+        // The features go to the matcher where they are; only the keypoints come back, for
+        // the drawing.
         let t = Instant::now();
         let m = self
             .matcher
-            .match_features_async(&features[0].features(), &features[1].features())
+            .match_gpu_features_async(&features[0], &features[1])
             .await
             .map_err(js)?;
         let match_ms = t.elapsed().as_secs_f64() * 1e3;
+        let mut keypoints = Vec::new();
+        for f in &features {
+            keypoints.push(f.download_async(&self.gpu).await.map_err(js)?.keypoints);
+        }
         Ok(serde_json::json!({
-            "keypoints": [features[0].keypoints, features[1].keypoints],
+            "keypoints": keypoints,
             "matches": m.matches, "scores": m.scores, "stop_layer": m.stop_layer,
             "ms": {"extract0": ms[0], "extract1": ms[1], "match": match_ms},
         })
