@@ -1,4 +1,6 @@
-//! ALIKED extraction benchmark, each model beside DISK in the same run, at 640×480 and
+//! ALIKED extraction benchmark, each model beside DISK and SuperPoint in the same run (SuperPoint
+//! with the seeded weights of `tests/fixtures/superpoint_extract_small.safetensors`: the
+//! released ones are not reachable here; the same shapes take the same time), at 640×480 and
 //! 1024×768 (no resize; 2048 keypoints at most): median wall time, GPU time per stage,
 //! workspace memory. Writes `target/bench/aliked.json` and the images it used
 //! (`target/bench/aliked_WxH.png`), on which `tools/bench_aliked_reference.py` times the
@@ -6,7 +8,7 @@
 //! table.
 //!
 //! ```sh
-//! cargo bench --bench aliked                      # all four models and DISK
+//! cargo bench --bench aliked                      # all four models, DISK and SuperPoint
 //! LGW_BENCH_MODELS=aliked-n16,disk cargo bench --bench aliked
 //! ```
 
@@ -15,9 +17,11 @@ use std::time::{Duration, Instant};
 #[path = "support/cost.rs"]
 #[allow(dead_code)]
 mod cost;
+#[path = "../tests/common/seeded.rs"]
+mod seeded;
 
 use lightglue_wgpu::extract::{self, ExtractOptions, Extractor, ExtractorKind};
-use lightglue_wgpu::GpuContext;
+use lightglue_wgpu::{GpuContext, TensorFile};
 
 fn main() {
     let reps: usize = std::env::var("LGW_BENCH_REPS")
@@ -56,7 +60,10 @@ fn main() {
     }
     let mut rows = Vec::new();
     for kind in kinds {
-        let ex = extract::pretrained(&gpu, kind).unwrap();
+        let ex = match kind {
+            ExtractorKind::SuperPoint => seeded_superpoint(&gpu, root),
+            _ => extract::pretrained(&gpu, kind).unwrap(),
+        };
         for &(w, h) in &sizes {
             let img = photo.resize_exact(w, h, image::imageops::FilterType::Triangle);
             let options = ExtractOptions {
@@ -102,6 +109,16 @@ fn main() {
         serde_json::to_string_pretty(&report).unwrap(),
     )
     .unwrap();
+}
+
+/// SuperPoint with the parity fixtures' seeded weights (tools/reference_superpoint.py times
+/// the official code with the same ones).
+fn seeded_superpoint(gpu: &GpuContext, root: &str) -> Box<dyn Extractor> {
+    let fx = format!("{root}/tests/fixtures/superpoint_extract_small.safetensors");
+    let fx = TensorFile::open(fx).unwrap();
+    let recipe = fx.metadata("seeded_weights").expect("the fixture's recipe");
+    let file = TensorFile::from_bytes(&seeded::safetensors(recipe, &[]), "seeded").unwrap();
+    extract::from_tensors(gpu, ExtractorKind::SuperPoint, &file).unwrap()
 }
 
 /// GPU time per stage of one extraction, and the workspace's bytes.

@@ -9,6 +9,7 @@
 
 use std::time::{Duration, Instant};
 
+use lightglue_wgpu::extract::Extractor;
 use lightglue_wgpu::{Disk, DiskConfig, GpuContext};
 
 fn main() {

@@ -76,7 +76,7 @@ fn main() {
         gpu.adapter().backend,
         gpu.adapter().driver
     );
-    let photo = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/DSC_0410.JPG");
+    let photo = root().join("assets/DSC_0410.JPG");
     let renderer = draw::Renderer::new(gpu.device(), FORMAT);
     let target = draw::target(gpu.device(), (w, h), FORMAT);
     let view = target.create_view(&Default::default());
@@ -115,7 +115,7 @@ fn main() {
         "adapter": gpu.adapter().name, "driver": gpu.adapter().driver,
         "frame": [w, h], "frames": frames, "cases": rows,
     });
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/bench");
+    let dir = root().join("target/bench");
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(
         dir.join("frame.json"),
@@ -324,6 +324,9 @@ fn estimate(kind: ExtractorKind, k: usize, stop: usize, (w, h): (f64, f64)) -> s
             };
             cost::aliked(a, (w / 32.0).ceil() * 32.0, (h / 32.0).ceil() * 32.0, k)
         }
+        ExtractorKind::SuperPoint => {
+            return serde_json::json!({"note": "the cost model has no SuperPoint"});
+        }
     };
     let mut out = Vec::new();
     for g in cost::GPUS {
@@ -360,4 +363,12 @@ fn estimate(kind: ExtractorKind, k: usize, stop: usize, (w, h): (f64, f64)) -> s
         }));
     }
     serde_json::Value::Array(out)
+}
+
+/// The repository: `CARGO_MANIFEST_DIR` as cargo sets it when it runs the bench, or as
+/// tools/gpu_run.sh sets it for the packed binary on another machine; else where it was built.
+fn root() -> std::path::PathBuf {
+    std::env::var_os("CARGO_MANIFEST_DIR")
+        .map(Into::into)
+        .unwrap_or_else(|| env!("CARGO_MANIFEST_DIR").into())
 }

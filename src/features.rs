@@ -6,7 +6,6 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::extract::ExtractorKind;
 use crate::gpu::{GpuContext, Readback};
 use crate::tensors::TensorFile;
 
@@ -161,28 +160,22 @@ pub struct ImageFeatures {
     pub descriptor_dim: usize,
     /// (width, height) in pixels.
     pub image_size: [u32; 2],
+    /// Each keypoint's (scale, orientation in radians), for the matchers whose positional
+    /// encoding takes them (sift, doghardnet: `add_scale_ori`); `None` for the extractors
+    /// here, whose matchers take (x, y) only.
+    pub scale_orientation: Option<Vec<[f32; 2]>>,
 }
 
 /// `metadata["format"]` of the feature files written here.
 pub const FEATURE_FORMAT: &str = "lightglue-wgpu features";
 
 /// `metadata["extractor"]` of a feature file: the name of the extractor that made it
-/// ([`ExtractorKind::name`]), written by [`ImageFeatures::write_with`] (the pipeline's
-/// feature stores, `lightglue pairs --features`) and read by [`recorded_extractor`]. Files
+/// ([`crate::ExtractorKind::name`]), written by [`ImageFeatures::write_with`] (the pipeline's
+/// feature stores, `lightglue pairs --features`) and read by
+/// [`crate::extract::recorded_extractor`]. Files
 /// without it (written before it was recorded, or by [`ImageFeatures::write`]) say nothing
 /// of their extractor.
 pub const EXTRACTOR_KEY: &str = "extractor";
-
-/// The extractor a parsed feature file records ([`EXTRACTOR_KEY`]); `None` when it records
-/// none.
-pub fn recorded_extractor(file: &TensorFile) -> Result<Option<ExtractorKind>> {
-    file.metadata(EXTRACTOR_KEY)
-        .map(|name| {
-            name.parse()
-                .map_err(|e| Error::InvalidInput(format!("{}: {e}", file.name())))
-        })
-        .transpose()
-}
 
 fn f32_bytes(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
@@ -201,11 +194,14 @@ impl ImageFeatures {
 
     /// The matcher's view.
     pub fn features(&self) -> Features<'_> {
-        Features::new(
-            &self.keypoints,
-            &self.descriptors,
-            [self.image_size[0] as f32, self.image_size[1] as f32],
-        )
+        Features {
+            scale_orientation: self.scale_orientation.as_deref(),
+            ..Features::new(
+                &self.keypoints,
+                &self.descriptors,
+                [self.image_size[0] as f32, self.image_size[1] as f32],
+            )
+        }
     }
 
     /// The feature file's bytes (safetensors, little-endian f32), its metadata the format
@@ -232,12 +228,17 @@ impl ImageFeatures {
             ("image_size", vec![2], f32_bytes(&size)),
             ("scores", vec![n], f32_bytes(&self.scores)),
         ];
+        let so: Option<Vec<f32>> = self
+            .scale_orientation
+            .as_ref()
+            .map(|so| so.iter().flatten().copied().collect());
+        let so = so.map(|v| ("scale_orientation", vec![n, 2], f32_bytes(&v)));
         let bad = |e: safetensors::SafeTensorError| Error::SafeTensors {
             path: "<features>".into(),
             message: e.to_string(),
         };
         let mut views = Vec::new();
-        for (name, shape, bytes) in &bufs {
+        for (name, shape, bytes) in bufs.iter().chain(&so) {
             views.push((
                 *name,
                 safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), bytes)
@@ -274,7 +275,8 @@ impl ImageFeatures {
     }
 
     /// The features held by a parsed feature file: `keypoints` `[N, 2]`, `descriptors`
-    /// `[N, D]`, `image_size` `[2]` (whole pixels) and, if present, `scores` `[N]`.
+    /// `[N, D]`, `image_size` `[2]` (whole pixels) and, if present, `scores` `[N]` and
+    /// `scale_orientation` `[N, 2]`.
     pub fn from_tensors(f: &TensorFile) -> Result<Self> {
         let bad = |what: String| Error::InvalidInput(format!("{}: {what}", f.name()));
         let k = f.f32("keypoints")?;
@@ -302,6 +304,18 @@ impl ImageFeatures {
         } else {
             vec![0.0; n]
         };
+        let scale_orientation = if f.contains("scale_orientation") {
+            let so = f.f32("scale_orientation")?;
+            if so.shape != [n, 2] {
+                return Err(bad(format!(
+                    "{n} keypoints but scale_orientation is {:?}",
+                    so.shape
+                )));
+            }
+            Some(so.data.chunks_exact(2).map(|c| [c[0], c[1]]).collect())
+        } else {
+            None
+        };
         let [w, h] = [s.data[0], s.data[1]];
         if !(w >= 1.0 && h >= 1.0 && w.fract() == 0.0 && h.fract() == 0.0) {
             return Err(bad(format!("image_size {w} × {h} is not a pixel size")));
@@ -312,6 +326,7 @@ impl ImageFeatures {
             descriptor_dim: d.shape[1],
             descriptors: d.data,
             image_size: [w as u32, h as u32],
+            scale_orientation,
         })
     }
 }
@@ -404,6 +419,7 @@ impl GpuFeatures {
             descriptors: parts[1][..n * dim].to_vec(),
             descriptor_dim: dim,
             image_size: self.image_size.map(|v| v as u32),
+            scale_orientation: None,
         }
     }
 }

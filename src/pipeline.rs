@@ -269,15 +269,17 @@ impl PipelineConfig {
 /// ([`ExtractorKind::matcher_weights`]) does not take: `aliked-t16`, whose descriptors are
 /// 64-D where the released LightGlue takes 128-D ALIKED descriptors.
 pub fn check_released_matcher(kind: ExtractorKind) -> Result<()> {
-    let family = match kind {
-        ExtractorKind::Disk => "DISK",
-        ExtractorKind::Aliked(_) => "ALIKED",
+    let (family, dim) = match kind {
+        ExtractorKind::Disk => ("DISK", RELEASED_MATCHER_DIM),
+        ExtractorKind::Aliked(_) => ("ALIKED", RELEASED_MATCHER_DIM),
+        // The released superpoint_lightglue takes SuperPoint's 256-D descriptors.
+        ExtractorKind::SuperPoint => ("SuperPoint", crate::extract::superpoint::DESC_DIM),
     };
     let file = kind.matcher_weights().cache_name();
     let stem = file.strip_suffix(".safetensors").unwrap_or(file);
     check_descriptor_width(
         kind,
-        RELEASED_MATCHER_DIM,
+        dim,
         &format!("the released LightGlue for {family} ({stem})"),
         &format!("{family} descriptors"),
     )
@@ -475,6 +477,7 @@ mod tests {
             descriptors: (0..n * 4).map(|i| i as f32 / 7.0).collect(),
             descriptor_dim: 4,
             image_size: [640, 480],
+            scale_orientation: None,
         }
     }
 
@@ -519,7 +522,7 @@ mod tests {
             Some(crate::features::FEATURE_FORMAT)
         );
         assert_eq!(
-            crate::features::recorded_extractor(&file).unwrap(),
+            crate::extract::recorded_extractor(&file).unwrap(),
             Some(ExtractorKind::Disk)
         );
         // Read back by a store of the same settings, refused by one of another extractor

@@ -18,6 +18,7 @@ use lightglue_wgpu::extract::disk::detect::{
 };
 use lightglue_wgpu::extract::disk::preprocess::{Preprocess, Resampling};
 use lightglue_wgpu::extract::disk::{Disk, DiskConfig, DESC_DIM};
+use lightglue_wgpu::extract::Extractor;
 use lightglue_wgpu::gpu::{Recorder, RecorderState};
 use lightglue_wgpu::weights::pretrained::Pretrained;
 use lightglue_wgpu::ImageFeatures;

@@ -92,13 +92,14 @@ fn four_threads_give_the_sequential_results() {
     }
 }
 
-/// 2,000 matches of random sizes. CI runs sizes 0..=48 (lavapipe); the size classes make the
+/// 600 matches of random sizes. CI runs sizes 0..=48 (lavapipe); the size classes make the
 /// bound: the pool keeps at most two workspaces, so live bytes never exceed twice the
 /// workspace of the largest class used. Every 200th result is checked against a fresh
-/// matcher's.
+/// matcher's. (600 visit every size class dozens of times, in random order, as 2,000 did; on
+/// lavapipe they take a third of the time.)
 #[test]
 fn soak_small_sizes() {
-    soak(2000, 48);
+    soak(600, 48);
 }
 
 /// The same with sizes up to 2,048 points (hours on lavapipe; minutes on a GPU).

@@ -32,7 +32,12 @@ def expect(t, name, shape, dtype=np.float32):
 def check_matcher(t, meta):
     m, n = t["kpts0"].shape[0], t["kpts1"].shape[0]
     expect(t, "kpts0", [m, 2]); expect(t, "kpts1", [n, 2])
-    expect(t, "desc0", [m, 128]); expect(t, "desc1", [n, 128])
+    # tools/reference_matchers.py: seeded weights, float16 descriptors, (scale, orientation)
+    dim = 256 if meta["features"] == "superpoint" else 128
+    ddt = np.float16 if "seeded_weights" in meta else np.float32
+    expect(t, "desc0", [m, dim], ddt); expect(t, "desc1", [n, dim], ddt)
+    if meta["features"] in ("sift", "doghardnet"):
+        expect(t, "so0", [m, 2]); expect(t, "so1", [n, 2])
     expect(t, "size0", [2]); expect(t, "size1", [2])
     for p in ("full", "adaptive"):
         m0 = expect(t, f"{p}.matches0", [m], np.int32)

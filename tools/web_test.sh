@@ -21,14 +21,14 @@ dpkg -s chromium chromium-driver >/dev/null 2>&1 ||
 
 # A browser has no weights cache: the test embeds the released weights from here.
 weights=${LIGHTGLUE_WEIGHTS_DIR:-$HOME/.cache/lightglue-wgpu}/disk_lightglue.safetensors
-[ -f "$weights" ] || { echo "web_test: no $weights; run tools/fetch_weights.sh" >&2; exit 1; }
+[ -f "$weights" ] || cargo run --quiet --release -p lightglue-cli -- weights fetch >/dev/null
 mkdir -p target/web
 cmp -s "$weights" target/web/disk_lightglue.safetensors || cp "$weights" target/web/
 
 export CHROMEDRIVER=${CHROMEDRIVER:-$(command -v chromedriver)}
 # SwiftShader compiles each kernel on the CPU: give a test more than the runner's 20 s.
 export WASM_BINDGEN_TEST_TIMEOUT=${WASM_BINDGEN_TEST_TIMEOUT:-900}
-cargo test --release --target wasm32-unknown-unknown --no-default-features --test web
+cargo test --release -p lightglue-wgpu --target wasm32-unknown-unknown --no-default-features --test web
 
 # The demo page (web/), built as its README command does, loaded by playwright-core (npm, no
 # browser download: it drives Debian's chromium) from a static server of the test's own.

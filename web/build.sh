@@ -25,6 +25,13 @@ for name in disk_depth:f16 disk_lightglue:f16 aliked_n16:f32 aliked_lightglue:f3
     [ "$dst" -nt "$src" ] && continue
     if [ "${name##*:}" = f16 ]; then python3 tools/f16_weights.py "$src" "$dst"; else cp "$src" "$dst"; fi
 done
+# SuperPoint and its LightGlue come from GitHub only (no PyPI wheel has them): copied when the
+# cache has them (`lightglue weights fetch superpoint superpoint_lightglue`), else the page
+# says so when ?extractor=superpoint asks for them.
+for name in superpoint superpoint_lightglue; do
+    src=$cache/$name.safetensors
+    if [ -f "$src" ]; then cp "$src" "web/weights/$name.f32.safetensors"; fi
+done
 size() { du -b "$1" | cut -f1; }
 echo "web/pkg/lightglue_web_bg.wasm: $(size web/pkg/lightglue_web_bg.wasm) bytes," \
     "web/pkg/lightglue_web.js: $(size web/pkg/lightglue_web.js) bytes"

@@ -1,7 +1,7 @@
 // The demo page: fetch the module and the weights (kept in the browser's Cache Storage after
 // the first visit), extract and match two images on the page's WebGPU device, draw the
 // matches. URL parameters: size (long side the images are scaled to, default 640),
-// keypoints (default 1024), extractor (disk, aliked-n16, aliked-n32, ...), kernels (auto,
+// keypoints (default 1024), extractor (disk, aliked-n16, aliked-n32, superpoint, ...), kernels (auto,
 // tiled or per_point), image0 / image1 (URLs; default the bundled pair).
 import init, { Demo } from "./pkg/lightglue_web.js";
 
@@ -15,9 +15,12 @@ const IMAGES = [
   params.get("image1") || "../assets/DSC_0411.JPG",
 ];
 // The extractor's weights and its matcher's, as web/build.sh writes them: DISK's as F16 (the
-// same matches at half the download), ALIKED's as F32 (F16 moves some of its keypoints).
+// same matches at half the download), ALIKED's and SuperPoint's as F32 (F16 moves some of
+// ALIKED's keypoints; SuperPoint's are there when the weights cache had them).
 const WEIGHTS = EXTRACTOR === "disk"
   ? ["weights/disk_depth.f16.safetensors", "weights/disk_lightglue.f16.safetensors"]
+  : EXTRACTOR === "superpoint"
+  ? ["weights/superpoint.f32.safetensors", "weights/superpoint_lightglue.f32.safetensors"]
   : [`weights/${EXTRACTOR.replace("-", "_")}.f32.safetensors`, "weights/aliked_lightglue.f32.safetensors"];
 
 const status = document.getElementById("status");

@@ -1,6 +1,6 @@
-//! Live tracking: every frame is extracted (DISK or ALIKED) and matched to the previous one
-//! (and to a keyframe) on the GPU, and its tracks are drawn by a render pipeline that reads
-//! the matcher's buffers directly: no match is read back. The window's surface is on the
+//! Live tracking: every frame is extracted (DISK, ALIKED or SuperPoint) and matched to the
+//! previous one (and to a keyframe) on the GPU, and its tracks are drawn by a render pipeline
+//! that reads the matcher's buffers directly: no match is read back. The window's surface is on the
 //! matcher's device.
 //!
 //! ```sh
@@ -40,7 +40,7 @@ struct Args {
     /// Frame size, WxH (a folder's frames are resized to it).
     #[arg(long, default_value = "640x480", value_parser = parse_size)]
     size: (u32, u32),
-    /// disk, aliked-n16, aliked-n16rot, aliked-n32 or aliked-t16.
+    /// disk, aliked-n16, aliked-n16rot, aliked-n32, aliked-t16 or superpoint.
     #[arg(long, default_value = "disk")]
     extractor: ExtractorKind,
     /// Keypoints per frame.

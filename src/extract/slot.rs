@@ -18,6 +18,31 @@ pub trait Scratch {
     fn bytes(&self) -> u64;
 }
 
+/// What every extractor's workspace reports, for [`crate::extract::Extractor`]'s provided
+/// methods: GPU timing per stage, and its size.
+pub trait WorkspaceStats: Send + Sync {
+    /// Turns GPU timing per stage on or off.
+    fn set_profiling(&self, on: bool);
+    /// GPU milliseconds and pass counts per stage; empty when off.
+    fn profile_ms(&self) -> BTreeMap<&'static str, (f64, u32)>;
+    /// Bytes of GPU memory the workspace holds (0 before the first image).
+    fn bytes(&self) -> u64;
+}
+
+impl<W: Scratch + Send> WorkspaceStats for Slot<W> {
+    fn set_profiling(&self, on: bool) {
+        Slot::set_profiling(self, on)
+    }
+
+    fn profile_ms(&self) -> BTreeMap<&'static str, (f64, u32)> {
+        Slot::profile_ms(self)
+    }
+
+    fn bytes(&self) -> u64 {
+        Slot::bytes(self)
+    }
+}
+
 /// The workspace slot of one extractor. `Send + Sync`; calls are serialised by its lock.
 pub struct Slot<W> {
     ws: Mutex<Option<W>>,

@@ -22,6 +22,8 @@ use std::path::Path;
 
 use rusqlite::{params, Connection, OptionalExtension};
 
+use crate::io::colmap_features::{DescriptorType, StoredFeatures};
+
 /// The largest image id plus one (COLMAP's `kMaxNumImages`); pair ids are
 /// `id1 * MAX_IMAGE_ID + id2`.
 pub const MAX_IMAGE_ID: i64 = 2_147_483_647;
@@ -400,6 +402,72 @@ impl Database {
             v.chunks_exact(cols.max(1) as usize)
                 .map(|c| [c[0], c[1]])
                 .collect()
+        }))
+    }
+
+    /// The features COLMAP's extractor stored for an image (keypoints, descriptors and its
+    /// camera's size), as stored; `None` when it has no keypoints or no descriptors
+    /// ([`crate::io::colmap_features`] converts them for LightGlue).
+    pub fn stored_features(&self, image_id: u32) -> DbResult<Option<StoredFeatures>> {
+        let keypoints: Option<(i64, Vec<u8>)> = self
+            .conn
+            .query_row(
+                "SELECT cols, data FROM keypoints WHERE image_id = ?1",
+                [image_id],
+                |r| {
+                    Ok((
+                        r.get(0)?,
+                        r.get::<_, Option<Vec<u8>>>(1)?.unwrap_or_default(),
+                    ))
+                },
+            )
+            .optional()
+            .map_err(|e| self.err(e))?;
+        let descriptors: Option<(i64, i64, i64, Vec<u8>)> = self
+            .conn
+            .query_row(
+                "SELECT type, rows, cols, data FROM descriptors WHERE image_id = ?1",
+                [image_id],
+                |r| {
+                    Ok((
+                        r.get(0)?,
+                        r.get(1)?,
+                        r.get(2)?,
+                        r.get::<_, Option<Vec<u8>>>(3)?.unwrap_or_default(),
+                    ))
+                },
+            )
+            .optional()
+            .map_err(|e| self.err(e))?;
+        let (Some((kcols, kdata)), Some((dtype, drows, dcols, ddata))) = (keypoints, descriptors)
+        else {
+            return Ok(None);
+        };
+        let size: (i64, i64) = self
+            .conn
+            .query_row(
+                "SELECT c.width, c.height FROM images i JOIN cameras c ON c.camera_id = i.camera_id WHERE i.image_id = ?1",
+                [image_id],
+                |r| Ok((r.get(0)?, r.get(1)?)),
+            )
+            .map_err(|e| self.err(format!("the camera of image {image_id}: {e}")))?;
+        let dim = |v: i64, what: &str| {
+            usize::try_from(v).map_err(|_| self.err(format!("image {image_id}: {what} {v}")))
+        };
+        let px = |v: i64| {
+            u32::try_from(v)
+                .ok()
+                .filter(|&p| p > 0)
+                .ok_or_else(|| self.err(format!("image {image_id}: camera size {size:?}")))
+        };
+        Ok(Some(StoredFeatures {
+            keypoint_cols: dim(kcols, "keypoint cols")?,
+            keypoints: words(&kdata).map(f32::from_le_bytes).collect(),
+            descriptor_type: DescriptorType::from_column(dtype),
+            descriptor_rows: dim(drows, "descriptor rows")?,
+            descriptor_cols: dim(dcols, "descriptor cols")?,
+            descriptors: ddata,
+            image_size: [px(size.0)?, px(size.1)?],
         }))
     }
 

@@ -410,13 +410,21 @@ impl FeatureFile {
         } else {
             Precision::Float32
         };
+        // hloc writes the uncertainty and the scores; features.h5 files of other writers
+        // may lack them.
         let uncertainty = kds
             .attr("uncertainty")
             .and_then(|a| a.read_scalar::<f32>())
-            .map_err(bad)?;
+            .unwrap_or(0.0);
         let n = keypoints.len();
         let (dt, dshape) = read_f32s(&g, "descriptors").map_err(bad)?;
-        let (scores, _) = read_f32s(&g, "keypoint_scores").map_err(bad)?;
+        let scores = match ["keypoint_scores", "scores"]
+            .into_iter()
+            .find(|k| g.link_exists(k))
+        {
+            Some(k) => read_f32s(&g, k).map_err(bad)?.0,
+            None => vec![0.0; n],
+        };
         let size = g
             .dataset("image_size")
             .and_then(|d| d.read_raw::<i64>())
@@ -428,6 +436,28 @@ impl FeatureFile {
                 size.len()
             )));
         }
+        // SIFT and DoG-HardNet features carry LightGlue's `scales` and `oris` (radians),
+        // which hloc's LightGlue wrapper passes through to the matcher by those names.
+        let scale_orientation = match (g.link_exists("scales"), g.link_exists("oris")) {
+            (true, true) => {
+                let (scales, _) = read_f32s(&g, "scales").map_err(bad)?;
+                let (oris, _) = read_f32s(&g, "oris").map_err(bad)?;
+                if scales.len() != n || oris.len() != n {
+                    return Err(self.0.err(format!(
+                        "{name}: {} scales and {} oris for {n} keypoints",
+                        scales.len(),
+                        oris.len()
+                    )));
+                }
+                Some(scales.into_iter().zip(oris).map(|(s, o)| [s, o]).collect())
+            }
+            (false, false) => None,
+            _ => {
+                return Err(self.0.err(format!(
+                    "{name}: has one of scales and oris but not the other"
+                )))
+            }
+        };
         let d = dshape[0];
         let mut descriptors = vec![0f32; n * d];
         for c in 0..d {
@@ -446,6 +476,7 @@ impl FeatureFile {
                 descriptors,
                 descriptor_dim: d,
                 image_size,
+                scale_orientation,
             },
             precision,
             uncertainty,
@@ -806,6 +837,7 @@ mod tests {
             descriptors: (0..n * 3).map(|i| i as f32 / 7.0).collect(),
             descriptor_dim: 3,
             image_size: [w, 480],
+            scale_orientation: None,
         }
     }
 

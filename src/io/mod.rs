@@ -3,6 +3,8 @@
 
 #[cfg(feature = "colmap")]
 pub mod colmap;
+#[cfg(feature = "colmap")]
+pub mod colmap_features;
 #[cfg(feature = "hdf5")]
 pub mod hloc;
 pub mod image;

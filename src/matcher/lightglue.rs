@@ -59,6 +59,13 @@ impl Matcher {
         })
     }
 
+    /// The kernel set that [`Matcher::new`] compiles for `choice` on `gpu`
+    /// ([`KernelChoice::Auto`]: `LIGHTGLUE_KERNELS`, else by the adapter), known before any
+    /// matcher is built (the bindings report it).
+    pub fn resolve_kernels(gpu: &GpuContext, choice: KernelChoice) -> Result<KernelChoice> {
+        choose(gpu, choice)
+    }
+
     /// The settings.
     pub fn config(&self) -> &MatcherConfig {
         &self.config

@@ -26,6 +26,7 @@ mod layout;
 mod lightglue;
 mod matches;
 mod model;
+pub mod released;
 mod run;
 mod units;
 mod workspace;

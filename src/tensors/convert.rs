@@ -18,6 +18,9 @@ pub enum Kind {
     /// An ALIKED extractor (Shiaoming/ALIKED `models/aliked-*.pth`): the state dict at top
     /// level, names kept.
     Aliked,
+    /// Magic Leap's SuperPoint (`superpoint_v1.pth`): the state dict at top level, the
+    /// official names kept (`conv1a.weight` ... `convDb.bias`).
+    SuperPoint,
 }
 
 impl Kind {
@@ -26,6 +29,7 @@ impl Kind {
             Kind::LightGlue => "lightglue",
             Kind::Disk => "disk",
             Kind::Aliked => "aliked",
+            Kind::SuperPoint => "superpoint",
         }
     }
 }
@@ -211,6 +215,8 @@ pub(crate) fn convert(
             Kind::Disk
         } else if prefixed("block1.") && prefixed("desc_head.") {
             Kind::Aliked
+        } else if prefixed("conv1a.") && prefixed("convDa.") {
+            Kind::SuperPoint
         } else {
             Kind::LightGlue
         }
@@ -225,7 +231,7 @@ pub(crate) fn convert(
     let candidates: &[&str] = match kind {
         Kind::Disk => &["extractor", "disk"],
         Kind::LightGlue => &["model"],
-        Kind::Aliked => &[],
+        Kind::Aliked | Kind::SuperPoint => &[],
     };
     let (sd, where_) = candidates
         .iter()
@@ -265,7 +271,7 @@ pub(crate) fn convert(
                     continue;
                 }
             }
-            Kind::Disk | Kind::Aliked => {
+            Kind::Disk | Kind::Aliked | Kind::SuperPoint => {
                 if key.ends_with("num_batches_tracked") {
                     skipped.push(format!("{key} (BatchNorm counter)"));
                     continue;
@@ -314,6 +320,7 @@ pub(crate) fn convert(
         Kind::LightGlue => "released flat layout (self_attn.{i}.*, cross_attn.{i}.*, ...)",
         Kind::Disk => "as stored in the checkpoint (kornia / cvlab-epfl/disk U-Net)",
         Kind::Aliked => "as stored in the checkpoint (Shiaoming/ALIKED)",
+        Kind::SuperPoint => "as stored in the checkpoint (Magic Leap SuperPoint)",
     };
     let skipped_json: Vec<String> = skipped.iter().map(|s| json_str(s)).collect();
     let meta: BTreeMap<String, String> = [

@@ -12,6 +12,9 @@
 //! - cross-attention has one `to_qk`: the same projection is query and key.
 
 pub mod pretrained;
+pub mod record;
+pub mod shapes;
+pub mod wheel;
 
 use std::collections::BTreeMap;
 use std::path::Path;

@@ -35,13 +35,19 @@ pub fn gpu() -> GpuContext {
     .clone()
 }
 
-/// Path under the crate root: `CARGO_MANIFEST_DIR` as cargo sets it when it runs the tests,
-/// else where they were built (a test binary run elsewhere, as tools/gpu_run.sh does, sets it).
+/// Path under the repository root, the library's folder: `CARGO_MANIFEST_DIR` as cargo sets
+/// it when it runs the tests (or a test binary run elsewhere, as tools/gpu_run.sh does), else
+/// where they were built; from a member crate's folder (cli/, capi/), its parent.
 pub fn path(rel: &str) -> PathBuf {
-    std::env::var_os("CARGO_MANIFEST_DIR")
+    let dir = std::env::var_os("CARGO_MANIFEST_DIR")
         .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")))
-        .join(rel)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")));
+    let root = dir
+        .ancestors()
+        .find(|d| d.join("tests/fixtures").is_dir())
+        .unwrap_or(&dir)
+        .to_path_buf();
+    root.join(rel)
 }
 
 /// The cached file of released weights. Fails, never skips, when the cache is empty: the
@@ -96,35 +102,12 @@ pub fn max_abs_diff(a: &[f32], b: &[f32]) -> (f32, usize) {
     worst
 }
 
-/// The `lightglue` command with feature `cli` and `features` besides: the one cargo built
-/// for this test when its features include `cli` (cargo builds a package's binaries for its
-/// integration tests), else built now in this profile and target directory, its path read
-/// from cargo's own report of what it built.
-pub fn lightglue(features: &[&str]) -> PathBuf {
-    if let Some(p) = option_env!("CARGO_BIN_EXE_lightglue") {
-        return PathBuf::from(p);
-    }
-    let name = "lightglue";
-    let mut cmd = std::process::Command::new(env!("CARGO"));
-    cmd.args(["build", "--bin", name, "--message-format=json"])
-        .current_dir(env!("CARGO_MANIFEST_DIR"));
-    let features = [&["cli"], features].concat();
-    cmd.args(["--features", &features.join(",")]);
-    if !cfg!(debug_assertions) {
-        cmd.arg("--release");
-    }
-    let out = cmd.output().expect("running cargo");
-    assert!(
-        out.status.success(),
-        "building {name}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-        .filter(|m| m["reason"] == "compiler-artifact" && m["target"]["name"] == name)
-        .find_map(|m| m["executable"].as_str().map(PathBuf::from))
-        .unwrap_or_else(|| panic!("cargo reported no {name} executable"))
+/// The `lightglue` command that cargo built for this test (the command crate's own
+/// integration tests, `cli/tests`).
+pub fn lightglue() -> PathBuf {
+    option_env!("CARGO_BIN_EXE_lightglue")
+        .map(PathBuf::from)
+        .expect("only the command crate's tests (cli/tests) run the command")
 }
 
 /// A fresh directory for one test, `lightglue-{suite}-{name}-{pid}` under the temp dir.

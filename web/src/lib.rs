@@ -1,6 +1,6 @@
-//! The demo page's module (`web/index.html`): DISK or ALIKED extraction and LightGlue matching on the
-//! page's WebGPU device, with the crate's async API (a browser cannot block). Built by
-//! `web/build.sh` with `wasm-bindgen --target web`.
+//! The demo page's module (`web/index.html`): DISK, ALIKED or SuperPoint extraction and
+//! LightGlue matching on the page's WebGPU device, with the crate's async API (a browser
+//! cannot block). Built by `web/build.sh` with `wasm-bindgen --target web`.
 
 use lightglue_wgpu::{
     extract, ContextOptions, ExtractOptions, Extractor, ExtractorKind, GpuContext, KernelChoice,
@@ -13,8 +13,8 @@ use web_time::Instant;
 #[path = "../../tests/common/pair.rs"]
 mod pair;
 
-/// An extractor (DISK or ALIKED) and the LightGlue trained for it on the page's GPU, built
-/// once from the weights' bytes.
+/// An extractor (DISK, ALIKED or SuperPoint) and the LightGlue trained for it on the page's
+/// GPU, built once from the weights' bytes.
 #[wasm_bindgen]
 pub struct Demo {
     gpu: GpuContext,

@@ -1,13 +1,14 @@
 // The 3×3 (padding 1, zeros outside) and 1×1 convolutions of ALIKED (blocks, aggregation,
 // score head; the deformable blocks' 1×1 over their sampled columns, see deform.wgsl), with
 // BatchNorm folded into weights and bias at load, and the epilogue each needs: an optional
-// residual add (ResBlock's identity), then SELU or sigmoid.
+// residual add (ResBlock's identity), then SELU or sigmoid (or ReLU: SuperPoint's VGG
+// encoder and heads run here too).
 //
 // Planes are dense, [c][h][w] (or [h][w][c], the aggregated levels SDDH reads as vec4). Weights are [cin][taps][cout4] vec4 (output channels
 // innermost, padded to 4), so a deformable conv's columns [cin·9 + tap] read the 3×3 layout
 // as a 1×1 over cin·9 planes. An invocation owns 8 pixels of a row × 8 output channels:
 // per input row, 10 loads and 6 weight vec4s feed 48 vec4 FMAs (lavapipe runs at the pace
-// of its loads).
+// of its loads). conv3x3_x16 owns 16 pixels, so each weight vec4 feeds twice the FMAs.
 
 struct Params {
     w: u32,        // plane size (input = output)
@@ -16,7 +17,7 @@ struct Params {
     cout: u32,     // output channels
     cout4: u32,    // ceil(cout / 4): weight row width in vec4
     tiles_x: u32,  // ceil(w / 8)
-    act: u32,      // 0 none, 1 SELU, 2 sigmoid
+    act: u32,      // 0 none, 1 SELU, 2 sigmoid, 3 ReLU (SuperPoint)
     residual: u32, // 1: add `res` (same layout as out) before the activation
     planes: u32,   // bit 0: the input is [h][w][c]; bit 1: the output is (else [c][h][w])
     _pad0: u32,
@@ -64,6 +65,8 @@ fn finish(co: u32, x: u32, y: u32, v: f32) {
         r = selu(r);
     } else if (p.act == 2u) {
         r = sigmoid(r);
+    } else if (p.act == 3u) {
+        r = max(r, 0.0);
     }
     out[at] = r;
 }
@@ -147,6 +150,49 @@ fn conv3x3(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     store(g0, x0, y, a);
     store(g1, x0, y, b);
+}
+
+// 16 pixels (two tiles of 8) × 8 output channels: each weight load feeds twice the FMAs of
+// conv3x3, for SuperPoint's wide layers; the same sums in the same order.
+@compute @workgroup_size(8, 8, 1)
+fn conv3x3_x16(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x * 2u >= p.tiles_x || gid.y >= p.h) {
+        return;
+    }
+    let x0 = gid.x * 16u;
+    let y = gid.y;
+    let g0 = gid.z * 2u;
+    let g1 = g0 + 1u;
+    let s = p.cout4;
+    var a = array<vec4<f32>, 8>();
+    var b = array<vec4<f32>, 8>();
+    var c = array<vec4<f32>, 8>();
+    var d = array<vec4<f32>, 8>();
+    for (var ci = 0u; ci < p.cin; ci++) {
+        for (var ky = 0u; ky < 3u; ky++) {
+            let yy = y + ky;
+            if (yy < 1u || yy > p.h) {
+                continue;
+            }
+            let r0 = row10(ci, i32(x0), yy - 1u);
+            let r1 = row10(ci, i32(x0) + 8, yy - 1u);
+            let at = (ci * 9u + ky * 3u) * s;
+            let w00 = weight(at + g0, g0);
+            let w01 = weight(at + s + g0, g0);
+            let w02 = weight(at + 2u * s + g0, g0);
+            let w10 = weight(at + g1, g1);
+            let w11 = weight(at + s + g1, g1);
+            let w12 = weight(at + 2u * s + g1, g1);
+            taps3(&a, r0, w00, w01, w02);
+            taps3(&b, r0, w10, w11, w12);
+            taps3(&c, r1, w00, w01, w02);
+            taps3(&d, r1, w10, w11, w12);
+        }
+    }
+    store(g0, x0, y, a);
+    store(g1, x0, y, b);
+    store(g0, x0 + 8u, y, c);
+    store(g1, x0 + 8u, y, d);
 }
 
 @compute @workgroup_size(8, 8, 1)

@@ -3,9 +3,9 @@
 // - peaks, suppress, grow: simple_nms, the SuperPoint-style NMS: maxima of the
 //   (2r + 1)² window (ties all kept), then twice: suppress the window around every
 //   maximum, and keep the maxima of what is left outside the suppressed area;
-// - candidates: maxima off the r-pixel border strictly above the threshold become keys of
-//   shared/topk; when none is, the official fallback: above the score map's mean (mean,
-//   then candidates again);
+// - candidates: maxima off the border (r pixels; SuperPoint's remove_borders) strictly
+//   above the threshold become keys of shared/topk; when none is, the official fallback:
+//   above the score map's mean (mean, then candidates again; SuperPoint has none);
 // - the shared top-k selection (select_byte, hist_byte, count, scan, emit): at most
 //   n_limit, in raster order (ties at the cut: raster order);
 // - order: when more candidates than n_limit passed, the kept are listed by score,
@@ -31,7 +31,7 @@ struct Params {
     fallback: u32,    // candidates: 1 for the mean-threshold pass
     sx: f32,          // resized / original width
     sy: f32,
-    _pad0: u32,
+    border: u32,      // candidates: pixels off each edge
     _pad1: u32,
 }
 
@@ -165,7 +165,7 @@ fn candidates(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let th = select(p.threshold, mean[0], p.fallback == 1u);
-    let r = p.radius;
+    let r = p.border;
     let inside = x >= r && y >= r && x + r < p.w && y + r < p.h;
     let v = select(0.0, heat_at(x, y), inside && mask[y * p.w + x] != 0u);
     var key = 0u;

@@ -1,5 +1,6 @@
 // What ALIKED does around its convolutions: the input padded to a multiple of 32 by
-// replication (InputPadder, centred), average pooling (nn.AvgPool2d 2 and 4), and the
+// replication (InputPadder, centred), average pooling (nn.AvgPool2d 2 and 4; and SuperPoint's
+// max pooling), and the
 // aggregation of the four levels (bilinear ×2, ×8, ×32 upsampling, align_corners=True) into
 // the score head's first activation.
 
@@ -13,7 +14,7 @@ struct Params {
     src_stride: u32, // pad: the preprocessed planes' layout (DISK's activation planes)
     src_plane: u32,
     src_at: u32,   // pad: index of pixel (0, 0) in plane 0
-    factor: u32,   // pool: window side
+    factor: u32,   // pool, max_pool: window side
     channels: u32,
     act: u32,      // aggregate: 1 applies SELU after the sum
     levels: array<Level, 3>,
@@ -67,6 +68,29 @@ fn pool(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
     }
     dst[(c * p.h + y) * p.w + x] = sum / f32(f * f);
+}
+
+// nn.MaxPool2d(f, f) (SuperPoint's encoder): the window's maximum, the remainder rows and
+// columns dropped.
+@compute @workgroup_size(8, 8, 1)
+fn max_pool(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let x = gid.x;
+    let y = gid.y;
+    let c = gid.z;
+    if (x >= p.w || y >= p.h || c >= p.channels) {
+        return;
+    }
+    let f = p.factor;
+    // The window's first tap, not a literal -f32::MAX: browsers' WGSL compilers refuse
+    // -3.4028235e38 as not representable.
+    var m = src[(c * p.src_h + y * f) * p.src_w + x * f];
+    for (var dy = 0u; dy < f; dy++) {
+        let row = (c * p.src_h + y * f + dy) * p.src_w + x * f;
+        for (var dx = 0u; dx < f; dx++) {
+            m = max(m, src[row + dx]);
+        }
+    }
+    dst[(c * p.h + y) * p.w + x] = m;
 }
 
 // dst (the level-1 term, full resolution) += the three upsampled lower levels; then SELU.

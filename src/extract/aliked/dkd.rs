@@ -30,7 +30,8 @@ struct Params {
     fallback: u32,
     sx: f32,
     sy: f32,
-    _pad: [u32; 2],
+    border: u32,
+    _pad: u32,
 }
 
 /// The detection's rules and the score map's size.
@@ -100,6 +101,8 @@ pub struct DkdBuffers {
     hist: wgpu::Buffer,
     /// The selection state; `[STATE_COUNT]` is the number of keypoints kept.
     pub state: wgpu::Buffer,
+    /// `[cap]` raster indices of the kept maxima, in the official order.
+    pub sorted: wgpu::Buffer,
     seg: wgpu::Buffer,
     index: wgpu::Buffer,
     pixel_scores: wgpu::Buffer,
@@ -107,7 +110,6 @@ pub struct DkdBuffers {
     supp: wgpu::Buffer,
     supp_scores: wgpu::Buffer,
     mean: wgpu::Buffer,
-    sorted: wgpu::Buffer,
     /// `[cap, 2]` keypoints in the original image's pixels.
     pub keypoints: wgpu::Buffer,
     /// `[cap, 2]` keypoints in [−1, 1] of the (resized) image, as SDDH takes them.
@@ -169,20 +171,21 @@ pub struct MapLayout {
     pub offset: u32,
 }
 
+/// What the selection does beyond the simple NMS of radius `Detection::radius`: ALIKED's
+/// border is the radius, with the mean-score fallback; SuperPoint's is `remove_borders`,
+/// without one.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Rule {
+    /// Candidates lie this many pixels off each edge.
+    pub border: u32,
+    /// When no maximum passes the threshold, take those above the map's mean.
+    pub mean_fallback: bool,
+}
+
 impl Dkd {
-    /// Records the detection on `score` (laid out as `layout`); `scale` = resized /
-    /// original size per axis (f32), for the keypoints in the original image.
-    pub fn record(
-        &self,
-        rec: &mut Recorder,
-        d: &Detection,
-        score: &wgpu::Buffer,
-        layout: MapLayout,
-        b: &DkdBuffers,
-        scale: [f32; 2],
-    ) {
+    fn params(d: &Detection, layout: MapLayout, border: u32, scale: [f32; 2]) -> Params {
         let (segs_x, n_segs) = d.n_segs();
-        let p = Params {
+        Params {
             w: d.w,
             h: d.h,
             stride: layout.stride,
@@ -195,8 +198,57 @@ impl Dkd {
             cand_cap: d.candidate_capacity(),
             sx: scale[0],
             sy: scale[1],
+            border,
             ..Default::default()
+        }
+    }
+
+    /// Records the detection on `score` (laid out as `layout`); `scale` = resized /
+    /// original size per axis (f32), for the keypoints in the original image.
+    pub fn record(
+        &self,
+        rec: &mut Recorder,
+        d: &Detection,
+        score: &wgpu::Buffer,
+        layout: MapLayout,
+        b: &DkdBuffers,
+        scale: [f32; 2],
+    ) {
+        let rule = Rule {
+            border: d.radius,
+            mean_fallback: true,
         };
+        self.select(rec, d, rule, score, layout, b);
+        let p = Self::params(d, layout, rule.border, scale);
+        let cap = d.keypoint_capacity();
+        rec.dispatch(
+            &self.refine,
+            &p,
+            &[
+                read("heat", score),
+                read("state", &b.state),
+                read("sorted", &b.sorted),
+                write("kpts", &b.keypoints),
+                write("kpts_norm", &b.normalized),
+                write("kscores", &b.scores),
+            ],
+            self.refine.groups([cap, 1, 1]),
+        );
+    }
+
+    /// Records simple_nms, the candidates under `rule`, the top-k selection and the official
+    /// order: the kept maxima's raster indices in `b.sorted`, their count in `b.state`.
+    pub fn select(
+        &self,
+        rec: &mut Recorder,
+        d: &Detection,
+        rule: Rule,
+        score: &wgpu::Buffer,
+        layout: MapLayout,
+        b: &DkdBuffers,
+    ) {
+        let p = Self::params(d, layout, rule.border, [1.0, 1.0]);
+        let n_segs = p.n_segs;
         let px = self.peaks.groups([d.w, d.h, 1]);
         rec.clear(&b.hist);
         rec.clear(&b.state);
@@ -230,7 +282,11 @@ impl Dkd {
             );
         }
         let cand_binds = |fallback: u32| Params { fallback, ..p };
-        for fallback in [0, 1] {
+        let passes: &[u32] = match rule.mean_fallback {
+            true => &[0, 1],
+            false => &[0],
+        };
+        for &fallback in passes {
             if fallback == 1 {
                 rec.dispatch(
                     &self.mean,
@@ -294,19 +350,6 @@ impl Dkd {
                 write("sorted", &b.sorted),
             ],
             self.order.groups([cap, 1, 1]),
-        );
-        rec.dispatch(
-            &self.refine,
-            &p,
-            &[
-                read("heat", score),
-                read("state", &b.state),
-                read("sorted", &b.sorted),
-                write("kpts", &b.keypoints),
-                write("kpts_norm", &b.normalized),
-                write("kscores", &b.scores),
-            ],
-            self.refine.groups([cap, 1, 1]),
         );
     }
 }

@@ -1,12 +1,15 @@
 //! `shaders/extract/aliked/{conv,deform,resample}.wgsl`: ALIKED's layers on the GPU, each a
 //! dispatch on dense `[c][h][w]` planes: 3×3 and 1×1 convolutions with their epilogue, the
 //! sampling of a deformable convolution, replicate padding, average pooling and the
-//! aggregation of the upsampled levels.
+//! aggregation of the upsampled levels (SuperPoint's VGG encoder runs on the same
+//! convolutions, with ReLU, and max pooling).
 
 use bytemuck::{Pod, Zeroable};
 
+use std::sync::Arc;
+
 use crate::error::Result;
-use crate::gpu::{kernels, read, write, GpuContext, Recorder};
+use crate::gpu::{kernels, read, write, GpuContext, Kernel, Recorder};
 
 use super::weights::ConvWeights;
 use crate::extract::disk::act::Act as ImagePlanes;
@@ -20,6 +23,8 @@ pub enum Act {
     Selu = 1,
     /// Sigmoid.
     Sigmoid = 2,
+    /// ReLU (SuperPoint's).
+    Relu = 3,
 }
 
 /// Mirrors `Params` in `conv.wgsl`.
@@ -105,6 +110,7 @@ kernels! {
     pub struct ConvKernels from "extract/aliked/conv" with ConvParams {
         conv3x3: "conv3x3",
         conv3x3_c4: "conv3x3_c4",
+        conv3x3_x16: "conv3x3_x16",
         conv1x1: "conv1x1",
     }
 }
@@ -121,6 +127,7 @@ kernels! {
     pub struct ResampleKernels from "extract/aliked/resample" with ResampleParams {
         pad: "pad",
         pool: "pool",
+        max_pool: "max_pool",
         aggregate: "aggregate",
     }
 }
@@ -256,6 +263,36 @@ impl Layers {
 
     /// `out = act(conv(inp) + bias [+ res])` at size `s` (zero padding for 3×3).
     pub fn conv(&self, rec: &mut Recorder, c: &Conv, s: Size, io: Io, act: Act) {
+        // The 4-channel kernel where a second group of 4 would be all padding.
+        let (kernel, per) = match (c.taps, c.cout <= 4) {
+            (9, true) => (&self.conv.conv3x3_c4, 4),
+            (9, false) => (&self.conv.conv3x3, 8),
+            _ => (&self.conv.conv1x1, 8),
+        };
+        self.dispatch_conv(rec, kernel, (8, per), c, s, io, act);
+    }
+
+    /// [`Layers::conv`] with 16 pixels per invocation for a 3×3 of more than 4 channels
+    /// (SuperPoint's wide layers, where the weight loads set the pace; the same sums).
+    pub fn conv_wide(&self, rec: &mut Recorder, c: &Conv, s: Size, io: Io, act: Act) {
+        match (c.taps, c.cout <= 4) {
+            (9, false) => self.dispatch_conv(rec, &self.conv.conv3x3_x16, (16, 8), c, s, io, act),
+            _ => self.conv(rec, c, s, io, act),
+        }
+    }
+
+    /// Dispatches `kernel`, an invocation per `tile.0` pixels of a row × `tile.1` channels.
+    #[allow(clippy::too_many_arguments)]
+    fn dispatch_conv(
+        &self,
+        rec: &mut Recorder,
+        kernel: &Arc<Kernel>,
+        tile: (u32, u32),
+        c: &Conv,
+        s: Size,
+        io: Io,
+        act: Act,
+    ) {
         let Io { inp, res, out, .. } = io;
         let params = ConvParams {
             w: s.w,
@@ -269,13 +306,7 @@ impl Layers {
             planes: io.hwc_in as u32 | (io.hwc_out as u32) << 1,
             _pad: [0; 3],
         };
-        // The 4-channel kernel where a second group of 4 would be all padding.
-        let (kernel, per) = match (c.taps, c.cout <= 4) {
-            (9, true) => (&self.conv.conv3x3_c4, 4),
-            (9, false) => (&self.conv.conv3x3, 8),
-            _ => (&self.conv.conv1x1, 8),
-        };
-        let groups = kernel.groups([params.tiles_x, s.h, 1]);
+        let groups = kernel.groups([s.w.div_ceil(tile.0), s.h, 1]);
         rec.dispatch(
             kernel,
             &params,
@@ -286,7 +317,7 @@ impl Layers {
                 read("res", res.unwrap_or(&c.bias)),
                 write("out", out),
             ],
-            [groups[0], groups[1], c.cout.div_ceil(per)],
+            [groups[0], groups[1], c.cout.div_ceil(tile.1)],
         );
     }
 
@@ -359,6 +390,32 @@ impl Layers {
         src: &wgpu::Buffer,
         dst: &wgpu::Buffer,
     ) {
+        self.downsample(rec, &self.resample.pool, s, channels, f, [src, dst]);
+    }
+
+    /// `dst = max_pool2d(src, f)` (stride f, the remainder dropped); `s` is the source size.
+    pub fn max_pool(
+        &self,
+        rec: &mut Recorder,
+        s: Size,
+        channels: u32,
+        f: u32,
+        src: &wgpu::Buffer,
+        dst: &wgpu::Buffer,
+    ) {
+        self.downsample(rec, &self.resample.max_pool, s, channels, f, [src, dst]);
+    }
+
+    /// One of resample.wgsl's f × f window reductions from `src` into `dst`.
+    fn downsample(
+        &self,
+        rec: &mut Recorder,
+        kernel: &Arc<Kernel>,
+        s: Size,
+        channels: u32,
+        f: u32,
+        [src, dst]: [&wgpu::Buffer; 2],
+    ) {
         let o = s.scaled_down(f);
         let params = ResampleParams {
             w: o.w,
@@ -370,10 +427,10 @@ impl Layers {
             ..Default::default()
         };
         rec.dispatch(
-            &self.resample.pool,
+            kernel,
             &params,
             &[read("src", src), write("dst", dst)],
-            self.resample.pool.groups([o.w, o.h, channels]),
+            kernel.groups([o.w, o.h, channels]),
         );
     }
 

@@ -13,15 +13,14 @@ pub mod network;
 pub mod sddh;
 pub mod weights;
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
 use crate::error::{Error, Result};
 use crate::extract::disk::act::{Act as ImagePlanes, Geometry};
 use crate::extract::disk::preprocess::Preprocess;
 use crate::extract::input::{self, Input};
-use crate::extract::slot::{Scratch, Slot};
-use crate::extract::{ExtractFuture, ExtractOptions, Extractor, ExtractorKind};
+use crate::extract::slot::{Scratch, Slot, WorkspaceStats};
+use crate::extract::{ExtractFuture, ExtractOptions, Extractor, ExtractorConfig, ExtractorKind};
 use crate::features::{GpuFeatures, ImageFeatures};
 use crate::gpu::{GpuContext, Readback, Recorder, RecorderState};
 use crate::weights::pretrained::Pretrained;
@@ -129,18 +128,15 @@ impl Default for AlikedConfig {
 impl AlikedConfig {
     /// The official limit on keypoints in threshold mode (`ALIKED.n_limit_max`).
     pub const N_LIMIT_MAX: usize = 20_000;
+}
 
-    /// ALIKED's settings for the common [`ExtractOptions`] (the NMS radius stays 2).
-    pub fn from_options(options: &ExtractOptions) -> Self {
-        let default = Self::default();
-        Self {
-            max_keypoints: options.max_keypoints,
-            resize: options.resize,
-            detection_threshold: options
-                .detection_threshold
-                .unwrap_or(default.detection_threshold),
-            ..default
-        }
+impl ExtractorConfig for AlikedConfig {
+    fn common_mut(&mut self) -> (&mut Option<usize>, &mut Option<u32>, &mut f32) {
+        (
+            &mut self.max_keypoints,
+            &mut self.resize,
+            &mut self.detection_threshold,
+        )
     }
 }
 
@@ -243,24 +239,6 @@ impl Aliked {
     /// The model.
     pub fn model(&self) -> AlikedModel {
         self.model
-    }
-
-    /// Turns GPU timing per stage on or off (timestamp queries; each extraction then waits
-    /// for its timings). Without TIMESTAMP_QUERY nothing is measured.
-    pub fn set_profiling(&self, on: bool) {
-        self.workspace.set_profiling(on)
-    }
-
-    /// GPU milliseconds and pass counts per stage (`aliked.block1`, `aliked.dkd`, ...) since
-    /// profiling was turned on for the current image size; empty when off.
-    pub fn profile_ms(&self) -> BTreeMap<&'static str, (f64, u32)> {
-        self.workspace.profile_ms()
-    }
-
-    /// Bytes of GPU memory the workspace (activations and scratch of the last image size)
-    /// holds.
-    pub fn workspace_bytes(&self) -> u64 {
-        self.workspace.bytes()
     }
 
     /// Extracts keypoints from an image (grayscale is expanded to RGB, alpha dropped).
@@ -533,41 +511,22 @@ impl Extractor for Aliked {
         &self.gpu
     }
 
-    fn set_profiling(&self, on: bool) {
-        self.workspace.set_profiling(on)
+    fn workspace(&self) -> &dyn WorkspaceStats {
+        &self.workspace
     }
 
-    fn profile_ms(&self) -> BTreeMap<&'static str, (f64, u32)> {
-        self.workspace.profile_ms()
-    }
-
-    fn workspace_bytes(&self) -> u64 {
-        self.workspace.bytes()
-    }
-
-    // Blocking without the async path's helper thread.
-    #[cfg(not(target_arch = "wasm32"))]
-    fn extract_gpu_rgb8(
-        &self,
-        rgb: &[u8],
-        width: u32,
-        height: u32,
-        options: &ExtractOptions,
-    ) -> Result<GpuFeatures> {
-        let config = AlikedConfig::from_options(options);
-        pollster::block_on(self.extract_on_gpu(rgb, width, height, &config, false))
-    }
-
-    fn extract_gpu_rgb8_async<'a>(
+    fn run_on_gpu<'a>(
         &'a self,
         rgb: &'a [u8],
         width: u32,
         height: u32,
         options: &'a ExtractOptions,
+        asynchronous: bool,
     ) -> ExtractFuture<'a, GpuFeatures> {
         Box::pin(async move {
             let config = AlikedConfig::from_options(options);
-            self.extract_on_gpu(rgb, width, height, &config, true).await
+            self.extract_on_gpu(rgb, width, height, &config, asynchronous)
+                .await
         })
     }
 }

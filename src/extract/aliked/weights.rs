@@ -28,7 +28,9 @@ pub struct ConvWeights {
 }
 
 impl ConvWeights {
-    fn read(
+    /// `{name}.weight` `[cout, cin, k, k]` and `{name}.bias` (zeros when `bias` is false),
+    /// checked by shape.
+    pub(crate) fn read(
         f: &TensorFile,
         name: &str,
         cout: usize,

@@ -32,13 +32,12 @@ pub mod unet;
 #[doc(hidden)]
 pub mod weights;
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
 use crate::error::{Error, Result};
 use crate::extract::input::{self, Input};
-use crate::extract::slot::{Scratch, Slot};
-use crate::extract::{ExtractFuture, ExtractOptions, Extractor, ExtractorKind};
+use crate::extract::slot::{Scratch, Slot, WorkspaceStats};
+use crate::extract::{ExtractFuture, ExtractOptions, Extractor, ExtractorConfig, ExtractorKind};
 use crate::features::{GpuFeatures, ImageFeatures};
 use crate::gpu::{GpuContext, Readback, Recorder, RecorderState};
 
@@ -172,24 +171,6 @@ impl Disk {
     /// The GPU context.
     pub fn gpu(&self) -> &GpuContext {
         &self.gpu
-    }
-
-    /// Turns GPU timing per stage on or off (timestamp queries; each extraction then waits
-    /// for its timings). Without TIMESTAMP_QUERY nothing is measured.
-    pub fn set_profiling(&self, on: bool) {
-        self.workspace.set_profiling(on)
-    }
-
-    /// Bytes of GPU memory the workspace (activations and scratch of the last image size)
-    /// holds.
-    pub fn workspace_bytes(&self) -> u64 {
-        self.workspace.bytes()
-    }
-
-    /// GPU milliseconds and pass counts per stage (`disk.conv.up2`, `disk.detect`, ...) since
-    /// profiling was turned on for the current image size; empty when off.
-    pub fn profile_ms(&self) -> BTreeMap<&'static str, (f64, u32)> {
-        self.workspace.profile_ms()
     }
 
     /// Extracts keypoints from an image (grayscale is expanded to RGB, alpha dropped).
@@ -457,18 +438,13 @@ impl Disk {
     }
 }
 
-impl DiskConfig {
-    /// DISK's settings for the common [`ExtractOptions`] (the NMS window stays 5).
-    pub fn from_options(options: &ExtractOptions) -> Self {
-        let default = Self::default();
-        Self {
-            max_keypoints: options.max_keypoints,
-            resize: options.resize,
-            detection_threshold: options
-                .detection_threshold
-                .unwrap_or(default.detection_threshold),
-            ..default
-        }
+impl ExtractorConfig for DiskConfig {
+    fn common_mut(&mut self) -> (&mut Option<usize>, &mut Option<u32>, &mut f32) {
+        (
+            &mut self.max_keypoints,
+            &mut self.resize,
+            &mut self.detection_threshold,
+        )
     }
 }
 
@@ -481,41 +457,22 @@ impl Extractor for Disk {
         &self.gpu
     }
 
-    fn set_profiling(&self, on: bool) {
-        self.workspace.set_profiling(on)
+    fn workspace(&self) -> &dyn WorkspaceStats {
+        &self.workspace
     }
 
-    fn profile_ms(&self) -> BTreeMap<&'static str, (f64, u32)> {
-        self.workspace.profile_ms()
-    }
-
-    fn workspace_bytes(&self) -> u64 {
-        self.workspace.bytes()
-    }
-
-    // Blocking without the async path's helper thread.
-    #[cfg(not(target_arch = "wasm32"))]
-    fn extract_gpu_rgb8(
-        &self,
-        rgb: &[u8],
-        width: u32,
-        height: u32,
-        options: &ExtractOptions,
-    ) -> Result<GpuFeatures> {
-        let config = DiskConfig::from_options(options);
-        pollster::block_on(self.extract_on_gpu(rgb, width, height, &config, false))
-    }
-
-    fn extract_gpu_rgb8_async<'a>(
+    fn run_on_gpu<'a>(
         &'a self,
         rgb: &'a [u8],
         width: u32,
         height: u32,
         options: &'a ExtractOptions,
+        asynchronous: bool,
     ) -> ExtractFuture<'a, GpuFeatures> {
         Box::pin(async move {
             let config = DiskConfig::from_options(options);
-            self.extract_on_gpu(rgb, width, height, &config, true).await
+            self.extract_on_gpu(rgb, width, height, &config, asynchronous)
+                .await
         })
     }
 }
