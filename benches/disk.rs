@@ -10,7 +10,7 @@
 use std::time::{Duration, Instant};
 
 use lightglue_wgpu::extract::Extractor;
-use lightglue_wgpu::{Disk, DiskConfig, GpuContext};
+use lightglue_wgpu::{Disk, DiskConfig, ExtractWith, GpuContext};
 
 fn main() {
     let reps: usize = std::env::var("LGW_BENCH_REPS")
@@ -35,18 +35,18 @@ fn main() {
             ..DiskConfig::default()
         };
         disk.set_profiling(false);
-        let k = disk.extract(&img, &cfg).unwrap(); // warm-up: shader compilation, workspace
+        let k = disk.extract_with(&img, &cfg).unwrap(); // warm-up: shader compilation, workspace
         let mut times: Vec<Duration> = (0..reps)
             .map(|_| {
                 let t = Instant::now();
-                disk.extract(&img, &cfg).unwrap();
+                disk.extract_with(&img, &cfg).unwrap();
                 t.elapsed()
             })
             .collect();
         times.sort();
         let median = times[times.len() / 2];
         disk.set_profiling(true);
-        disk.extract(&img, &cfg).unwrap();
+        disk.extract_with(&img, &cfg).unwrap();
         let prof = disk.profile_ms();
         disk.set_profiling(false);
         let gpu_total: f64 = prof.values().map(|v| v.0).sum();

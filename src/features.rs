@@ -332,7 +332,7 @@ impl ImageFeatures {
 }
 
 /// Local features of one image in GPU buffers on the matcher's device: an extractor's output
-/// kept there ([`crate::Disk::extract_gpu`]), or buffers of the caller's own (a
+/// kept there ([`crate::Extractor::extract_gpu`]), or buffers of the caller's own (a
 /// `wgpu::Buffer` is a shared handle: clone it in). `count` rows of each buffer are valid;
 /// [`crate::Matcher::match_gpu_features`] needs them `COPY_SRC`. The extractors' buffers are
 /// `STORAGE | COPY_SRC | COPY_DST` and their own (a later extraction does not overwrite them),

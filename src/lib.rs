@@ -24,15 +24,15 @@
 //!   kernel tests.
 //!
 //! ```no_run
-//! use lightglue_wgpu::{Disk, DiskConfig, GpuContext, Matcher, MatcherConfig, Weights};
+//! use lightglue_wgpu::{Disk, DiskConfig, ExtractWith, GpuContext, Matcher, MatcherConfig, Weights};
 //!
 //! let gpu = GpuContext::new()?;
 //! // The released weights, from the cache or downloaded once (cargo feature `download`).
 //! let disk = Disk::depth(&gpu)?;
 //! let matcher = Matcher::new(&gpu, &Weights::disk()?, MatcherConfig::default())?;
 //! let config = DiskConfig::default();
-//! let k0 = disk.extract(&image::open("a.jpg").unwrap(), &config)?;
-//! let k1 = disk.extract(&image::open("b.jpg").unwrap(), &config)?;
+//! let k0 = disk.extract_with(&image::open("a.jpg").unwrap(), &config)?;
+//! let k1 = disk.extract_with(&image::open("b.jpg").unwrap(), &config)?;
 //! let m = matcher.match_features(&k0.features(), &k1.features())?;
 //! println!("{} matches", m.matches.len());
 //! # Ok::<(), lightglue_wgpu::Error>(())
@@ -61,7 +61,7 @@ pub mod weights;
 pub use error::{Error, Result};
 pub use extract::aliked::{Aliked, AlikedConfig, AlikedModel};
 pub use extract::disk::{Disk, DiskConfig, DiskWeights};
-pub use extract::{ExtractOptions, Extractor, ExtractorKind};
+pub use extract::{ExtractOptions, ExtractWith, Extractor, ExtractorKind};
 pub use features::{Features, GpuFeatures, ImageFeatures};
 pub use gpu::{AdapterSummary, ContextOptions, GpuContext, Pending};
 pub use matcher::{

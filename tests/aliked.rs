@@ -10,7 +10,7 @@ use std::sync::OnceLock;
 use common::{fixture, gpu};
 use lightglue_wgpu::extract::aliked::{Aliked, AlikedConfig, AlikedModel};
 use lightglue_wgpu::weights::pretrained::Pretrained;
-use lightglue_wgpu::{ImageFeatures, TensorFile};
+use lightglue_wgpu::{ExtractWith, ImageFeatures, TensorFile};
 
 /// One extractor per model, built once.
 fn aliked(model: AlikedModel) -> &'static Aliked {

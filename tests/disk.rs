@@ -18,7 +18,7 @@ use lightglue_wgpu::extract::disk::detect::{
 };
 use lightglue_wgpu::extract::disk::preprocess::{Preprocess, Resampling};
 use lightglue_wgpu::extract::disk::{Disk, DiskConfig, DESC_DIM};
-use lightglue_wgpu::extract::Extractor;
+use lightglue_wgpu::extract::{ExtractWith, Extractor};
 use lightglue_wgpu::gpu::{Recorder, RecorderState};
 use lightglue_wgpu::weights::pretrained::Pretrained;
 use lightglue_wgpu::ImageFeatures;
@@ -686,7 +686,7 @@ fn small_image_keypoints_match_kornia() {
         ..Default::default()
     };
     let t0 = Instant::now();
-    let ours = disk().extract_rgb8(&img, w, h, &config).unwrap();
+    let ours = disk().extract_rgb8_with(&img, w, h, &config).unwrap();
     eprintln!(
         "extract {w}×{h}: {:.2} s, {} keypoints",
         t0.elapsed().as_secs_f64(),
@@ -717,7 +717,7 @@ fn dsc_image_matches_lightglue() {
     let (img, w, h, f) = load_image("disk_extract_dsc");
     let t0 = Instant::now();
     let ours = disk()
-        .extract_rgb8(&img, w, h, &DiskConfig::default())
+        .extract_rgb8_with(&img, w, h, &DiskConfig::default())
         .unwrap();
     eprintln!(
         "extract {w}×{h}: {:.2} s, {} keypoints",
@@ -759,9 +759,9 @@ fn gpu_keypoints_feed_the_matcher() {
         ..Default::default()
     };
     let d = disk();
-    let a = d.extract_gpu_rgb8(&img, w, h, &config).unwrap();
+    let a = pollster::block_on(d.extract_gpu_with(&img, w, h, &config, false)).unwrap();
     let a_now = a.download(d.gpu()).unwrap();
-    let b = d.extract_gpu_rgb8(&shifted, w1, h, &config).unwrap();
+    let b = pollster::block_on(d.extract_gpu_with(&shifted, w1, h, &config, false)).unwrap();
     assert_eq!(
         a.download(d.gpu()).unwrap(),
         a_now,
@@ -770,9 +770,7 @@ fn gpu_keypoints_feed_the_matcher() {
     let b_cpu = b.download(d.gpu()).unwrap();
     assert_eq!((a.count, b.count), (a_now.len(), b_cpu.len()));
     // The future that waits without blocking gives the same keypoints.
-    let image =
-        image::DynamicImage::ImageRgb8(image::RgbImage::from_raw(w, h, img.clone()).unwrap());
-    let a_async = pollster::block_on(d.extract_gpu_async(&image, &config)).unwrap();
+    let a_async = pollster::block_on(d.extract_gpu_with(&img, w, h, &config, true)).unwrap();
     assert_eq!(a_async.download(d.gpu()).unwrap(), a_now);
     let weights = common::disk_lightglue();
     let matcher = Matcher::new(d.gpu(), &weights, MatcherConfig::default()).unwrap();
@@ -802,12 +800,12 @@ fn bad_input_is_an_error() {
         Err(Error::InvalidInput(m)) => m,
         other => panic!("expected InvalidInput, got {other:?}"),
     };
-    invalid(d.extract_rgb8(&[], 0, 0, &c));
-    invalid(d.extract_rgb8(&[0; 30], 4, 3, &c));
+    invalid(d.extract_rgb8_with(&[], 0, 0, &c));
+    invalid(d.extract_rgb8_with(&[0; 30], 4, 3, &c));
     // 15 pixels tall after resizing (1024 × 15).
-    let m = invalid(d.extract_rgb8(&vec![0; 2048 * 30 * 3], 2048, 30, &c));
+    let m = invalid(d.extract_rgb8_with(&vec![0; 2048 * 30 * 3], 2048, 30, &c));
     assert!(m.contains("16×16"), "{m}");
-    invalid(d.extract_rgb8(
+    invalid(d.extract_rgb8_with(
         &vec![0; 20 * 15 * 3],
         20,
         15,
@@ -816,7 +814,7 @@ fn bad_input_is_an_error() {
             ..c.clone()
         },
     ));
-    invalid(d.extract_rgb8(
+    invalid(d.extract_rgb8_with(
         &vec![0; 20 * 20 * 3],
         20,
         20,
@@ -825,10 +823,10 @@ fn bad_input_is_an_error() {
             ..c.clone()
         },
     ));
-    invalid(d.extract_rgb8(&vec![0; 20 * 20 * 3 - 1], 20, 20, &c));
+    invalid(d.extract_rgb8_with(&vec![0; 20 * 20 * 3 - 1], 20, 20, &c));
     // The smallest image there is.
     let small = d
-        .extract_rgb8(
+        .extract_rgb8_with(
             &vec![128; 16 * 16 * 3],
             16,
             16,
@@ -901,9 +899,8 @@ fn extract_timing() {
         }
         for (i, im) in images.iter().enumerate() {
             let t0 = Instant::now();
-            let k = d
-                .extract_gpu_rgb8(im.as_raw(), im.width(), im.height(), &c)
-                .unwrap();
+            let (rgb, w, h) = (im.as_raw(), im.width(), im.height());
+            let k = pollster::block_on(d.extract_gpu_with(rgb, w, h, &c, false)).unwrap();
             eprintln!(
                 "round {round} image {i}: {:.2} s, {} keypoints",
                 t0.elapsed().as_secs_f64(),

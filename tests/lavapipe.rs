@@ -360,7 +360,7 @@ fn loop_models_are_the_measured_counts() {
 #[test]
 #[ignore = "needs a driver with a loop budget: CI runs it on the unpacked Mesa 22.3.6"]
 fn guard_refuses_what_the_budget_cannot_hold() {
-    use lightglue_wgpu::{Disk, DiskConfig, Error, Features, Matcher, MatcherConfig};
+    use lightglue_wgpu::{Disk, DiskConfig, Error, ExtractWith, Features, Matcher, MatcherConfig};
     let b = budget();
     let gpu = common::gpu();
     let matcher = Matcher::new(&gpu, &common::disk_lightglue(), MatcherConfig::default()).unwrap();
@@ -394,7 +394,9 @@ fn guard_refuses_what_the_budget_cannot_hold() {
         resize: None,
         ..DiskConfig::default()
     };
-    let err = disk.extract_rgb8(&rgb, side, side, &config).unwrap_err();
+    let err = disk
+        .extract_rgb8_with(&rgb, side, side, &config)
+        .unwrap_err();
     eprintln!("{err}");
     assert!(matches!(err, Error::TooLarge(_)) && err.to_string().contains("disk.unet"));
 

@@ -13,7 +13,7 @@ use std::sync::OnceLock;
 
 use common::{fixture, gpu};
 use lightglue_wgpu::extract::superpoint::{SuperPoint, SuperPointConfig, SuperPointWeights};
-use lightglue_wgpu::extract::{self, ExtractOptions, Extractor, ExtractorKind};
+use lightglue_wgpu::extract::{self, ExtractOptions, ExtractWith, Extractor, ExtractorKind};
 use lightglue_wgpu::{Error, ImageFeatures, TensorFile};
 
 /// The seeded weights of a fixture's recipe, as a parsed safetensors file.

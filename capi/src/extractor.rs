@@ -213,13 +213,7 @@ pub unsafe extern "C" fn lg_extract_rgb8(
     stride: usize,
     out: *mut *mut LgFeatures,
 ) -> LgStatus {
-    guard(|| {
-        handles::write_out(out, std::ptr::null_mut(), "out")?;
-        let e = handles::get(extractor, "extractor")?;
-        let rgb = rows(pixels, width, height, 3, stride)?;
-        *out = e.extract(&rgb, width, height)?;
-        Ok(())
-    })
+    extract_rows(extractor, pixels, width, height, stride, 3, out)
 }
 
 /// [`lg_extract_rgb8`] of a grey image: one byte per pixel, rows `stride` bytes apart (0:
@@ -237,12 +231,30 @@ pub unsafe extern "C" fn lg_extract_gray8(
     stride: usize,
     out: *mut *mut LgFeatures,
 ) -> LgStatus {
+    extract_rows(extractor, pixels, width, height, stride, 1, out)
+}
+
+/// [`lg_extract_rgb8`] and [`lg_extract_gray8`]: `channels` bytes a pixel (grey expanded).
+///
+/// # Safety
+/// As theirs.
+unsafe fn extract_rows(
+    extractor: *const LgExtractor,
+    pixels: *const u8,
+    width: u32,
+    height: u32,
+    stride: usize,
+    channels: usize,
+    out: *mut *mut LgFeatures,
+) -> LgStatus {
     guard(|| {
         handles::write_out(out, std::ptr::null_mut(), "out")?;
         let e = handles::get(extractor, "extractor")?;
-        let grey = rows(pixels, width, height, 1, stride)?;
-        let rgb: Vec<u8> = grey.iter().flat_map(|&v| [v, v, v]).collect();
-        *out = e.extract(&rgb, width, height)?;
+        let mut px = rows(pixels, width, height, channels, stride)?;
+        if channels == 1 {
+            px = Cow::Owned(px.iter().flat_map(|&v| [v, v, v]).collect());
+        }
+        *out = e.extract(&px, width, height)?;
         Ok(())
     })
 }

@@ -3,7 +3,9 @@
 use std::path::PathBuf;
 
 use lightglue_wgpu::extract::{SuperPoint, SuperPointConfig};
-use lightglue_wgpu::{Aliked, AlikedConfig, Disk, DiskConfig, ExtractorKind, ImageFeatures};
+use lightglue_wgpu::{
+    Aliked, AlikedConfig, Disk, DiskConfig, ExtractWith, ExtractorKind, ImageFeatures,
+};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
@@ -109,7 +111,7 @@ impl Extractor {
                         detection_threshold: threshold,
                         nms_window: nms.unwrap_or(DiskConfig::default().nms_window),
                     };
-                    d.extract_rgb8(&bytes, w as u32, h as u32, &config)
+                    d.extract_rgb8_with(&bytes, w as u32, h as u32, &config)
                 }
                 Net::Aliked(a) => {
                     let config = AlikedConfig {
@@ -118,10 +120,7 @@ impl Extractor {
                         detection_threshold: threshold,
                         nms_radius: nms.unwrap_or(AlikedConfig::default().nms_radius),
                     };
-                    let g = pollster::block_on(
-                        a.extract_on_gpu(&bytes, w as u32, h as u32, &config, false),
-                    )?;
-                    g.download(&gpu()?)
+                    a.extract_rgb8_with(&bytes, w as u32, h as u32, &config)
                 }
                 Net::SuperPoint(s) => {
                     let config = SuperPointConfig {
@@ -131,10 +130,7 @@ impl Extractor {
                         nms_radius: nms.unwrap_or(SuperPointConfig::default().nms_radius),
                         ..SuperPointConfig::default()
                     };
-                    let g = pollster::block_on(
-                        s.extract_on_gpu(&bytes, w as u32, h as u32, &config, false),
-                    )?;
-                    g.download(&gpu()?)
+                    s.extract_rgb8_with(&bytes, w as u32, h as u32, &config)
                 }
             })
             .map_err(to_py)?;

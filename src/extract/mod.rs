@@ -19,6 +19,7 @@
 pub mod aliked;
 pub mod disk;
 pub(crate) mod input;
+pub(crate) mod model;
 pub(crate) mod slot;
 pub mod superpoint;
 pub(crate) mod topk;
@@ -36,6 +37,7 @@ use crate::weights::pretrained::Pretrained;
 
 pub use aliked::{Aliked, AlikedConfig, AlikedModel};
 pub use disk::{Disk, DiskConfig};
+pub use model::{Configured, ExtractWith};
 pub use slot::WorkspaceStats;
 pub use superpoint::{SuperPoint, SuperPointConfig};
 
@@ -199,7 +201,9 @@ pub type ExtractFuture<'a, T> = Pin<Box<dyn Future<Output = Result<T>> + Send + 
 /// them.
 ///
 /// Implement [`Extractor::kind`], [`Extractor::gpu`], [`Extractor::workspace`] and
-/// [`Extractor::run_on_gpu`]; everything else follows from them.
+/// [`Extractor::run_on_gpu`]; everything else follows from them. The crate's own extractors
+/// get all of it, and [`ExtractWith`] (their own settings), from one internal trait: each
+/// says only what it checks, which buffers it needs and what it records.
 pub trait Extractor: Send + Sync {
     /// Which extractor this is.
     fn kind(&self) -> ExtractorKind;

@@ -381,10 +381,9 @@ impl Database {
             .map_err(|e| self.err(format!("keypoints of image {image_id}: {e}")))
     }
 
-    /// The keypoints of an image (COLMAP's convention), if written.
-    pub fn keypoints(&self, image_id: u32) -> DbResult<Option<Vec<[f32; 2]>>> {
-        let blob: Option<(i64, Vec<u8>)> = self
-            .conn
+    /// The keypoints row of an image: its columns and data.
+    fn keypoint_blob(&self, image_id: u32) -> DbResult<Option<(i64, Vec<u8>)>> {
+        self.conn
             .query_row(
                 "SELECT cols, data FROM keypoints WHERE image_id = ?1",
                 [image_id],
@@ -396,7 +395,12 @@ impl Database {
                 },
             )
             .optional()
-            .map_err(|e| self.err(e))?;
+            .map_err(|e| self.err(e))
+    }
+
+    /// The keypoints of an image (COLMAP's convention), if written.
+    pub fn keypoints(&self, image_id: u32) -> DbResult<Option<Vec<[f32; 2]>>> {
+        let blob = self.keypoint_blob(image_id)?;
         Ok(blob.map(|(cols, b)| {
             let v: Vec<f32> = words(&b).map(f32::from_le_bytes).collect();
             v.chunks_exact(cols.max(1) as usize)
@@ -409,20 +413,7 @@ impl Database {
     /// camera's size), as stored; `None` when it has no keypoints or no descriptors
     /// ([`crate::io::colmap_features`] converts them for LightGlue).
     pub fn stored_features(&self, image_id: u32) -> DbResult<Option<StoredFeatures>> {
-        let keypoints: Option<(i64, Vec<u8>)> = self
-            .conn
-            .query_row(
-                "SELECT cols, data FROM keypoints WHERE image_id = ?1",
-                [image_id],
-                |r| {
-                    Ok((
-                        r.get(0)?,
-                        r.get::<_, Option<Vec<u8>>>(1)?.unwrap_or_default(),
-                    ))
-                },
-            )
-            .optional()
-            .map_err(|e| self.err(e))?;
+        let keypoints = self.keypoint_blob(image_id)?;
         let descriptors: Option<(i64, i64, i64, Vec<u8>)> = self
             .conn
             .query_row(

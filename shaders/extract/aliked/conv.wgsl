@@ -122,16 +122,14 @@ fn tap1(acc: ptr<function, array<vec4<f32>, 8>>, r: array<f32, 8>, w: vec4<f32>)
     (*acc)[7] += r[7] * w;
 }
 
-// 8 pixels × 8 output channels (two vec4 groups); `conv3x3_c4`: one group, for the score
-// head's 4- and 1-channel layers.
-@compute @workgroup_size(8, 8, 1)
-fn conv3x3(@builtin(global_invocation_id) gid: vec3<u32>) {
+// 8 pixels × the vec4 groups g0 and, with `two`, g0 + 1 of output channels. `two` is a
+// constant of each entry point (the compiler drops the other branch).
+fn conv3x3_groups(gid: vec3<u32>, g0: u32, two: bool) {
     if (gid.x >= p.tiles_x || gid.y >= p.h) {
         return;
     }
     let x0 = gid.x * 8u;
     let y = gid.y;
-    let g0 = gid.z * 2u;
     let g1 = g0 + 1u;
     let s = p.cout4;
     var a = array<vec4<f32>, 8>();
@@ -145,11 +143,27 @@ fn conv3x3(@builtin(global_invocation_id) gid: vec3<u32>) {
             let r = row10(ci, i32(x0), yy - 1u);
             let at = (ci * 9u + ky * 3u) * s;
             taps3(&a, r, weight(at + g0, g0), weight(at + s + g0, g0), weight(at + 2u * s + g0, g0));
-            taps3(&b, r, weight(at + g1, g1), weight(at + s + g1, g1), weight(at + 2u * s + g1, g1));
+            if (two) {
+                taps3(&b, r, weight(at + g1, g1), weight(at + s + g1, g1), weight(at + 2u * s + g1, g1));
+            }
         }
     }
     store(g0, x0, y, a);
-    store(g1, x0, y, b);
+    if (two) {
+        store(g1, x0, y, b);
+    }
+}
+
+// 8 pixels × 8 output channels (two vec4 groups): per input row, one row load feeds both.
+@compute @workgroup_size(8, 8, 1)
+fn conv3x3(@builtin(global_invocation_id) gid: vec3<u32>) {
+    conv3x3_groups(gid, gid.z * 2u, true);
+}
+
+// One group: the score head's 4- and 1-channel layers, where a second would be zeros.
+@compute @workgroup_size(8, 8, 1)
+fn conv3x3_c4(@builtin(global_invocation_id) gid: vec3<u32>) {
+    conv3x3_groups(gid, gid.z, false);
 }
 
 // 16 pixels (two tiles of 8) × 8 output channels: each weight load feeds twice the FMAs of
@@ -193,30 +207,6 @@ fn conv3x3_x16(@builtin(global_invocation_id) gid: vec3<u32>) {
     store(g1, x0, y, b);
     store(g0, x0 + 8u, y, c);
     store(g1, x0 + 8u, y, d);
-}
-
-@compute @workgroup_size(8, 8, 1)
-fn conv3x3_c4(@builtin(global_invocation_id) gid: vec3<u32>) {
-    if (gid.x >= p.tiles_x || gid.y >= p.h) {
-        return;
-    }
-    let x0 = gid.x * 8u;
-    let y = gid.y;
-    let g = gid.z;
-    let s = p.cout4;
-    var a = array<vec4<f32>, 8>();
-    for (var ci = 0u; ci < p.cin; ci++) {
-        for (var ky = 0u; ky < 3u; ky++) {
-            let yy = y + ky;
-            if (yy < 1u || yy > p.h) {
-                continue;
-            }
-            let r = row10(ci, i32(x0), yy - 1u);
-            let at = (ci * 9u + ky * 3u) * s;
-            taps3(&a, r, weight(at + g, g), weight(at + s + g, g), weight(at + 2u * s + g, g));
-        }
-    }
-    store(g, x0, y, a);
 }
 
 @compute @workgroup_size(8, 8, 1)

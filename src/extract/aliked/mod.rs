@@ -19,10 +19,10 @@ use crate::error::{Error, Result};
 use crate::extract::disk::act::{Act as ImagePlanes, Geometry};
 use crate::extract::disk::preprocess::Preprocess;
 use crate::extract::input::{self, Input};
-use crate::extract::slot::{Scratch, Slot, WorkspaceStats};
-use crate::extract::{ExtractFuture, ExtractOptions, Extractor, ExtractorConfig, ExtractorKind};
-use crate::features::{GpuFeatures, ImageFeatures};
-use crate::gpu::{GpuContext, Readback, Recorder, RecorderState};
+use crate::extract::model::{Configured, Model, Plan, Written};
+use crate::extract::slot::{Slot, WorkspaceBuffers};
+use crate::extract::{ExtractorConfig, ExtractorKind};
+use crate::gpu::{GpuContext, Recorder};
 use crate::weights::pretrained::Pretrained;
 
 use dkd::{Detection, Dkd, DkdBuffers, MapLayout, STATE_COUNT};
@@ -143,27 +143,24 @@ impl ExtractorConfig for AlikedConfig {
 /// The smallest image side ALIKED takes (after resizing).
 pub const MIN_SIDE: u32 = 16;
 
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct SizeKey {
-    src: (u32, u32),
-    dst: (u32, u32),
-    detection: Detection,
-}
-
-struct Workspace {
-    key: SizeKey,
-    bufs: Buffers,
-    binds: RecorderState,
-}
-
 /// The buffers of one image size and detection rule.
-struct Buffers {
+pub(crate) struct Buffers {
     input: Input,
     image: ImagePlanes,
     acts: Activations,
     dkd: DkdBuffers,
     sddh: SddhBuffers,
     descriptors: wgpu::Buffer,
+}
+
+impl WorkspaceBuffers for Buffers {
+    fn input(&self) -> &Input {
+        &self.input
+    }
+
+    fn bytes(&self) -> u64 {
+        self.acts.bytes + self.input.bytes()
+    }
 }
 
 /// ALIKED on a GPU: built once from one model's weights, then extracts keypoints from images.
@@ -178,21 +175,7 @@ pub struct Aliked {
     network: Network,
     dkd: Dkd,
     sddh: Sddh,
-    workspace: Slot<Workspace>,
-}
-
-impl Scratch for Workspace {
-    fn binds(&mut self) -> &mut RecorderState {
-        &mut self.binds
-    }
-
-    fn binds_ref(&self) -> &RecorderState {
-        &self.binds
-    }
-
-    fn bytes(&self) -> u64 {
-        self.bufs.acts.bytes + self.bufs.input.bytes()
-    }
+    workspace: Slot<Detection, Buffers>,
 }
 
 /// ALIKED's intermediate results of one image (tests and debugging): what the official
@@ -241,101 +224,6 @@ impl Aliked {
         self.model
     }
 
-    /// Extracts keypoints from an image (grayscale is expanded to RGB, alpha dropped).
-    #[cfg(not(target_arch = "wasm32"))]
-    pub fn extract_with(
-        &self,
-        image: &image::DynamicImage,
-        config: &AlikedConfig,
-    ) -> Result<ImageFeatures> {
-        let rgb = image.to_rgb8();
-        pollster::block_on(self.extract_on_gpu(
-            rgb.as_raw(),
-            rgb.width(),
-            rgb.height(),
-            config,
-            false,
-        ))?
-        .download(&self.gpu)
-    }
-
-    /// Extracts as `config` says from row-major RGB bytes and leaves the features on the
-    /// GPU; the future waits for the keypoint count without blocking the thread (with
-    /// `asynchronous`; else it blocks).
-    pub async fn extract_on_gpu(
-        &self,
-        rgb: &[u8],
-        width: u32,
-        height: u32,
-        config: &AlikedConfig,
-        asynchronous: bool,
-    ) -> Result<GpuFeatures> {
-        let (dst, detection) = self.check(rgb, width, height, config)?;
-        let gpu = &self.gpu;
-        let dim = self.model.descriptor_dim();
-        let cap = detection.keypoint_capacity() as u64;
-        let keypoints = gpu.storage("aliked.keypoints", cap * 8)?;
-        let scores = gpu.storage("aliked.scores", cap * 4)?;
-        let descriptors = gpu.storage("aliked.descriptors", cap * dim as u64 * 4)?;
-        let image_size = [width as f32, height as f32];
-        let count_rb = Readback::new(gpu, "aliked.count", 4);
-        {
-            let mut guard = self.workspace.lock()?;
-            let ws = self.workspace_for(&mut guard, rgb, (width, height), dst, detection)?;
-            let mut rec = Recorder::new(gpu, &mut ws.binds, "aliked");
-            let ws = &ws.bufs;
-            self.record_network(&mut rec, ws);
-            let scale = [
-                (dst.0 as f64 / width as f64) as f32,
-                (dst.1 as f64 / height as f64) as f32,
-            ];
-            rec.stage("aliked.dkd");
-            let (layout, pad) = map_layout(ws.acts.size, dst);
-            self.dkd
-                .record(&mut rec, &detection, &ws.acts.score, layout, &ws.dkd, scale);
-            rec.stage("aliked.sddh");
-            let f = FeatureLevels {
-                x1: &ws.acts.x1,
-                packed: &ws.acts.packed,
-                levels: ws.acts.levels(self.network.quarter),
-                padded: ws.acts.size,
-                pad,
-                image: Size { w: dst.0, h: dst.1 },
-                quarter: self.network.quarter,
-            };
-            let kp = Keypoints {
-                state: &ws.dkd.state,
-                normalized: &ws.dkd.normalized,
-                cap: cap as u32,
-                descriptors: &ws.descriptors,
-            };
-            self.sddh.record(&mut rec, &f, &kp, &ws.sddh);
-            rec.copy(&ws.dkd.keypoints, 0, &keypoints, 0, keypoints.size());
-            rec.copy(&ws.dkd.scores, 0, &scores, 0, scores.size());
-            rec.copy(&ws.descriptors, 0, &descriptors, 0, descriptors.size());
-            rec.copy(
-                &ws.dkd.state,
-                STATE_COUNT as u64 * 4,
-                count_rb.staging(),
-                0,
-                4,
-            );
-            rec.submit()?;
-        }
-        let count = match asynchronous {
-            true => count_rb.wait_async::<u32>(gpu).await?,
-            false => count_rb.wait::<u32>(gpu)?,
-        }[0] as usize;
-        Ok(GpuFeatures {
-            keypoints,
-            scores: Some(scores),
-            descriptors,
-            descriptor_dim: dim,
-            count,
-            image_size,
-        })
-    }
-
     /// The dense stages of an image resized as `config` says (tests and debugging).
     pub fn stages(
         &self,
@@ -344,10 +232,11 @@ impl Aliked {
         height: u32,
         config: &AlikedConfig,
     ) -> Result<Stages> {
-        let (dst, detection) = self.check(rgb, width, height, config)?;
+        let plan = self.plan(rgb, width, height, config)?;
+        let dst = plan.dst;
         let gpu = &self.gpu;
         let mut guard = self.workspace.lock()?;
-        let ws = self.workspace_for(&mut guard, rgb, (width, height), dst, detection)?;
+        let ws = self.workspace_for(&mut guard, rgb, (width, height), &plan)?;
         let mut rec = Recorder::new(gpu, &mut ws.binds, "aliked stages");
         let ws = &ws.bufs;
         self.record_network(&mut rec, ws);
@@ -397,15 +286,36 @@ impl Aliked {
         self.layers.pad(rec, &ws.image, padding, &ws.acts.input);
         ws.acts.record(rec, &self.layers, &self.network);
     }
+}
 
-    /// Checks the input; returns the resized size and the detection rules.
-    fn check(
+impl Configured for Aliked {
+    type Config = AlikedConfig;
+}
+
+impl Model for Aliked {
+    type Rule = Detection;
+    type Buffers = Buffers;
+    const LABEL: &'static str = "aliked";
+
+    fn kind(&self) -> ExtractorKind {
+        ExtractorKind::Aliked(self.model)
+    }
+
+    fn gpu(&self) -> &GpuContext {
+        &self.gpu
+    }
+
+    fn slot(&self) -> &Slot<Detection, Buffers> {
+        &self.workspace
+    }
+
+    fn plan(
         &self,
         rgb: &[u8],
         width: u32,
         height: u32,
         config: &AlikedConfig,
-    ) -> Result<((u32, u32), Detection)> {
+    ) -> Result<Plan<Detection>> {
         if config.detection_threshold.is_nan() || config.detection_threshold <= 0.0 {
             return Err(Error::InvalidInput(format!(
                 "ALIKED's detection_threshold must be positive (the official top-k mode is not offered), is {}",
@@ -434,53 +344,67 @@ impl Aliked {
             .check_loops("aliked.dkd", &what, detection.loop_iterations())?;
         self.gpu
             .check_loops("aliked.sddh", &what, self.sddh.loop_iterations())?;
-        Ok((dst, detection))
+        Ok(Plan {
+            dst,
+            rule: detection,
+            capacity: detection.keypoint_capacity(),
+        })
     }
 
-    /// The workspace for this size and rule (made anew when either changes), with `rgb`
-    /// uploaded.
-    fn workspace_for<'w>(
-        &self,
-        slot: &'w mut Option<Workspace>,
-        rgb: &[u8],
-        src: (u32, u32),
-        dst: (u32, u32),
-        detection: Detection,
-    ) -> Result<&'w mut Workspace> {
-        let key = SizeKey {
-            src,
-            dst,
-            detection,
+    fn buffers(&self, src: (u32, u32), plan: &Plan<Detection>) -> Result<Buffers> {
+        let (gpu, dst) = (&self.gpu, plan.dst);
+        let padded = Size {
+            w: dst.0.next_multiple_of(32),
+            h: dst.1.next_multiple_of(32),
         };
-        if slot.as_ref().map(|w| w.key) != Some(key) {
-            *slot = None;
-            let gpu = &self.gpu;
-            let padded = Size {
-                w: dst.0.next_multiple_of(32),
-                h: dst.1.next_multiple_of(32),
-            };
-            let cap = detection.keypoint_capacity();
-            let bufs = Buffers {
-                input: Input::new(gpu, "aliked", src, dst)?,
-                image: ImagePlanes::new(gpu, "aliked.image", Geometry::new(dst.0, dst.1), 3)?,
-                acts: Activations::new(gpu, &self.network, padded)?,
-                dkd: DkdBuffers::new(gpu, &detection)?,
-                sddh: self.sddh.buffers(gpu, cap)?,
-                descriptors: gpu.storage(
-                    "aliked.descriptors",
-                    cap as u64 * self.model.descriptor_dim() as u64 * 4,
-                )?,
-            };
-            *slot = Some(Workspace {
-                key,
-                bufs,
-                binds: RecorderState::default(),
-            });
-        }
-        let ws = slot.as_mut().expect("workspace");
-        self.workspace.profile(&self.gpu, ws);
-        ws.bufs.input.upload(&self.gpu, rgb);
-        Ok(ws)
+        let dim = self.model.descriptor_dim() as u64;
+        Ok(Buffers {
+            input: Input::new(gpu, "aliked", src, dst)?,
+            image: ImagePlanes::new(gpu, "aliked.image", Geometry::new(dst.0, dst.1), 3)?,
+            acts: Activations::new(gpu, &self.network, padded)?,
+            dkd: DkdBuffers::new(gpu, &plan.rule)?,
+            sddh: self.sddh.buffers(gpu, plan.capacity)?,
+            descriptors: gpu.storage("aliked.descriptors", plan.capacity as u64 * dim * 4)?,
+        })
+    }
+
+    fn record<'b>(
+        &self,
+        rec: &mut Recorder,
+        ws: &'b mut Buffers,
+        plan: &Plan<Detection>,
+        _: &AlikedConfig,
+        scale: [f32; 2],
+    ) -> Result<Written<'b>> {
+        let (dst, detection) = (plan.dst, &plan.rule);
+        self.record_network(rec, ws);
+        rec.stage("aliked.dkd");
+        let (layout, pad) = map_layout(ws.acts.size, dst);
+        self.dkd
+            .record(rec, detection, &ws.acts.score, layout, &ws.dkd, scale);
+        rec.stage("aliked.sddh");
+        let f = FeatureLevels {
+            x1: &ws.acts.x1,
+            packed: &ws.acts.packed,
+            levels: ws.acts.levels(self.network.quarter),
+            padded: ws.acts.size,
+            pad,
+            image: Size { w: dst.0, h: dst.1 },
+            quarter: self.network.quarter,
+        };
+        let kp = Keypoints {
+            state: &ws.dkd.state,
+            normalized: &ws.dkd.normalized,
+            cap: plan.capacity,
+            descriptors: &ws.descriptors,
+        };
+        self.sddh.record(rec, &f, &kp, &ws.sddh);
+        Ok(Written {
+            keypoints: &ws.dkd.keypoints,
+            scores: &ws.dkd.scores,
+            descriptors: &ws.descriptors,
+            count: (&ws.dkd.state, STATE_COUNT as u64 * 4),
+        })
     }
 }
 
@@ -500,33 +424,4 @@ fn map_layout(padded: Size, image: (u32, u32)) -> (MapLayout, (u32, u32)) {
 fn network_loop_iterations(net: &Network) -> u64 {
     let c4 = net.channels[3] as u64;
     (9 * c4 + 1).max(4 * c4 + 1)
-}
-
-impl Extractor for Aliked {
-    fn kind(&self) -> ExtractorKind {
-        ExtractorKind::Aliked(self.model)
-    }
-
-    fn gpu(&self) -> &GpuContext {
-        &self.gpu
-    }
-
-    fn workspace(&self) -> &dyn WorkspaceStats {
-        &self.workspace
-    }
-
-    fn run_on_gpu<'a>(
-        &'a self,
-        rgb: &'a [u8],
-        width: u32,
-        height: u32,
-        options: &'a ExtractOptions,
-        asynchronous: bool,
-    ) -> ExtractFuture<'a, GpuFeatures> {
-        Box::pin(async move {
-            let config = AlikedConfig::from_options(options);
-            self.extract_on_gpu(rgb, width, height, &config, asynchronous)
-                .await
-        })
-    }
 }

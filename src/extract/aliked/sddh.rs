@@ -200,39 +200,27 @@ impl Sddh {
             ..Default::default()
         };
         let k = &self.kernels;
+        // What the offsets and the sampling both read: the maps and the keypoints.
+        let maps = [
+            read("x1", f.x1),
+            read("levels", f.packed),
+            read("state", kp.state),
+            read("kpts_norm", kp.normalized),
+        ];
         let mut kp0 = 0;
         while kp0 < kp.cap {
             let n = b.chunk.min(kp.cap - kp0);
             let p = Params { kp0, ..base };
             rec.stage("aliked.sddh.offsets");
-            rec.dispatch(
-                &k.offsets,
-                &p,
-                &[
-                    read("x1", f.x1),
-                    read("levels", f.packed),
-                    read("state", kp.state),
-                    read("kpts_norm", kp.normalized),
-                    read("wts", &self.wts),
-                    read("wts4", &self.wts),
-                    write("offsets", &b.offsets),
-                ],
-                [n, 1, 1],
-            );
+            let offsets = [
+                read("wts", &self.wts),
+                read("wts4", &self.wts),
+                write("offsets", &b.offsets),
+            ];
+            rec.dispatch(&k.offsets, &p, &[&maps[..], &offsets].concat(), [n, 1, 1]);
             rec.stage("aliked.sddh.sample");
-            rec.dispatch(
-                &k.sample,
-                &p,
-                &[
-                    read("x1", f.x1),
-                    read("levels", f.packed),
-                    read("state", kp.state),
-                    read("kpts_norm", kp.normalized),
-                    read("offsets", &b.offsets),
-                    write("samples", &b.samples),
-                ],
-                [n, 1, 1],
-            );
+            let sample = [read("offsets", &b.offsets), write("samples", &b.samples)];
+            rec.dispatch(&k.sample, &p, &[&maps[..], &sample].concat(), [n, 1, 1]);
             rec.stage("aliked.sddh.transform");
             rec.dispatch(
                 &k.transform,

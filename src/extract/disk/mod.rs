@@ -12,7 +12,7 @@
 //!    ([`detect`]); keypoints mapped back to the original image with (k + 0.5)/scale − 0.5.
 //!
 //! Everything runs on the GPU; only the keypoints, scores and descriptors come back, or
-//! they stay there for [`crate::Matcher::match_gpu_features`] ([`Disk::extract_gpu`]).
+//! they stay there for [`crate::Matcher::match_gpu_features`] ([`crate::Extractor::extract_gpu`]).
 //! The descriptor channels are computed at the keypoints only: over the whole image they
 //! would be four fifths of the network's arithmetic.
 
@@ -36,10 +36,10 @@ use std::path::Path;
 
 use crate::error::{Error, Result};
 use crate::extract::input::{self, Input};
-use crate::extract::slot::{Scratch, Slot, WorkspaceStats};
-use crate::extract::{ExtractFuture, ExtractOptions, Extractor, ExtractorConfig, ExtractorKind};
-use crate::features::{GpuFeatures, ImageFeatures};
-use crate::gpu::{GpuContext, Readback, Recorder, RecorderState};
+use crate::extract::model::{Configured, Model, Plan, Written};
+use crate::extract::slot::{Slot, WorkspaceBuffers};
+use crate::extract::{ExtractorConfig, ExtractorKind};
+use crate::gpu::{GpuContext, Recorder};
 
 use conv::Sampled;
 use detect::{Detect, DetectBuffers, Outputs, Selection, STATE_COUNT};
@@ -87,19 +87,22 @@ pub struct DenseMap {
     pub data: Vec<f32>,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-struct SizeKey {
-    src: (u32, u32),
-    dst: (u32, u32),
-    head: Head,
-}
-
-struct Workspace {
-    key: SizeKey,
+/// The buffers of one image size and head.
+pub(crate) struct Buffers {
     input: Input,
     acts: UnetActs,
+    /// Made for the first extraction, anew when its selection changes.
     detect: Option<DetectSpace>,
-    binds: RecorderState,
+}
+
+impl WorkspaceBuffers for Buffers {
+    fn input(&self) -> &Input {
+        &self.input
+    }
+
+    fn bytes(&self) -> u64 {
+        self.acts.bytes() + self.input.bytes()
+    }
 }
 
 /// Detection scratch and outputs of one selection rule and image size.
@@ -122,21 +125,7 @@ pub struct Disk {
     unet: UnetKernels,
     preprocess: Preprocess,
     detect: Detect,
-    workspace: Slot<Workspace>,
-}
-
-impl Scratch for Workspace {
-    fn binds(&mut self) -> &mut RecorderState {
-        &mut self.binds
-    }
-
-    fn binds_ref(&self) -> &RecorderState {
-        &self.binds
-    }
-
-    fn bytes(&self) -> u64 {
-        self.acts.bytes() + self.input.bytes()
-    }
+    workspace: Slot<Head, Buffers>,
 }
 
 impl Disk {
@@ -173,181 +162,6 @@ impl Disk {
         &self.gpu
     }
 
-    /// Extracts keypoints from an image (grayscale is expanded to RGB, alpha dropped).
-    #[cfg(not(target_arch = "wasm32"))]
-    pub fn extract(
-        &self,
-        image: &image::DynamicImage,
-        config: &DiskConfig,
-    ) -> Result<ImageFeatures> {
-        let rgb = image.to_rgb8();
-        self.extract_rgb8(rgb.as_raw(), rgb.width(), rgb.height(), config)
-    }
-
-    /// Extracts keypoints from row-major RGB bytes.
-    #[cfg(not(target_arch = "wasm32"))]
-    pub fn extract_rgb8(
-        &self,
-        rgb: &[u8],
-        width: u32,
-        height: u32,
-        config: &DiskConfig,
-    ) -> Result<ImageFeatures> {
-        self.extract_gpu_rgb8(rgb, width, height, config)?
-            .download(&self.gpu)
-    }
-
-    /// Extracts keypoints and leaves them on the GPU (for the matcher).
-    #[cfg(not(target_arch = "wasm32"))]
-    pub fn extract_gpu(
-        &self,
-        image: &image::DynamicImage,
-        config: &DiskConfig,
-    ) -> Result<GpuFeatures> {
-        let rgb = image.to_rgb8();
-        self.extract_gpu_rgb8(rgb.as_raw(), rgb.width(), rgb.height(), config)
-    }
-
-    /// [`Disk::extract_gpu`] from row-major RGB bytes.
-    #[cfg(not(target_arch = "wasm32"))]
-    pub fn extract_gpu_rgb8(
-        &self,
-        rgb: &[u8],
-        width: u32,
-        height: u32,
-        config: &DiskConfig,
-    ) -> Result<GpuFeatures> {
-        pollster::block_on(self.extract_on_gpu(rgb, width, height, config, false))
-    }
-
-    /// [`Disk::extract_gpu`] without blocking the thread: the future waits for the GPU (the
-    /// one count it reads back) as `Matcher::match_features_async` does.
-    pub async fn extract_gpu_async(
-        &self,
-        image: &image::DynamicImage,
-        config: &DiskConfig,
-    ) -> Result<GpuFeatures> {
-        let rgb = image.to_rgb8();
-        self.extract_on_gpu(rgb.as_raw(), rgb.width(), rgb.height(), config, true)
-            .await
-    }
-
-    async fn extract_on_gpu(
-        &self,
-        rgb: &[u8],
-        width: u32,
-        height: u32,
-        config: &DiskConfig,
-        asynchronous: bool,
-    ) -> Result<GpuFeatures> {
-        let dst = self.check(rgb, width, height, config)?;
-        let window = config.nms_window;
-        if window == 0 {
-            return Err(Error::InvalidInput("nms_window must be at least 1".into()));
-        }
-        if config.detection_threshold.is_nan() {
-            return Err(Error::InvalidInput("detection_threshold is NaN".into()));
-        }
-        let sel = Selection {
-            w: dst.0,
-            h: dst.1,
-            window,
-            threshold: config.detection_threshold,
-            max_k: config
-                .max_keypoints
-                .map_or(u32::MAX, |k| k.min(u32::MAX as usize) as u32),
-        };
-        let cap = sel.keypoint_capacity() as u64;
-        let gpu = &self.gpu;
-        // The result gets buffers of its own (the workspace's are bound to cached bind groups
-        // and overwritten by the next image).
-        let keypoints = gpu.storage("disk.keypoints", cap * 8)?;
-        let scores = gpu.storage("disk.scores", cap * 4)?;
-        let descriptors = gpu.storage("disk.descriptors", cap * DESC_DIM as u64 * 4)?;
-        let image_size = [width, height];
-        if config.max_keypoints == Some(0) {
-            return Ok(GpuFeatures {
-                keypoints,
-                scores: Some(scores),
-                descriptors,
-                descriptor_dim: DESC_DIM,
-                count: 0,
-                image_size: image_size.map(|v| v as f32),
-            });
-        }
-        let head = Head::Sparse { w: dst.0, h: dst.1 };
-        let count_rb = Readback::new(gpu, "disk.count", 4);
-        // The workspace is held while recording only: the results have buffers of their own.
-        {
-            let mut guard = self.workspace.lock()?;
-            let ws = self.workspace_for(&mut guard, rgb, (width, height), dst, head)?;
-            if ws.detect.as_ref().map(|d| d.selection) != Some(sel) {
-                ws.detect = None;
-                ws.detect = Some(DetectSpace {
-                    selection: sel,
-                    bufs: DetectBuffers::new(gpu, &sel)?,
-                    index: gpu.storage("disk.index", cap * 4)?,
-                    keypoints: gpu.storage("disk.keypoints", cap * 8)?,
-                    scores: gpu.storage("disk.scores", cap * 4)?,
-                    descriptors: gpu.storage("disk.descriptors", cap * DESC_DIM as u64 * 4)?,
-                });
-            }
-            let d = ws.detect.as_ref().expect("detection buffers");
-            let out = Outputs {
-                index: &d.index,
-                scores: &d.scores,
-                descriptors: &d.descriptors,
-                keypoints: &d.keypoints,
-                dim: DESC_DIM as u32,
-            };
-            // Scale as the wrapper computes it: Python floats, then a float32 tensor.
-            let scale = [
-                (dst.0 as f64 / width as f64) as f32,
-                (dst.1 as f64 / height as f64) as f32,
-            ];
-            let mut rec = Recorder::new(gpu, &mut ws.binds, "disk");
-            rec.stage("disk.preprocess");
-            ws.input.record(&mut rec, &self.preprocess, &ws.acts.image);
-            ws.acts.record(&mut rec, &self.unet, &self.weights);
-            rec.stage("disk.detect");
-            self.detect
-                .select(&mut rec, &sel, &ws.acts.out, &d.bufs, &out);
-            rec.stage("disk.describe");
-            let at = Sampled {
-                index: &d.index,
-                w: dst.0,
-                state: &d.bufs.state,
-                desc: &d.descriptors,
-                dim: DESC_DIM as u32,
-                cap: cap as u32,
-            };
-            let head = self.weights.head();
-            let inputs = ws.acts.head_inputs();
-            self.unet.describe.record(&mut rec, head, &inputs, &at);
-            rec.stage("disk.detect");
-            self.detect
-                .finish(&mut rec, &sel, &ws.acts.out, &d.bufs, &out, scale);
-            rec.copy(&d.keypoints, 0, &keypoints, 0, keypoints.size());
-            rec.copy(&d.scores, 0, &scores, 0, scores.size());
-            rec.copy(&d.descriptors, 0, &descriptors, 0, descriptors.size());
-            let at = STATE_COUNT as u64 * 4;
-            rec.copy(&d.bufs.state, at, count_rb.staging(), 0, 4);
-            rec.submit()?;
-        }
-        let count = match asynchronous {
-            true => count_rb.wait_async::<u32>(gpu).await?,
-            false => count_rb.wait::<u32>(gpu)?,
-        }[0] as usize;
-        Ok(GpuFeatures {
-            keypoints,
-            scores: Some(scores),
-            descriptors,
-            descriptor_dim: DESC_DIM,
-            count,
-            image_size: image_size.map(|v| v as f32),
-        })
-    }
-
     /// The raw 129-channel U-Net output of an image resized as `config` says, cropped to the
     /// resized image (tests and debugging; slow: every descriptor channel everywhere).
     #[cfg(not(target_arch = "wasm32"))]
@@ -359,14 +173,22 @@ impl Disk {
         config: &DiskConfig,
     ) -> Result<DenseMap> {
         let dst = self.check(rgb, width, height, config)?;
+        let plan = Plan {
+            dst,
+            rule: Head::Dense,
+            capacity: 0,
+        };
         let mut guard = self.workspace.lock()?;
-        let ws = self.workspace_for(&mut guard, rgb, (width, height), dst, Head::Dense)?;
+        let ws = self.workspace_for(&mut guard, rgb, (width, height), &plan)?;
         let mut rec = Recorder::new(&self.gpu, &mut ws.binds, "disk dense");
-        ws.input.record(&mut rec, &self.preprocess, &ws.acts.image);
-        ws.acts.record(&mut rec, &self.unet, &self.weights);
+        let acts = &ws.bufs.acts;
+        ws.bufs
+            .input
+            .record(&mut rec, &self.preprocess, &acts.image);
+        acts.record(&mut rec, &self.unet, &self.weights);
         rec.submit()?;
-        let full = ws.acts.out.download(&self.gpu)?;
-        let g = ws.acts.out.geom;
+        let full = acts.out.download(&self.gpu)?;
+        let g = acts.out.geom;
         let (w, h) = (dst.0 as usize, dst.1 as usize);
         let mut data = Vec::with_capacity(full.len());
         for plane in full.chunks_exact((g.w * g.h) as usize) {
@@ -408,34 +230,6 @@ impl Disk {
             .check_loops("disk.detect", &what, sel.loop_iterations())?;
         Ok(dst)
     }
-
-    /// The workspace for this size (made anew when the size changes), with `rgb` uploaded.
-    fn workspace_for<'w>(
-        &self,
-        slot: &'w mut Option<Workspace>,
-        rgb: &[u8],
-        src: (u32, u32),
-        dst: (u32, u32),
-        head: Head,
-    ) -> Result<&'w mut Workspace> {
-        let key = SizeKey { src, dst, head };
-        if slot.as_ref().map(|w| w.key) != Some(key) {
-            *slot = None;
-            let gpu = &self.gpu;
-            let padded = (dst.0.next_multiple_of(16), dst.1.next_multiple_of(16));
-            *slot = Some(Workspace {
-                key,
-                input: Input::new(gpu, "disk", src, dst)?,
-                acts: UnetActs::new(gpu, padded.0, padded.1, head)?,
-                detect: None,
-                binds: RecorderState::default(),
-            });
-        }
-        let ws = slot.as_mut().expect("workspace");
-        self.workspace.profile(&self.gpu, ws);
-        ws.input.upload(&self.gpu, rgb);
-        Ok(ws)
-    }
 }
 
 impl ExtractorConfig for DiskConfig {
@@ -448,7 +242,15 @@ impl ExtractorConfig for DiskConfig {
     }
 }
 
-impl Extractor for Disk {
+impl Configured for Disk {
+    type Config = DiskConfig;
+}
+
+impl Model for Disk {
+    type Rule = Head;
+    type Buffers = Buffers;
+    const LABEL: &'static str = "disk";
+
     fn kind(&self) -> ExtractorKind {
         ExtractorKind::Disk
     }
@@ -457,22 +259,109 @@ impl Extractor for Disk {
         &self.gpu
     }
 
-    fn workspace(&self) -> &dyn WorkspaceStats {
+    fn slot(&self) -> &Slot<Head, Buffers> {
         &self.workspace
     }
 
-    fn run_on_gpu<'a>(
-        &'a self,
-        rgb: &'a [u8],
-        width: u32,
-        height: u32,
-        options: &'a ExtractOptions,
-        asynchronous: bool,
-    ) -> ExtractFuture<'a, GpuFeatures> {
-        Box::pin(async move {
-            let config = DiskConfig::from_options(options);
-            self.extract_on_gpu(rgb, width, height, &config, asynchronous)
-                .await
+    fn plan(&self, rgb: &[u8], width: u32, height: u32, config: &DiskConfig) -> Result<Plan<Head>> {
+        let dst = self.check(rgb, width, height, config)?;
+        if config.nms_window == 0 {
+            return Err(Error::InvalidInput("nms_window must be at least 1".into()));
+        }
+        if config.detection_threshold.is_nan() {
+            return Err(Error::InvalidInput("detection_threshold is NaN".into()));
+        }
+        let capacity = match config.max_keypoints {
+            Some(0) => 0,
+            _ => selection(dst, config).keypoint_capacity(),
+        };
+        Ok(Plan {
+            dst,
+            rule: Head::Sparse { w: dst.0, h: dst.1 },
+            capacity,
         })
+    }
+
+    fn buffers(&self, src: (u32, u32), plan: &Plan<Head>) -> Result<Buffers> {
+        let (gpu, dst) = (&self.gpu, plan.dst);
+        let padded = (dst.0.next_multiple_of(16), dst.1.next_multiple_of(16));
+        Ok(Buffers {
+            input: Input::new(gpu, "disk", src, dst)?,
+            acts: UnetActs::new(gpu, padded.0, padded.1, plan.rule)?,
+            detect: None,
+        })
+    }
+
+    fn record<'b>(
+        &self,
+        rec: &mut Recorder,
+        ws: &'b mut Buffers,
+        plan: &Plan<Head>,
+        config: &DiskConfig,
+        scale: [f32; 2],
+    ) -> Result<Written<'b>> {
+        let (gpu, dst) = (&self.gpu, plan.dst);
+        let sel = selection(dst, config);
+        if ws.detect.as_ref().map(|d| d.selection) != Some(sel) {
+            ws.detect = None;
+            let cap = sel.keypoint_capacity() as u64;
+            ws.detect = Some(DetectSpace {
+                selection: sel,
+                bufs: DetectBuffers::new(gpu, &sel)?,
+                index: gpu.storage("disk.index", cap * 4)?,
+                keypoints: gpu.storage("disk.keypoints", cap * 8)?,
+                scores: gpu.storage("disk.scores", cap * 4)?,
+                descriptors: gpu.storage("disk.descriptors", cap * DESC_DIM as u64 * 4)?,
+            });
+        }
+        let ws: &'b Buffers = ws;
+        let d = ws.detect.as_ref().expect("detection buffers");
+        let out = Outputs {
+            index: &d.index,
+            scores: &d.scores,
+            descriptors: &d.descriptors,
+            keypoints: &d.keypoints,
+            dim: DESC_DIM as u32,
+        };
+        rec.stage("disk.preprocess");
+        ws.input.record(rec, &self.preprocess, &ws.acts.image);
+        ws.acts.record(rec, &self.unet, &self.weights);
+        rec.stage("disk.detect");
+        self.detect.select(rec, &sel, &ws.acts.out, &d.bufs, &out);
+        rec.stage("disk.describe");
+        let at = Sampled {
+            index: &d.index,
+            w: dst.0,
+            state: &d.bufs.state,
+            desc: &d.descriptors,
+            dim: DESC_DIM as u32,
+            cap: plan.capacity,
+        };
+        let inputs = ws.acts.head_inputs();
+        self.unet
+            .describe
+            .record(rec, self.weights.head(), &inputs, &at);
+        rec.stage("disk.detect");
+        self.detect
+            .finish(rec, &sel, &ws.acts.out, &d.bufs, &out, scale);
+        Ok(Written {
+            keypoints: &d.keypoints,
+            scores: &d.scores,
+            descriptors: &d.descriptors,
+            count: (&d.bufs.state, STATE_COUNT as u64 * 4),
+        })
+    }
+}
+
+/// The selection `config` asks for in an image resized to `dst`.
+fn selection(dst: (u32, u32), config: &DiskConfig) -> Selection {
+    Selection {
+        w: dst.0,
+        h: dst.1,
+        window: config.nms_window,
+        threshold: config.detection_threshold,
+        max_k: config
+            .max_keypoints
+            .map_or(u32::MAX, |k| k.min(u32::MAX as usize) as u32),
     }
 }

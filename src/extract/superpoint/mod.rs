@@ -22,10 +22,10 @@ use crate::extract::aliked::layers::{Layers, Size};
 use crate::extract::disk::act::{Act as ImagePlanes, Geometry};
 use crate::extract::disk::preprocess::Preprocess;
 use crate::extract::input::{self, Input};
-use crate::extract::slot::{Scratch, Slot, WorkspaceStats};
-use crate::extract::{ExtractFuture, ExtractOptions, Extractor, ExtractorConfig, ExtractorKind};
-use crate::features::{GpuFeatures, ImageFeatures};
-use crate::gpu::{GpuContext, Readback, Recorder, RecorderState};
+use crate::extract::model::{Configured, Model, Plan, Written};
+use crate::extract::slot::{Slot, WorkspaceBuffers};
+use crate::extract::{ExtractorConfig, ExtractorKind};
+use crate::gpu::{GpuContext, Recorder};
 use crate::weights::pretrained::Pretrained;
 
 use describe::{Describe, DescribeBuffers};
@@ -77,21 +77,8 @@ impl ExtractorConfig for SuperPointConfig {
 /// lies off the default border.
 pub const MIN_SIDE: u32 = 16;
 
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct SizeKey {
-    src: (u32, u32),
-    dst: (u32, u32),
-    detection: Detection,
-}
-
-struct Workspace {
-    key: SizeKey,
-    bufs: Buffers,
-    binds: RecorderState,
-}
-
 /// The buffers of one image size and detection rule.
-struct Buffers {
+pub(crate) struct Buffers {
     input: Input,
     image: ImagePlanes,
     acts: Activations,
@@ -100,18 +87,14 @@ struct Buffers {
     descriptors: wgpu::Buffer,
 }
 
-impl Scratch for Workspace {
-    fn binds(&mut self) -> &mut RecorderState {
-        &mut self.binds
-    }
-
-    fn binds_ref(&self) -> &RecorderState {
-        &self.binds
+impl WorkspaceBuffers for Buffers {
+    fn input(&self) -> &Input {
+        &self.input
     }
 
     fn bytes(&self) -> u64 {
-        let b = &self.bufs;
-        b.acts.bytes + b.input.bytes() + b.image.bytes() + b.heat.size() + b.descriptors.size()
+        let sizes = [self.heat.size(), self.descriptors.size()];
+        self.acts.bytes + self.input.bytes() + self.image.bytes() + sizes.iter().sum::<u64>()
     }
 }
 
@@ -139,7 +122,7 @@ pub struct SuperPoint {
     network: Network,
     detect: Detect,
     describe: Describe,
-    workspace: Slot<Workspace>,
+    workspace: Slot<Detection, Buffers>,
 }
 
 impl SuperPoint {
@@ -168,88 +151,6 @@ impl SuperPoint {
         Self::from_file(gpu, Pretrained::SuperPoint.path()?)
     }
 
-    /// Extracts keypoints from an image (grayscale is expanded to RGB, alpha dropped).
-    #[cfg(not(target_arch = "wasm32"))]
-    pub fn extract_with(
-        &self,
-        image: &image::DynamicImage,
-        config: &SuperPointConfig,
-    ) -> Result<ImageFeatures> {
-        let rgb = image.to_rgb8();
-        pollster::block_on(self.extract_on_gpu(
-            rgb.as_raw(),
-            rgb.width(),
-            rgb.height(),
-            config,
-            false,
-        ))?
-        .download(&self.gpu)
-    }
-
-    /// Extracts as `config` says from row-major RGB bytes and leaves the features on the
-    /// GPU; the future waits for the keypoint count without blocking the thread (with
-    /// `asynchronous`; else it blocks).
-    pub async fn extract_on_gpu(
-        &self,
-        rgb: &[u8],
-        width: u32,
-        height: u32,
-        config: &SuperPointConfig,
-        asynchronous: bool,
-    ) -> Result<GpuFeatures> {
-        let (dst, detection) = self.check(rgb, width, height, config)?;
-        let gpu = &self.gpu;
-        let cap = detection.keypoint_capacity() as u64;
-        let keypoints = gpu.storage("superpoint.keypoints", cap * 8)?;
-        let scores = gpu.storage("superpoint.scores", cap * 4)?;
-        let descriptors = gpu.storage("superpoint.descriptors", cap * DESC_DIM as u64 * 4)?;
-        let count_rb = Readback::new(gpu, "superpoint.count", 4);
-        {
-            let mut guard = self.workspace.lock()?;
-            let ws = self.workspace_for(&mut guard, rgb, (width, height), dst, detection)?;
-            let mut rec = Recorder::new(gpu, &mut ws.binds, "superpoint");
-            let ws = &ws.bufs;
-            let scale = [
-                (dst.0 as f64 / width as f64) as f32,
-                (dst.1 as f64 / height as f64) as f32,
-            ];
-            self.record_detections(&mut rec, ws, &detection, config, scale);
-            let cells = ws.acts.cells;
-            rec.stage("superpoint.describe");
-            let b = DescribeBuffers {
-                dense: &ws.acts.descriptors,
-                state: &ws.dkd.state,
-                sorted: &ws.dkd.sorted,
-                descriptors: &ws.descriptors,
-            };
-            self.describe
-                .record(&mut rec, cells, DESC_DIM as u32, cap as u32, &b);
-            rec.copy(&ws.dkd.keypoints, 0, &keypoints, 0, keypoints.size());
-            rec.copy(&ws.dkd.scores, 0, &scores, 0, scores.size());
-            rec.copy(&ws.descriptors, 0, &descriptors, 0, descriptors.size());
-            rec.copy(
-                &ws.dkd.state,
-                STATE_COUNT as u64 * 4,
-                count_rb.staging(),
-                0,
-                4,
-            );
-            rec.submit()?;
-        }
-        let count = match asynchronous {
-            true => count_rb.wait_async::<u32>(gpu).await?,
-            false => count_rb.wait::<u32>(gpu)?,
-        }[0] as usize;
-        Ok(GpuFeatures {
-            keypoints,
-            scores: Some(scores),
-            descriptors,
-            descriptor_dim: DESC_DIM,
-            count,
-            image_size: [width as f32, height as f32],
-        })
-    }
-
     /// The dense stages of an image resized as `config` says (tests and debugging).
     pub fn stages(
         &self,
@@ -258,14 +159,14 @@ impl SuperPoint {
         height: u32,
         config: &SuperPointConfig,
     ) -> Result<Stages> {
-        let (dst, detection) = self.check(rgb, width, height, config)?;
+        let plan = self.plan(rgb, width, height, config)?;
         let gpu = &self.gpu;
         let mut guard = self.workspace.lock()?;
-        let ws = self.workspace_for(&mut guard, rgb, (width, height), dst, detection)?;
+        let ws = self.workspace_for(&mut guard, rgb, (width, height), &plan)?;
         let mut rec = Recorder::new(gpu, &mut ws.binds, "superpoint stages");
         let ws = &ws.bufs;
         // The detection too: it writes the scores (its NMS leaves them as they are).
-        self.record_detections(&mut rec, ws, &detection, config, [1.0, 1.0]);
+        self.record_detections(&mut rec, ws, &plan.rule, config, [1.0, 1.0]);
         let cells = ws.acts.cells;
         self.describe
             .record_dense(&mut rec, cells, DESC_DIM as u32, &ws.acts.descriptors);
@@ -301,15 +202,36 @@ impl SuperPoint {
         self.detect
             .record(rec, cells, detection, config.remove_borders, &b, scale);
     }
+}
 
-    /// Checks the input; returns the resized size and the detection rules.
-    fn check(
+impl Configured for SuperPoint {
+    type Config = SuperPointConfig;
+}
+
+impl Model for SuperPoint {
+    type Rule = Detection;
+    type Buffers = Buffers;
+    const LABEL: &'static str = "superpoint";
+
+    fn kind(&self) -> ExtractorKind {
+        ExtractorKind::SuperPoint
+    }
+
+    fn gpu(&self) -> &GpuContext {
+        &self.gpu
+    }
+
+    fn slot(&self) -> &Slot<Detection, Buffers> {
+        &self.workspace
+    }
+
+    fn plan(
         &self,
         rgb: &[u8],
         width: u32,
         height: u32,
         config: &SuperPointConfig,
-    ) -> Result<((u32, u32), Detection)> {
+    ) -> Result<Plan<Detection>> {
         let th = config.detection_threshold;
         // Below 0 the official code would keep suppressed pixels (0) and, below −1, the
         // border (−1) as keypoints.
@@ -359,77 +281,51 @@ impl SuperPoint {
             .check_loops("superpoint.network", &what, self.network.loop_iterations())?;
         self.gpu
             .check_loops("superpoint.detect", &what, detection.loop_iterations())?;
-        Ok((dst, detection))
-    }
-
-    /// The workspace for this size and rule (made anew when either changes), with `rgb`
-    /// uploaded.
-    fn workspace_for<'w>(
-        &self,
-        slot: &'w mut Option<Workspace>,
-        rgb: &[u8],
-        src: (u32, u32),
-        dst: (u32, u32),
-        detection: Detection,
-    ) -> Result<&'w mut Workspace> {
-        let key = SizeKey {
-            src,
+        Ok(Plan {
             dst,
-            detection,
+            rule: detection,
+            capacity: detection.keypoint_capacity(),
+        })
+    }
+
+    fn buffers(&self, src: (u32, u32), plan: &Plan<Detection>) -> Result<Buffers> {
+        let (gpu, dst) = (&self.gpu, plan.dst);
+        let acts = Activations::new(gpu, Size { w: dst.0, h: dst.1 })?;
+        let heat = gpu.storage("superpoint.heat", 64 * acts.cells.pixels() * 4)?;
+        let cap = plan.capacity as u64;
+        Ok(Buffers {
+            input: Input::new(gpu, "superpoint", src, dst)?,
+            image: ImagePlanes::new(gpu, "superpoint.image", Geometry::new(dst.0, dst.1), 3)?,
+            acts,
+            heat,
+            dkd: DkdBuffers::new(gpu, &plan.rule)?,
+            descriptors: gpu.storage("superpoint.descriptors", cap * DESC_DIM as u64 * 4)?,
+        })
+    }
+
+    fn record<'b>(
+        &self,
+        rec: &mut Recorder,
+        ws: &'b mut Buffers,
+        plan: &Plan<Detection>,
+        config: &SuperPointConfig,
+        scale: [f32; 2],
+    ) -> Result<Written<'b>> {
+        self.record_detections(rec, ws, &plan.rule, config, scale);
+        rec.stage("superpoint.describe");
+        let b = DescribeBuffers {
+            dense: &ws.acts.descriptors,
+            state: &ws.dkd.state,
+            sorted: &ws.dkd.sorted,
+            descriptors: &ws.descriptors,
         };
-        if slot.as_ref().map(|w| w.key) != Some(key) {
-            *slot = None;
-            let gpu = &self.gpu;
-            let cap = detection.keypoint_capacity();
-            let acts = Activations::new(gpu, Size { w: dst.0, h: dst.1 })?;
-            let heat = gpu.storage("superpoint.heat", 64 * acts.cells.pixels() * 4)?;
-            let bufs = Buffers {
-                input: Input::new(gpu, "superpoint", src, dst)?,
-                image: ImagePlanes::new(gpu, "superpoint.image", Geometry::new(dst.0, dst.1), 3)?,
-                acts,
-                heat,
-                dkd: DkdBuffers::new(gpu, &detection)?,
-                descriptors: gpu
-                    .storage("superpoint.descriptors", cap as u64 * DESC_DIM as u64 * 4)?,
-            };
-            *slot = Some(Workspace {
-                key,
-                bufs,
-                binds: RecorderState::default(),
-            });
-        }
-        let ws = slot.as_mut().expect("workspace");
-        self.workspace.profile(&self.gpu, ws);
-        ws.bufs.input.upload(&self.gpu, rgb);
-        Ok(ws)
-    }
-}
-
-impl Extractor for SuperPoint {
-    fn kind(&self) -> ExtractorKind {
-        ExtractorKind::SuperPoint
-    }
-
-    fn gpu(&self) -> &GpuContext {
-        &self.gpu
-    }
-
-    fn workspace(&self) -> &dyn WorkspaceStats {
-        &self.workspace
-    }
-
-    fn run_on_gpu<'a>(
-        &'a self,
-        rgb: &'a [u8],
-        width: u32,
-        height: u32,
-        options: &'a ExtractOptions,
-        asynchronous: bool,
-    ) -> ExtractFuture<'a, GpuFeatures> {
-        Box::pin(async move {
-            let config = SuperPointConfig::from_options(options);
-            self.extract_on_gpu(rgb, width, height, &config, asynchronous)
-                .await
+        self.describe
+            .record(rec, ws.acts.cells, DESC_DIM as u32, plan.capacity, &b);
+        Ok(Written {
+            keypoints: &ws.dkd.keypoints,
+            scores: &ws.dkd.scores,
+            descriptors: &ws.descriptors,
+            count: (&ws.dkd.state, STATE_COUNT as u64 * 4),
         })
     }
 }
