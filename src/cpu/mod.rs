@@ -3,7 +3,7 @@
 //! For tests and debugging, not a fallback, and behind the cargo feature `cpu-reference`
 //! (the tests enable it through the crate's dev-dependency on itself): each module is the
 //! oracle of the shader of the same name (`shaders/<name>.wgsl`, host side in
-//! [`crate::kernels`]), with one function per entry point that follows the shader's buffer
+//! [`crate::matcher::kernels`]), with one function per entry point that follows the shader's buffer
 //! layout, and computes in f64 where it stands as the oracle of the shader's f32.
 //! Nothing outside this module may depend on it.
 
