@@ -195,6 +195,12 @@ fn bad_inputs_are_errors() {
     assert!(msg(m.match_features(&p.features(0), &inf)).contains("image1: keypoints[3]"));
     let zero = Features::new(&p.kpts[0], &p.desc[0], [0.0, 10.0]);
     assert!(msg(m.match_features(&zero, &p.features(1))).contains("image size"));
+    let (f0, f1) = (p.features(0), p.features(1));
+    let nan = MatcherConfig::default().with_filter_threshold(f32::NAN);
+    assert!(msg(m.match_features_with(&f0, &f1, &nan)).contains("filter_threshold is NaN"));
+    let nan = MatcherConfig::default().with_depth_confidence(f32::NAN);
+    assert!(msg(m.match_features_with(&f0, &f1, &nan)).contains("depth_confidence is NaN"));
+    assert!(Matcher::new(&g, &weights(), nan).is_err());
     let wide: Vec<f32> = p.desc[0].iter().chain(&p.desc[0]).copied().collect();
     let d256 = Features::new(&p.kpts[0], &wide, p.size[0]);
     assert!(msg(m.match_features(&d256, &p.features(1))).contains("32 × 256"));

@@ -355,6 +355,15 @@ impl Matcher {
 }
 
 fn check_config(config: &MatcherConfig, v: Variant) -> Result<()> {
+    // A NaN would silently turn a test off (no exit, no pruning) or drop every match.
+    let thresholds = [
+        ("depth_confidence", config.depth_confidence),
+        ("width_confidence", config.width_confidence),
+        ("filter_threshold", config.filter_threshold),
+    ];
+    if let Some((name, _)) = thresholds.iter().find(|(_, t)| t.is_nan()) {
+        return Err(Error::InvalidInput(format!("{name} is NaN")));
+    }
     if config.n_layers == 0 || config.n_layers > v.n_layers {
         return Err(Error::InvalidInput(format!(
             "n_layers = {} but the weights have {} layers",
