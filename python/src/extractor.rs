@@ -2,10 +2,8 @@
 
 use std::path::PathBuf;
 
-use lightglue_wgpu::extract::{SuperPoint, SuperPointConfig};
-use lightglue_wgpu::{
-    Aliked, AlikedConfig, Disk, DiskConfig, ExtractWith, ExtractorKind, ImageFeatures,
-};
+use lightglue_wgpu::extract::{ExtractorConfig, SuperPoint};
+use lightglue_wgpu::{Aliked, Disk, ExtractOptions, ExtractWith, ExtractorKind, ImageFeatures};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
@@ -101,41 +99,41 @@ impl Extractor {
             )));
         }
         let bytes = rgb.as_array().iter().copied().collect::<Vec<u8>>();
-        let threshold = detection_threshold.unwrap_or(self.kind.default_threshold());
+        let options = ExtractOptions {
+            max_keypoints,
+            resize,
+            detection_threshold,
+        };
+        let (w, h) = (w as u32, h as u32);
         let f = py
             .detach(|| match &self.net {
-                Net::Disk(d) => {
-                    let config = DiskConfig {
-                        max_keypoints,
-                        resize,
-                        detection_threshold: threshold,
-                        nms_window: nms.unwrap_or(DiskConfig::default().nms_window),
-                    };
-                    d.extract_rgb8_with(&bytes, w as u32, h as u32, &config)
-                }
-                Net::Aliked(a) => {
-                    let config = AlikedConfig {
-                        max_keypoints,
-                        resize,
-                        detection_threshold: threshold,
-                        nms_radius: nms.unwrap_or(AlikedConfig::default().nms_radius),
-                    };
-                    a.extract_rgb8_with(&bytes, w as u32, h as u32, &config)
-                }
-                Net::SuperPoint(s) => {
-                    let config = SuperPointConfig {
-                        max_keypoints,
-                        resize,
-                        detection_threshold: threshold,
-                        nms_radius: nms.unwrap_or(SuperPointConfig::default().nms_radius),
-                        ..SuperPointConfig::default()
-                    };
-                    s.extract_rgb8_with(&bytes, w as u32, h as u32, &config)
-                }
+                Net::Disk(d) => with_nms(d.as_ref(), &bytes, w, h, &options, |c| {
+                    c.nms_window = nms.unwrap_or(c.nms_window)
+                }),
+                Net::Aliked(a) => with_nms(a.as_ref(), &bytes, w, h, &options, |c| {
+                    c.nms_radius = nms.unwrap_or(c.nms_radius)
+                }),
+                Net::SuperPoint(s) => with_nms(s.as_ref(), &bytes, w, h, &options, |c| {
+                    c.nms_radius = nms.unwrap_or(c.nms_radius)
+                }),
             })
             .map_err(to_py)?;
         Ok(arrays(py, f))
     }
+}
+
+/// Extracts with the extractor's own config: the common options, then its NMS setting.
+fn with_nms<T: ExtractWith>(
+    net: &T,
+    rgb: &[u8],
+    width: u32,
+    height: u32,
+    options: &ExtractOptions,
+    nms: impl FnOnce(&mut T::Config),
+) -> lightglue_wgpu::Result<ImageFeatures> {
+    let mut config = T::Config::from_options(options);
+    nms(&mut config);
+    net.extract_rgb8_with(rgb, width, height, &config)
 }
 
 fn arrays(py: Python<'_>, f: ImageFeatures) -> Extracted<'_> {
